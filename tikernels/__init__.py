@@ -1,0 +1,11 @@
+"""tikernels: Taichi CPU kernels for textloc, each with a plain reference.
+
+Importing this package does not import or start Taichi; the first kernel call
+(or :func:`init`) does.  Every launch is serialised by one lock, so the
+functions may be called from many threads.  The references that define what
+each kernel returns are in :mod:`tikernels.reference`.
+"""
+
+from ._runtime import RuntimeInfo, init, is_initialized, runtime_info
+
+__all__ = ["RuntimeInfo", "init", "is_initialized", "runtime_info"]

@@ -1,0 +1,162 @@
+"""The one owner of the Taichi runtime.
+
+Taichi keeps a single runtime per process; it is not thread-safe, and a second
+``ti.init()`` invalidates every field made before it.  Everything in
+``tikernels`` therefore goes through this module:
+
+* :func:`init` starts Taichi on the CPU backend once (idempotent; later calls
+  with compatible arguments return the same :class:`RuntimeInfo`).
+* :func:`ti_module` returns the imported ``taichi`` module, importing it on
+  first use with its banner sent to stderr (it would corrupt piped stdout),
+  and with Taichi's network version check disabled.
+* :data:`LOCK` serialises every kernel launch: callers from many threads get
+  the serial results.
+
+Importing ``tikernels`` does not import or start Taichi.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import os
+import sys
+import threading
+
+__all__ = ["RuntimeInfo", "init", "is_initialized", "runtime_info", "ti_module", "launch", "LOCK"]
+
+#: Re-entrant lock held around every kernel launch (and around :func:`init`).
+LOCK = threading.RLock()
+
+_TI = None
+_INFO: "RuntimeInfo | None" = None
+
+
+@dataclasses.dataclass(frozen=True)
+class RuntimeInfo:
+    """How the Taichi runtime was started.
+
+    Attributes
+    ----------
+    num_threads : int
+        Size of Taichi's CPU thread pool.
+    cache_dir : str
+        Offline kernel-cache directory.
+    taichi_version : str
+        Version string of the imported taichi package.
+    """
+
+    num_threads: int
+    cache_dir: str
+    taichi_version: str
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+def default_cache_dir() -> str:
+    """Per-user offline cache: ``$TEXTLOC_CACHE_DIR`` or ``$XDG_CACHE_HOME/textloc/taichi``."""
+    env = os.environ.get("TEXTLOC_CACHE_DIR")
+    if env:
+        return os.path.abspath(env)
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return os.path.join(base, "textloc", "taichi")
+
+
+def ti_module():
+    """Import taichi (once) with its banner kept off stdout and no network check."""
+    global _TI
+    if _TI is None:
+        with LOCK:
+            if _TI is None:
+                os.environ.setdefault("TI_SKIP_VERSION_CHECK", "ON")
+                os.environ.setdefault("ENABLE_TAICHI_HEADER_PRINT", "0")
+                with contextlib.redirect_stdout(sys.stderr):
+                    import taichi
+
+                _TI = taichi
+    return _TI
+
+
+def is_initialized() -> bool:
+    """Whether :func:`init` has started the runtime in this process."""
+    return _INFO is not None
+
+
+def runtime_info() -> RuntimeInfo:
+    """The :class:`RuntimeInfo` of the running runtime, starting it with defaults if needed."""
+    return _INFO if _INFO is not None else init()
+
+
+def init(*, num_threads: int | None = None, cache_dir: str | os.PathLike | None = None) -> RuntimeInfo:
+    """Start the Taichi CPU runtime once; later calls never re-initialise it.
+
+    Parameters
+    ----------
+    num_threads : int, optional
+        Threads in Taichi's CPU pool. Default: ``$TEXTLOC_NUM_THREADS`` or the
+        number of CPUs.
+    cache_dir : path-like, optional
+        Offline kernel-cache directory (default :func:`default_cache_dir`).
+
+    Returns
+    -------
+    RuntimeInfo
+
+    Raises
+    ------
+    ValueError
+        If ``num_threads`` is not a positive integer, or if the runtime is
+        already running with a different explicit setting (a second
+        ``ti.init`` would invalidate every existing field, so it is refused).
+
+    Examples
+    --------
+    >>> import tikernels
+    >>> info = tikernels.init()
+    >>> tikernels.init() is info
+    True
+    """
+    global _INFO
+    if num_threads is not None:
+        if isinstance(num_threads, bool) or not isinstance(num_threads, int) or num_threads < 1:
+            raise ValueError(f"num_threads must be a positive int, got {num_threads!r}")
+    with LOCK:
+        if _INFO is not None:
+            if num_threads is not None and num_threads != _INFO.num_threads:
+                raise ValueError(
+                    f"Taichi runtime already running with num_threads={_INFO.num_threads}; "
+                    f"got num_threads={num_threads} (one runtime per process, set it before first use)"
+                )
+            if cache_dir is not None and os.path.abspath(os.fspath(cache_dir)) != _INFO.cache_dir:
+                raise ValueError(
+                    f"Taichi runtime already running with cache_dir={_INFO.cache_dir!r}; "
+                    f"got cache_dir={os.fspath(cache_dir)!r}"
+                )
+            return _INFO
+        if num_threads is None:
+            env = os.environ.get("TEXTLOC_NUM_THREADS")
+            num_threads = int(env) if env else (os.cpu_count() or 1)
+        cache = os.path.abspath(os.fspath(cache_dir)) if cache_dir is not None else default_cache_dir()
+        os.makedirs(cache, exist_ok=True)
+        ti = ti_module()
+        with contextlib.redirect_stdout(sys.stderr):
+            ti.init(
+                arch=ti.cpu,
+                cpu_max_num_threads=num_threads,
+                offline_cache=True,
+                offline_cache_file_path=cache,
+                log_level=ti.WARN,
+                debug=False,
+            )
+        version = ".".join(map(str, ti.__version__))
+        _INFO = RuntimeInfo(num_threads=num_threads, cache_dir=cache, taichi_version=version)
+        return _INFO
+
+
+def launch(kernel, *args):
+    """Run a compiled Taichi kernel under :data:`LOCK`, starting the runtime first if needed."""
+    with LOCK:
+        if _INFO is None:
+            init()
+        return kernel(*args)

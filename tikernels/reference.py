@@ -1,0 +1,191 @@
+"""Plain references for every tikernels kernel: OpenCV, NumPy and PyWavelets.
+
+Each function here defines, by a short chain of library calls, exactly what
+the Taichi kernel of the same name must return; tests compare the two
+bit-exactly (integer results, labelling) or to 1e-9 relative (DWT moments),
+and ``bench/kernels.py`` times the two side by side.  Nothing here is on the
+hot path of ``textloc``.
+
+Conventions (shared with the kernels)
+-------------------------------------
+* Images are 2-D ``uint8``.  Structuring elements are flat rectangles given
+  as ``ksize=(rows, cols)``, anchored like OpenCV (anchor ``(cols // 2,
+  rows // 2)``, so an even size reaches one pixel further left/up than
+  right/down), with replicated borders.  ``opening`` is ``dilate(erode(x))``
+  and ``closing`` is ``erode(dilate(x))`` with the same anchor, as in
+  ``cv2.morphologyEx``.
+* Binary outputs are 0 / ``maxval`` (255 by default), as ``cv2.threshold``.
+* Haar sub-bands follow ``pywt.dwt2(x, "haar", mode="symmetric")``:
+  ``LH = cH`` (horizontal detail), ``HL = cV`` (vertical detail),
+  ``HH = cD`` (diagonal detail).  An odd side is extended by repeating its
+  last sample.
+"""
+
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+
+__all__ = [
+    "erode",
+    "dilate",
+    "opening",
+    "closing",
+    "box_filter",
+    "absdiff",
+    "threshold",
+    "candidate_map",
+    "candidate_threshold",
+    "label",
+    "haar_dwt",
+    "dwt_moments",
+    "band_rect",
+]
+
+
+def _se(ksize):
+    rows, cols = ksize
+    return np.ones((rows, cols), np.uint8)
+
+
+def erode(image, ksize):
+    """Grey erosion (minimum over the rectangle), ``cv2.erode``."""
+    return cv2.erode(image, _se(ksize), borderType=cv2.BORDER_REPLICATE)
+
+
+def dilate(image, ksize):
+    """Grey dilation (maximum over the rectangle), ``cv2.dilate``."""
+    return cv2.dilate(image, _se(ksize), borderType=cv2.BORDER_REPLICATE)
+
+
+def opening(image, ksize):
+    """``dilate(erode(image))``, ``cv2.morphologyEx(MORPH_OPEN)``."""
+    return cv2.morphologyEx(image, cv2.MORPH_OPEN, _se(ksize), borderType=cv2.BORDER_REPLICATE)
+
+
+def closing(image, ksize):
+    """``erode(dilate(image))``, ``cv2.morphologyEx(MORPH_CLOSE)``."""
+    return cv2.morphologyEx(image, cv2.MORPH_CLOSE, _se(ksize), borderType=cv2.BORDER_REPLICATE)
+
+
+def box_filter(image, ksize):
+    """Mean over the rectangle, rounded as OpenCV does, ``cv2.blur``."""
+    rows, cols = ksize
+    return cv2.blur(image, (cols, rows), borderType=cv2.BORDER_REPLICATE)
+
+
+def absdiff(a, b):
+    """``|a - b|`` per pixel, ``cv2.absdiff``."""
+    return cv2.absdiff(a, b)
+
+
+def threshold(image, thresh, *, maxval=255):
+    """``maxval`` where ``image > thresh`` else 0, ``cv2.threshold(THRESH_BINARY)``."""
+    return cv2.threshold(image, int(thresh), int(maxval), cv2.THRESH_BINARY)[1]
+
+
+def candidate_threshold(d, *, mode="mean", factor=1.0, value=None):
+    """The integer threshold the candidate map applies to the closed difference image.
+
+    ``mode="fixed"``: ``value``; ``mode="mean"``: ``floor(factor * mean(d))``;
+    ``mode="otsu"``: ``floor(factor * otsu(d))`` with OpenCV's Otsu level.  The
+    statistic is taken on ``d`` (before its closing), clipped to 0..255; the
+    product is evaluated in float64 as ``factor * sum / size``.
+    """
+    if mode == "fixed":
+        t = int(value)
+    elif mode == "mean":
+        t = math.floor(factor * float(d.sum(dtype=np.int64)) / d.size)
+    elif mode == "otsu":
+        t = math.floor(factor * cv2.threshold(d, 0, 255, cv2.THRESH_BINARY | cv2.THRESH_OTSU)[0])
+    else:
+        raise ValueError(f"unsupported threshold mode, got {mode!r}")
+    return min(max(t, 0), 255)
+
+
+def candidate_map(
+    gray,
+    *,
+    smooth="morph",
+    smooth_size=(3, 4),
+    se_size=(1, 5),
+    close_size=(3, 9),
+    threshold_mode="mean",
+    threshold_factor=1.0,
+    threshold_value=None,
+):
+    """The paper's Fig. 6 chain as OpenCV calls; returns ``(mask, t)``.
+
+    1. smoothing with S(3,4): ``smooth="morph"`` is an opening followed by a
+       closing, ``"box"`` a mean filter, ``"none"`` skips it;
+    2. ``A = opening(S, se_size)``, ``B = closing(S, se_size)``;
+    3. ``D = |A - B|`` (paper eq. 5);
+    4. ``t = candidate_threshold(D, ...)``;
+    5. ``mask = (closing(D, close_size) > t) * 255``.
+    """
+    if smooth == "morph":
+        s = closing(opening(gray, smooth_size), smooth_size)
+    elif smooth == "box":
+        s = box_filter(gray, smooth_size)
+    elif smooth == "none":
+        s = gray
+    else:
+        raise ValueError(f"unsupported smooth, got {smooth!r}")
+    d = absdiff(opening(s, se_size), closing(s, se_size))
+    t = candidate_threshold(d, mode=threshold_mode, factor=threshold_factor, value=threshold_value)
+    return threshold(closing(d, close_size), t), t
+
+
+def label(mask, *, connectivity=8, return_labels=False):
+    """Connected components of ``mask != 0``, ``cv2.connectedComponentsWithStats``.
+
+    Returns ``(stats, labels)``: ``stats`` is an ``(n, 5)`` int32 array of
+    ``x, y, w, h, area`` per component (background excluded); ``labels`` is
+    the int32 label image (0 = background) or ``None``.
+    """
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(
+        (mask != 0).astype(np.uint8), connectivity=connectivity, ltype=cv2.CV_32S
+    )
+    stats = np.ascontiguousarray(stats[1:, :5], dtype=np.int32)
+    return stats, (labels if return_labels else None)
+
+
+def haar_dwt(image):
+    """One-level Haar DWT, ``pywt.dwt2``; returns float64 ``(LL, LH, HL, HH)``."""
+    import pywt
+
+    ll, (lh, hl, hh) = pywt.dwt2(np.asarray(image, np.float64), "haar", mode="symmetric")
+    return ll, lh, hl, hh
+
+
+def band_rect(rect, band_shape):
+    """Sub-band slice ``(r0, r1, c0, c1)`` of an image rectangle ``(x, y, w, h)``.
+
+    Rows ``y // 2 .. ceil((y + h) / 2)`` and columns likewise: every sub-band
+    sample whose 2x2 support touches the rectangle.
+    """
+    x, y, w, h = (int(v) for v in rect)
+    r1 = min((y + h + 1) // 2, band_shape[0])
+    c1 = min((x + w + 1) // 2, band_shape[1])
+    return y // 2, r1, x // 2, c1
+
+
+def dwt_moments(image, rects):
+    """Mean, 2nd and 3rd central moment (paper eqs. 10-12) of LH, HL, HH per rectangle.
+
+    Returns an ``(N, 9)`` float64 array ordered
+    ``[LH mean, LH m2, LH m3, HL mean, HL m2, HL m3, HH mean, HH m2, HH m3]``.
+    """
+    _, lh, hl, hh = haar_dwt(image)
+    rects = np.asarray(rects).reshape(-1, 4)
+    out = np.empty((len(rects), 9), np.float64)
+    for i, rect in enumerate(rects):
+        r0, r1, c0, c1 = band_rect(rect, lh.shape)
+        for b, band in enumerate((lh, hl, hh)):
+            v = band[r0:r1, c0:c1].ravel()
+            mu = v.mean()
+            dv = v - mu
+            out[i, 3 * b : 3 * b + 3] = mu, np.mean(dv * dv), np.mean(dv * dv * dv)
+    return out
