@@ -1,0 +1,20 @@
+"""textloc: real-time scene-text localization on the CPU.
+
+The two-step method of Qazanfari & Shiri, "Real time text localization for
+Indoor Mobile Robot Navigation" (arXiv 1709.09634): morphological candidates
+(§III-A), then an SVM on Haar-wavelet moment features (§III-B), with the
+pixel work done by Taichi kernels (:mod:`tikernels`).
+
+>>> import numpy as np, textloc
+>>> textloc.TextLocalizer().detect(np.zeros((32, 32), np.uint8))
+[]
+"""
+
+from .config import Config
+from .localizer import TextLocalizer, TextRegion, contains_text
+from .model import ModelError, SVMModel, TextClassifier
+
+__version__ = "0.1.0"
+
+__all__ = ["Config", "TextLocalizer", "TextRegion", "contains_text", "SVMModel", "TextClassifier", "ModelError",
+           "__version__"]

@@ -1,0 +1,167 @@
+"""Step 1 of the method (paper §III-A, Fig. 6): text candidates and their features.
+
+For every scale of ``Config.scales`` the grey image is resized (area
+average), the fused candidate map of Fig. 6 is computed (smoothing S(3,4),
+opening and closing with S(1,5), D = |A - B| (eq. 5), closing of D,
+threshold), its connected components are labelled, the region rules keep
+components with W/H > 1.5 (eq. 8), density area/(W H) > 0.1 (eq. 9) and a
+minimum size, and the 9 Haar-DWT moment features (eqs. 10-12, step 2) are
+computed inside each kept box on the grey image of that scale.
+
+Both polarities are found by construction: B - A is the sum of the white
+top-hat (light strokes) and the black top-hat (dark strokes) at S(1,5).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import cv2
+import numpy as np
+
+from ._image import resize_to
+from .config import Config
+
+__all__ = ["Candidates", "Level", "extract_candidates", "region_rules", "oriented_box"]
+
+#: Levels smaller than this (either side, in pixels) are skipped.
+MIN_LEVEL_SIDE = 8
+
+
+@dataclasses.dataclass(frozen=True)
+class Level:
+    """One scale of the search: its size relative to the input and its label image."""
+
+    scale_x: float
+    scale_y: float
+    threshold: int
+    labels: "np.ndarray | None"
+
+
+@dataclasses.dataclass(frozen=True)
+class Candidates:
+    """Candidate regions of one image, all scales together.
+
+    Attributes
+    ----------
+    boxes : (n, 4) float64
+        ``x0, y0, x1, y1`` in input-image pixel coordinates (continuous:
+        pixel ``i`` covers ``[i, i + 1)``).
+    features : (n, 9) float64
+        DWT moment features (see :mod:`textloc.features`).
+    level : (n,) int
+        Index into ``levels`` / ``Config.scales``.
+    stats : (n, 5) int32
+        ``x, y, w, h, area`` of the component in its level's pixels.
+    component : (n,) int
+        Index of the component in its level's labelling (label value - 1).
+    levels : tuple of Level
+    """
+
+    boxes: np.ndarray
+    features: np.ndarray
+    level: np.ndarray
+    stats: np.ndarray
+    component: np.ndarray
+    levels: tuple
+
+    def __len__(self) -> int:
+        return len(self.boxes)
+
+
+def region_rules(stats: np.ndarray, config: Config, height: int) -> np.ndarray:
+    """Boolean mask of components that pass the region rules.
+
+    ``W / H > min_aspect`` (eq. 8), ``area / (W H) > min_density`` (eq. 9),
+    ``H >= min_height``, ``W >= min_width`` and ``H <= max_height_fraction *
+    height``.
+
+    Examples
+    --------
+    >>> st = np.array([[0, 0, 30, 10, 200], [0, 0, 10, 10, 100], [0, 0, 30, 10, 20]])
+    >>> region_rules(st, Config(), 100).tolist()
+    [True, False, False]
+    """
+    w = stats[:, 2].astype(np.float64)
+    h = stats[:, 3].astype(np.float64)
+    area = stats[:, 4].astype(np.float64)
+    return (
+        (w > config.min_aspect * h)
+        & (area > config.min_density * w * h)
+        & (h >= config.min_height)
+        & (w >= config.min_width)
+        & (h <= config.max_height_fraction * height)
+    )
+
+
+def extract_candidates(gray: np.ndarray, config: Config, ops, *, keep_labels: bool = True) -> Candidates:
+    """Candidates of a grey image over all scales (see module docstring).
+
+    ``ops`` is a namespace from :func:`textloc._ops.get_ops`.  With
+    ``keep_labels`` the label images are kept for :func:`oriented_box`.
+    """
+    H, W = gray.shape
+    boxes, feats, lev, stats_all, comp, levels = [], [], [], [], [], []
+    for li, s in enumerate(config.scales):
+        ws, hs = max(1, round(W * s)), max(1, round(H * s))
+        if min(ws, hs) < MIN_LEVEL_SIDE and li > 0:
+            levels.append(Level(ws / W, hs / H, -1, None))
+            continue
+        g = resize_to(gray, ws, hs)
+        mask, t = ops.candidate_map(
+            g,
+            smooth=config.smooth,
+            smooth_size=config.smooth_size,
+            se_size=config.se_size,
+            close_size=config.close_size,
+            threshold_mode=config.threshold_mode,
+            threshold_factor=config.threshold_factor,
+            threshold_value=config.threshold_value,
+        )
+        st, labels = ops.label(mask, connectivity=config.connectivity, return_labels=keep_labels)
+        sx, sy = ws / W, hs / H
+        levels.append(Level(sx, sy, int(t), labels))
+        idx = np.flatnonzero(region_rules(st, config, hs))
+        if idx.size == 0:
+            continue
+        st = st[idx]
+        feats.append(ops.dwt_moments(g, np.ascontiguousarray(st[:, :4])))
+        x, y, w, h = (st[:, i].astype(np.float64) for i in range(4))
+        boxes.append(np.stack([x / sx, y / sy, (x + w) / sx, (y + h) / sy], axis=1))
+        lev.append(np.full(idx.size, li, np.int64))
+        stats_all.append(st)
+        comp.append(idx)
+    if boxes:
+        return Candidates(
+            np.concatenate(boxes), np.concatenate(feats), np.concatenate(lev),
+            np.concatenate(stats_all), np.concatenate(comp), tuple(levels),
+        )
+    return Candidates(
+        np.zeros((0, 4)), np.zeros((0, 9)), np.zeros(0, np.int64),
+        np.zeros((0, 5), np.int32), np.zeros(0, np.int64), tuple(levels),
+    )
+
+
+def oriented_box(cands: Candidates, i: int) -> np.ndarray:
+    """Minimum-area rectangle of candidate ``i``'s pixels, as 4 corners in input pixels.
+
+    Corners are in continuous coordinates (a pixel is a unit square),
+    clockwise from the top-left one.  Without a label image the axis-aligned
+    box is returned.
+    """
+    x0, y0, x1, y1 = cands.boxes[i]
+    level = cands.levels[cands.level[i]]
+    if level.labels is None:
+        return np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]], np.float64)
+    x, y, w, h, _ = (int(v) for v in cands.stats[i])
+    sub = (level.labels[y : y + h, x : x + w] == cands.component[i] + 1).astype(np.uint8)
+    pts = cv2.findNonZero(sub).reshape(-1, 2).astype(np.float32) + np.float32([x + 0.5, y + 0.5])
+    (cx, cy), (rw, rh), angle = cv2.minAreaRect(pts)
+    corners = cv2.boxPoints(((cx, cy), (rw + 1.0, rh + 1.0), angle)).astype(np.float64)
+    corners[:, 0] /= level.scale_x
+    corners[:, 1] /= level.scale_y
+    c = corners.mean(axis=0)
+    order = np.argsort(np.arctan2(corners[:, 1] - c[1], corners[:, 0] - c[0]))
+    corners = corners[order]
+    start = int(np.argmin(corners.sum(axis=1)))
+    return np.roll(corners, -start, axis=0)

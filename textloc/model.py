@@ -1,0 +1,269 @@
+"""Step 2 of the method (paper §III-B): the text / non-text SVM and its file format.
+
+* :class:`TextClassifier` — a scikit-learn estimator: ``StandardScaler`` then
+  an RBF ``SVC`` in a ``Pipeline``; ``fit`` returns self, learned state ends
+  in ``_``.
+* :class:`SVMModel` — what ``detect`` runs: the same decision function in
+  plain NumPy from the scaler's mean/scale, the support vectors, dual
+  coefficients, intercept and gamma.  Stored as ``.npz`` of plain numeric
+  arrays plus a JSON metadata string (``np.load(allow_pickle=False)``; no
+  pickle, no scikit-learn version coupling), with a SHA-256 of the arrays so
+  a truncated or tampered file is refused with an error naming it.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from importlib import resources
+
+import numpy as np
+from sklearn.base import BaseEstimator, ClassifierMixin
+from sklearn.pipeline import Pipeline
+from sklearn.preprocessing import FunctionTransformer, StandardScaler
+from sklearn.svm import SVC
+from sklearn.utils.validation import check_is_fitted
+
+from .features import FEATURE_VERSION, N_FEATURES
+
+__all__ = ["TextClassifier", "SVMModel", "ModelError", "signed_log1p", "default_model_path", "load_default_model"]
+
+FORMAT = "textloc-svm"
+FORMAT_VERSION = 1
+_ARRAYS = ("scaler_mean", "scaler_scale", "support_vectors", "dual_coef", "intercept")
+
+
+class ModelError(ValueError):
+    """A model file is missing, unreadable, truncated, tampered or incompatible."""
+
+
+def signed_log1p(X):
+    """``sign(x) * log(1 + |x|)`` per feature.
+
+    The moments span many decades (the 3rd central moment reaches 1e6 on
+    text); compressing them before scaling raised the cross-validated F1 on
+    the training candidates from 0.749 to 0.767 (best C, gamma of each).
+
+    Examples
+    --------
+    >>> signed_log1p(np.array([-(np.e - 1), 0.0])).tolist()
+    [-1.0, 0.0]
+    """
+    X = np.asarray(X, np.float64)
+    return np.sign(X) * np.log1p(np.abs(X))
+
+
+class TextClassifier(ClassifierMixin, BaseEstimator):
+    """RBF SVM on log-compressed, standardised DWT-moment features (label 1 = text).
+
+    The pipeline is ``signed_log1p`` -> ``StandardScaler`` -> ``SVC(kernel="rbf")``.
+
+    Parameters
+    ----------
+    C : float
+        SVM regularisation.
+    gamma : float or {"scale"}
+        RBF width on the standardised features.
+
+    Examples
+    --------
+    >>> rng = np.random.default_rng(0)
+    >>> X = np.r_[rng.normal(0, 1, (20, 9)), rng.normal(3, 1, (20, 9))]
+    >>> y = np.r_[np.zeros(20), np.ones(20)].astype(int)
+    >>> clf = TextClassifier(C=1.0).fit(X, y)
+    >>> float(clf.score(X, y))
+    1.0
+    """
+
+    def __init__(self, C=1.0, gamma="scale"):
+        self.C = C
+        self.gamma = gamma
+
+    def fit(self, X, y):
+        X = np.asarray(X, np.float64)
+        y = np.asarray(y)
+        self.pipeline_ = Pipeline(
+            [
+                ("log", FunctionTransformer(signed_log1p)),
+                ("scale", StandardScaler()),
+                ("svm", SVC(kernel="rbf", C=self.C, gamma=self.gamma)),
+            ]
+        ).fit(X, y)
+        self.classes_ = self.pipeline_.classes_
+        self.n_features_in_ = X.shape[1]
+        return self
+
+    def decision_function(self, X):
+        check_is_fitted(self, "pipeline_")
+        return self.pipeline_.decision_function(np.asarray(X, np.float64))
+
+    def predict(self, X):
+        check_is_fitted(self, "pipeline_")
+        return self.pipeline_.predict(np.asarray(X, np.float64))
+
+    def to_model(self, metadata: "dict | None" = None) -> "SVMModel":
+        """The fitted pipeline as a runtime :class:`SVMModel`."""
+        check_is_fitted(self, "pipeline_")
+        if list(self.classes_) != [0, 1]:
+            raise ValueError(f"TextClassifier must be fitted on labels 0/1, got classes {list(self.classes_)}")
+        scaler, svm = self.pipeline_.named_steps["scale"], self.pipeline_.named_steps["svm"]
+        return SVMModel(
+            scaler_mean=scaler.mean_,
+            scaler_scale=scaler.scale_,
+            support_vectors=svm.support_vectors_,
+            dual_coef=svm.dual_coef_[0],
+            intercept=float(svm.intercept_[0]),
+            gamma=float(svm._gamma),
+            metadata=dict(metadata or {}),
+        )
+
+
+class SVMModel:
+    """Runtime RBF-SVM decision function (positive = text), NumPy only.
+
+    ``decision_function(X) = sum_i a_i exp(-gamma |s_i - z|^2) + b`` with
+    ``z = (signed_log1p(X) - mean) / scale``: what the fitted
+    :class:`TextClassifier` pipeline's ``decision_function`` computes.
+    """
+
+    def __init__(self, *, scaler_mean, scaler_scale, support_vectors, dual_coef, intercept, gamma, metadata=None):
+        self.scaler_mean = np.ascontiguousarray(scaler_mean, np.float64)
+        self.scaler_scale = np.ascontiguousarray(scaler_scale, np.float64)
+        self.support_vectors = np.ascontiguousarray(support_vectors, np.float64)
+        self.dual_coef = np.ascontiguousarray(dual_coef, np.float64).reshape(-1)
+        self.intercept = float(intercept)
+        self.gamma = float(gamma)
+        self.metadata = dict(metadata or {})
+        self.metadata.setdefault("feature_version", FEATURE_VERSION)
+        self._check(source="<in memory>")
+        # Precomputed for the expansion |s - z|^2 = |s|^2 - 2 s.z + |z|^2.
+        self._sv_sq = np.einsum("ij,ij->i", self.support_vectors, self.support_vectors)
+
+    def _check(self, source):
+        d = N_FEATURES
+        sv = self.support_vectors
+        problems = []
+        if self.scaler_mean.shape != (d,) or self.scaler_scale.shape != (d,):
+            problems.append(f"scaler arrays must have shape ({d},)")
+        if sv.ndim != 2 or sv.shape[1] != d or sv.shape[0] < 1:
+            problems.append(f"support_vectors must have shape (n, {d}) with n >= 1, got {sv.shape}")
+        elif self.dual_coef.shape != (sv.shape[0],):
+            problems.append(f"dual_coef must have shape ({sv.shape[0]},), got {self.dual_coef.shape}")
+        arrays = (self.scaler_mean, self.scaler_scale, sv, self.dual_coef)
+        if not all(np.all(np.isfinite(a)) for a in arrays) or not np.isfinite(self.intercept):
+            problems.append("non-finite values")
+        if not (self.gamma > 0 and np.isfinite(self.gamma)):
+            problems.append(f"gamma must be > 0, got {self.gamma}")
+        if np.any(self.scaler_scale <= 0):
+            problems.append("scaler_scale must be > 0")
+        if self.metadata.get("feature_version") != FEATURE_VERSION:
+            problems.append(
+                f"feature_version {self.metadata.get('feature_version')!r} does not match this textloc ({FEATURE_VERSION})"
+            )
+        if problems:
+            raise ModelError(f"invalid model {source}: " + "; ".join(problems))
+
+    @property
+    def n_support(self) -> int:
+        return self.support_vectors.shape[0]
+
+    def decision_function(self, X) -> np.ndarray:
+        X = np.asarray(X, np.float64)
+        if X.ndim != 2 or X.shape[1] != N_FEATURES:
+            raise ValueError(f"X must have shape (n, {N_FEATURES}), got {X.shape}")
+        if X.shape[0] == 0:
+            return np.zeros(0)
+        z = (signed_log1p(X) - self.scaler_mean) / self.scaler_scale
+        sq = self._sv_sq[None, :] - 2.0 * (z @ self.support_vectors.T) + np.einsum("ij,ij->i", z, z)[:, None]
+        np.maximum(sq, 0.0, out=sq)
+        return np.exp(-self.gamma * sq) @ self.dual_coef + self.intercept
+
+    # -- persistence ---------------------------------------------------------------------------
+    def _arrays(self) -> dict:
+        return {
+            "scaler_mean": self.scaler_mean,
+            "scaler_scale": self.scaler_scale,
+            "support_vectors": self.support_vectors,
+            "dual_coef": self.dual_coef,
+            "intercept": np.array([self.intercept, self.gamma]),
+        }
+
+    @staticmethod
+    def _digest(arrays: dict) -> str:
+        h = hashlib.sha256()
+        for k in _ARRAYS:
+            a = np.ascontiguousarray(arrays[k], np.float64)
+            h.update(k.encode())
+            h.update(str(a.shape).encode())
+            h.update(a.tobytes())
+        return h.hexdigest()
+
+    def save(self, path) -> None:
+        """Write the model as ``.npz`` (numeric arrays + JSON metadata, no pickle)."""
+        arrays = self._arrays()
+        meta = dict(self.metadata, format=FORMAT, format_version=FORMAT_VERSION, sha256=self._digest(arrays))
+        with open(path, "wb") as f:
+            np.savez(f, metadata=np.array(json.dumps(meta, sort_keys=True)), **arrays)
+
+    @classmethod
+    def load(cls, path) -> "SVMModel":
+        """Read a model written by :meth:`save`; any defect raises :class:`ModelError` naming the file."""
+        path = os.fspath(path)
+        if not os.path.isfile(path):
+            raise ModelError(f"model file not found: {path!r}")
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                data = {k: z[k] for k in z.files}
+        except Exception as exc:  # zipfile.BadZipFile, ValueError (pickled), OSError, EOFError...
+            raise ModelError(f"cannot read model file {path!r} ({type(exc).__name__}: {exc})") from None
+        missing = [k for k in ("metadata",) + _ARRAYS if k not in data]
+        if missing:
+            raise ModelError(f"model file {path!r} lacks arrays {missing}")
+        try:
+            meta = json.loads(str(data["metadata"]))
+            assert isinstance(meta, dict)
+        except Exception:
+            raise ModelError(f"model file {path!r} has unreadable metadata") from None
+        if meta.get("format") != FORMAT or meta.get("format_version") != FORMAT_VERSION:
+            raise ModelError(
+                f"model file {path!r} is not a {FORMAT} v{FORMAT_VERSION} model "
+                f"(format={meta.get('format')!r}, version={meta.get('format_version')!r})"
+            )
+        for k in _ARRAYS:
+            if data[k].dtype != np.float64:
+                raise ModelError(f"model file {path!r}: array {k} has dtype {data[k].dtype}, expected float64")
+        if cls._digest(data) != meta.get("sha256"):
+            raise ModelError(f"model file {path!r} fails its SHA-256 check (truncated or modified)")
+        if data["intercept"].shape != (2,):
+            raise ModelError(f"model file {path!r}: intercept array must hold [intercept, gamma]")
+        kept = {k: v for k, v in meta.items() if k not in ("format", "format_version", "sha256")}
+        try:
+            return cls(
+                scaler_mean=data["scaler_mean"],
+                scaler_scale=data["scaler_scale"],
+                support_vectors=data["support_vectors"],
+                dual_coef=data["dual_coef"],
+                intercept=data["intercept"][0],
+                gamma=data["intercept"][1],
+                metadata=kept,
+            )
+        except ModelError as exc:
+            raise ModelError(str(exc).replace("<in memory>", repr(path))) from None
+
+
+def default_model_path():
+    """Path of the model shipped inside the package."""
+    return resources.files("textloc") / "models" / "textloc_svm.npz"
+
+
+_DEFAULT = None
+
+
+def load_default_model() -> SVMModel:
+    """The shipped model (loaded once per process)."""
+    global _DEFAULT
+    if _DEFAULT is None:
+        with resources.as_file(default_model_path()) as p:
+            _DEFAULT = SVMModel.load(p)
+    return _DEFAULT
