@@ -6,7 +6,8 @@ opening and closing with S(1,5), D = |A - B| (eq. 5), closing of D,
 threshold), its connected components are labelled, the region rules keep
 components with W/H > 1.5 (eq. 8), density area/(W H) > 0.1 (eq. 9) and a
 minimum size, and the 9 Haar-DWT moment features (eqs. 10-12, step 2) are
-computed inside each kept box on the grey image of that scale.
+computed inside each kept box on the input grey image (the paper's "original
+image", whatever scale the box was found at).
 
 Both polarities are found by construction: B - A is the sum of the white
 top-hat (light strokes) and the black top-hat (dark strokes) at S(1,5).
@@ -22,7 +23,7 @@ import numpy as np
 from ._image import resize_to
 from .config import Config
 
-__all__ = ["Candidates", "Level", "extract_candidates", "region_rules", "oriented_box"]
+__all__ = ["Candidates", "Level", "extract_candidates", "pixel_rects", "region_rules", "oriented_box"]
 
 #: Levels smaller than this (either side, in pixels) are skipped.
 MIN_LEVEL_SIDE = 8
@@ -99,9 +100,12 @@ def extract_candidates(gray: np.ndarray, config: Config, ops, *, keep_labels: bo
 
     ``ops`` is a namespace from :func:`textloc._ops.get_ops`.  With
     ``keep_labels`` the label images are kept for :func:`oriented_box`.
+    The features of all candidates are computed in one call on ``gray``
+    itself (the paper's "original image"), inside each candidate's box
+    mapped to ``gray``'s pixels.
     """
     H, W = gray.shape
-    boxes, feats, lev, stats_all, comp, levels = [], [], [], [], [], []
+    boxes, lev, stats_all, comp, levels = [], [], [], [], []
     for li, s in enumerate(config.scales):
         ws, hs = max(1, round(W * s)), max(1, round(H * s))
         if min(ws, hs) < MIN_LEVEL_SIDE and li > 0:
@@ -125,21 +129,35 @@ def extract_candidates(gray: np.ndarray, config: Config, ops, *, keep_labels: bo
         if idx.size == 0:
             continue
         st = st[idx]
-        feats.append(ops.dwt_moments(g, np.ascontiguousarray(st[:, :4])))
         x, y, w, h = (st[:, i].astype(np.float64) for i in range(4))
         boxes.append(np.stack([x / sx, y / sy, (x + w) / sx, (y + h) / sy], axis=1))
         lev.append(np.full(idx.size, li, np.int64))
         stats_all.append(st)
         comp.append(idx)
-    if boxes:
+    if not boxes:
         return Candidates(
-            np.concatenate(boxes), np.concatenate(feats), np.concatenate(lev),
-            np.concatenate(stats_all), np.concatenate(comp), tuple(levels),
+            np.zeros((0, 4)), np.zeros((0, 9)), np.zeros(0, np.int64),
+            np.zeros((0, 5), np.int32), np.zeros(0, np.int64), tuple(levels),
         )
-    return Candidates(
-        np.zeros((0, 4)), np.zeros((0, 9)), np.zeros(0, np.int64),
-        np.zeros((0, 5), np.int32), np.zeros(0, np.int64), tuple(levels),
-    )
+    boxes = np.concatenate(boxes)
+    features = ops.dwt_moments(gray, pixel_rects(boxes, W, H))
+    return Candidates(boxes, features, np.concatenate(lev), np.concatenate(stats_all), np.concatenate(comp),
+                      tuple(levels))
+
+
+def pixel_rects(boxes: np.ndarray, width: int, height: int) -> np.ndarray:
+    """Integer ``x, y, w, h`` (int32) covering continuous boxes ``x0, y0, x1, y1``, clipped to the image.
+
+    Examples
+    --------
+    >>> pixel_rects(np.array([[0.5, 1.0, 4.2, 3.0]]), 4, 4).tolist()
+    [[0, 1, 4, 2]]
+    """
+    x0 = np.clip(np.floor(boxes[:, 0] + 1e-9), 0, width - 1)
+    y0 = np.clip(np.floor(boxes[:, 1] + 1e-9), 0, height - 1)
+    x1 = np.clip(np.ceil(boxes[:, 2] - 1e-9), x0 + 1, width)
+    y1 = np.clip(np.ceil(boxes[:, 3] - 1e-9), y0 + 1, height)
+    return np.ascontiguousarray(np.stack([x0, y0, x1 - x0, y1 - y0], axis=1).astype(np.int32))
 
 
 def oriented_box(cands: Candidates, i: int) -> np.ndarray:

@@ -181,7 +181,7 @@ def _cmd_train(args) -> int:
 
 
 def _cmd_eval(args) -> int:
-    from .evaluation_run import run_eval
+    from .evalrun import run_eval
 
     return run_eval(args)
 

@@ -52,32 +52,47 @@ class TextRegion:
         }
 
 
-def nms(boxes: np.ndarray, scores: np.ndarray, iou: float) -> np.ndarray:
-    """Indices kept by greedy non-maximum suppression (highest score first).
+def nms(boxes: np.ndarray, scores: np.ndarray, iou: float, *, inside: float = 0.8) -> np.ndarray:
+    """Indices kept (best score first) after removing duplicates found at several scales.
 
-    A box is dropped when its IoU with a kept box is >= ``iou`` or when it lies
-    for >= 80 % of its area inside a kept box (the same text found at two
-    scales, or a piece of a line found whole at a coarser scale).
+    1. Greedy non-maximum suppression: a box whose IoU with a better-scoring
+       kept box is >= ``iou`` is dropped.
+    2. Containment: a kept box lying for >= ``inside`` of its area inside a
+       larger kept box is dropped (a word found alone at a fine scale and
+       within its whole line at a coarser one: the line is kept).
 
     Examples
     --------
-    >>> b = np.array([[0, 0, 10, 10], [1, 1, 10, 10], [20, 20, 30, 30]], float)
-    >>> nms(b, np.array([0.9, 0.8, 0.7]), 0.5).tolist()
+    >>> b = np.array([[0, 0, 10, 10], [1, 1, 10, 10], [20, 20, 60, 30], [30, 21, 40, 29]], float)
+    >>> nms(b, np.array([0.9, 0.8, 0.6, 0.7]), 0.5).tolist()
     [0, 2]
     """
     order = np.argsort(-scores, kind="stable")
     area = (boxes[:, 2] - boxes[:, 0]) * (boxes[:, 3] - boxes[:, 1])
+
+    def inter(i, k):
+        iw = np.clip(np.minimum(boxes[k, 2], boxes[i, 2]) - np.maximum(boxes[k, 0], boxes[i, 0]), 0, None)
+        ih = np.clip(np.minimum(boxes[k, 3], boxes[i, 3]) - np.maximum(boxes[k, 1], boxes[i, 1]), 0, None)
+        return iw * ih
+
     keep = []
     for i in order:
         if keep:
             k = np.asarray(keep)
-            iw = np.clip(np.minimum(boxes[k, 2], boxes[i, 2]) - np.maximum(boxes[k, 0], boxes[i, 0]), 0, None)
-            ih = np.clip(np.minimum(boxes[k, 3], boxes[i, 3]) - np.maximum(boxes[k, 1], boxes[i, 1]), 0, None)
-            inter = iw * ih
-            if np.any(inter >= iou * (area[k] + area[i] - inter)) or np.any(inter >= 0.8 * area[i]):
+            it = inter(i, k)
+            if np.any(it >= iou * (area[k] + area[i] - it)):
                 continue
         keep.append(int(i))
-    return np.asarray(keep, np.int64)
+    keep = np.asarray(keep, np.int64)
+    if len(keep) < 2:
+        return keep
+    final = []
+    for i in keep:
+        others = keep[(keep != i) & (area[keep] > area[i])]
+        if others.size and np.any(inter(i, others) >= inside * area[i]):
+            continue
+        final.append(int(i))
+    return np.asarray(final, np.int64)
 
 
 class TextLocalizer:
@@ -144,7 +159,7 @@ class TextLocalizer:
             y = max(0, int(np.floor(y0 * fy + 1e-9)))
             x2 = min(W0, int(np.ceil(x1 * fx - 1e-9)))
             y2 = min(H0, int(np.ceil(y1 * fy - 1e-9)))
-            poly = oriented_box(cands, i) * (fx, fy)
+            poly = np.round(oriented_box(cands, i) * (fx, fy), 2)
             out.append(TextRegion(x, y, x2 - x, y2 - y, float(scores[i]), tuple(map(tuple, poly.tolist()))))
         return out
 

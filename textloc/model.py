@@ -213,7 +213,7 @@ class SVMModel:
         if not os.path.isfile(path):
             raise ModelError(f"model file not found: {path!r}")
         try:
-            with np.load(path, allow_pickle=False) as z:
+            with open(path, "rb") as f, np.load(f, allow_pickle=False) as z:
                 data = {k: z[k] for k in z.files}
         except Exception as exc:  # zipfile.BadZipFile, ValueError (pickled), OSError, EOFError...
             raise ModelError(f"cannot read model file {path!r} ({type(exc).__name__}: {exc})") from None

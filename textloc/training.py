@@ -12,6 +12,11 @@
 3. Classes are balanced by sampling the larger class down to the smaller one
    (seeded), capped at ``max_per_class`` samples each: the number of support
    vectors, hence the cost of ``detect``, grows with the training set.
+   Synthetic hard negatives (:func:`synthetic_negatives`: grilles, stripes,
+   gratings, checkerboards, dot and window grids on textured walls; no text)
+   fill up to ``synthetic_share`` of the non-text quota: regular man-made
+   patterns pass the region rules and look like text to DWT moments, and the
+   photographs hold too few of them.
 4. ``C`` and ``gamma`` are chosen by grouped, stratified k-fold
    cross-validation (folds never split an image's candidates) on F1, and the
    best setting is refitted on all balanced samples.
@@ -34,7 +39,7 @@ from .features import FEATURE_NAMES, FEATURE_VERSION
 from .model import SVMModel, TextClassifier
 
 __all__ = ["POSITIVE_COVER", "NEGATIVE_COVER", "TrainingSet", "TrainingSummary", "label_candidates",
-           "collect", "train"]
+           "collect", "synthetic_negatives", "collect_synthetic", "train"]
 
 POSITIVE_COVER = 0.5
 NEGATIVE_COVER = 0.1
@@ -59,6 +64,7 @@ class TrainingSummary:
     n_images: int
     n_positive: int
     n_negative: int
+    n_synthetic: int
     n_ambiguous: int
     n_used_per_class: int
     best_C: float
@@ -95,7 +101,7 @@ def label_candidates(boxes: np.ndarray, text: np.ndarray, dont_care: np.ndarray)
     Examples
     --------
     >>> t = np.zeros((10, 20), np.uint8); t[:, :10] = 1
-    >>> label_candidates(np.array([[0, 0, 8, 5], [12, 0, 20, 5], [5, 0, 15, 5]]), t, 0 * t).tolist()
+    >>> label_candidates(np.array([[0, 0, 8, 5], [12, 0, 20, 5], [6, 0, 16, 5]]), t, 0 * t).tolist()
     [1, 0, -1]
     """
     it = cv2.integral(text, sdepth=cv2.CV_64F)
@@ -146,25 +152,92 @@ def collect(samples, config: Config, *, max_side: int = 640, backend: str = "tai
     return TrainingSet(np.concatenate(X), np.concatenate(y), np.concatenate(groups), len(samples), n_amb)
 
 
-def _balance(ts: TrainingSet, max_per_class: int, rng):
+def synthetic_negatives(n: int, *, seed: int = 0, shape=(240, 320)):
+    """Yield ``n`` grey images of text-free regular patterns on textured walls.
+
+    Each image has 1-3 patches of one of: vertical bars (grilles, railings),
+    horizontal bars (blinds), diagonal stripes, checkerboards, dot grids,
+    window grids; random size, period, thickness, contrast and polarity.
+    """
+    rng = np.random.default_rng(seed)
+    h, w = shape
+    yy, xx = np.mgrid[0:h, 0:w]
+    for _ in range(n):
+        base = rng.uniform(60, 200) + rng.uniform(-40, 40) * xx / w + rng.uniform(-30, 30) * yy / h
+        tex = cv2.GaussianBlur(rng.normal(0, rng.uniform(2, 12), (h, w)), (0, 0), rng.uniform(0.5, 3))
+        img = base + tex
+        for _ in range(rng.integers(1, 4)):
+            pw, ph = int(rng.integers(40, w * 3 // 4)), int(rng.integers(16, h // 2))
+            x0, y0 = int(rng.integers(0, w - pw)), int(rng.integers(0, h - ph))
+            period = int(rng.integers(4, 22))
+            thick = int(rng.integers(1, max(2, period // 2)))
+            val = float(np.clip(img[y0:y0 + ph, x0:x0 + pw].mean() + rng.choice([-1, 1]) * rng.uniform(30, 110), 0, 255))
+            kind = rng.integers(0, 6)
+            py, px = yy[y0:y0 + ph, x0:x0 + pw] - y0, xx[y0:y0 + ph, x0:x0 + pw] - x0
+            if kind == 0:
+                m = (px % period) < thick
+            elif kind == 1:
+                m = (py % period) < thick
+            elif kind == 2:
+                m = ((px + py * rng.choice([-1, 1])) % period) < thick
+            elif kind == 3:
+                m = ((px // period + py // period) % 2) == 0
+            elif kind == 4:
+                m = ((px % period) < thick) & ((py % period) < thick)
+            else:
+                m = ((px % period) < thick) | ((py % (2 * period)) < thick)
+            patch = img[y0:y0 + ph, x0:x0 + pw]
+            patch[m] = val
+        img = img + rng.normal(0, rng.uniform(1, 5), (h, w))
+        yield np.clip(img, 0, 255).astype(np.uint8)
+
+
+def collect_synthetic(n: int, config: Config, *, seed: int = 0, backend: str = "taichi") -> np.ndarray:
+    """Features of every candidate found in ``n`` :func:`synthetic_negatives` images."""
+    ops = get_ops(backend)
+    feats = [extract_candidates(g, config, ops, keep_labels=False).features for g in synthetic_negatives(n, seed=seed)]
+    return np.concatenate(feats) if feats else np.zeros((0, 9))
+
+
+def _balance(ts: TrainingSet, max_per_class: int, rng, synthetic_share: float):
     pos = np.flatnonzero(ts.y == 1)
-    neg = np.flatnonzero(ts.y == 0)
-    if len(pos) == 0 or len(neg) == 0:
-        raise ValueError(f"need both classes to train, got {len(pos)} text and {len(neg)} non-text candidates")
-    n = min(len(pos), len(neg), max_per_class)
-    idx = np.sort(np.concatenate([rng.choice(pos, n, replace=False), rng.choice(neg, n, replace=False)]))
-    return idx, n
+    neg = np.flatnonzero((ts.y == 0) & (ts.groups >= 0))
+    syn = np.flatnonzero(ts.groups < 0)
+    if len(pos) == 0 or len(neg) + len(syn) == 0:
+        raise ValueError(f"need both classes to train, got {len(pos)} text and {len(neg) + len(syn)} non-text candidates")
+    n = min(len(pos), len(neg) + len(syn), max_per_class)
+    n_syn = min(len(syn), int(round(synthetic_share * n)))
+    n_real = min(len(neg), n - n_syn)
+    n_syn = n - n_real
+    idx = np.concatenate([
+        rng.choice(pos, n, replace=False),
+        rng.choice(neg, n_real, replace=False),
+        rng.choice(syn, n_syn, replace=False),
+    ])
+    return np.sort(idx), n
 
 
-def train(ts: TrainingSet, *, seed: int = 0, folds: int = 5, max_per_class: int = 1000,
-          c_grid=C_GRID, gamma_grid=GAMMA_GRID, metadata: "dict | None" = None,
-          show_progress: bool = True, n_jobs: int = 1):
-    """Balance, cross-validate C and gamma, refit; returns ``(SVMModel, TrainingSummary)``."""
+def train(ts: TrainingSet, *, synthetic: "np.ndarray | None" = None, seed: int = 0, folds: int = 5,
+          max_per_class: int = 1000, synthetic_share: float = 0.2, c_grid=C_GRID, gamma_grid=GAMMA_GRID,
+          metadata: "dict | None" = None, show_progress: bool = True, n_jobs: int = 1):
+    """Balance, cross-validate C and gamma, refit; returns ``(SVMModel, TrainingSummary)``.
+
+    ``synthetic`` holds features of synthetic negatives (:func:`collect_synthetic`);
+    they get group ids < 0 (so each synthetic image's candidates form one fold group).
+    """
+    if synthetic is not None and len(synthetic):
+        syn_groups = -1 - (np.arange(len(synthetic)) % 97)
+        ts = dataclasses.replace(
+            ts,
+            X=np.concatenate([ts.X, synthetic]),
+            y=np.concatenate([ts.y, np.zeros(len(synthetic), ts.y.dtype)]),
+            groups=np.concatenate([ts.groups, syn_groups]),
+        )
     from sklearn.model_selection import StratifiedGroupKFold, cross_val_score
 
     t0 = time.monotonic()
     rng = np.random.default_rng(seed)
-    idx, n = _balance(ts, max_per_class, rng)
+    idx, n = _balance(ts, max_per_class, rng, synthetic_share)
     X, y, g = ts.X[idx], ts.y[idx], ts.groups[idx]
     cv = StratifiedGroupKFold(n_splits=folds, shuffle=True, random_state=seed)
     results = []
@@ -188,7 +261,8 @@ def train(ts: TrainingSet, *, seed: int = 0, folds: int = 5, max_per_class: int 
     summary = TrainingSummary(
         n_images=ts.n_images,
         n_positive=int(np.sum(ts.y == 1)),
-        n_negative=int(np.sum(ts.y == 0)),
+        n_negative=int(np.sum((ts.y == 0) & (ts.groups >= 0))),
+        n_synthetic=int(np.sum(ts.groups < 0)),
         n_ambiguous=ts.n_ambiguous,
         n_used_per_class=int(n),
         best_C=best["C"],

@@ -1,0 +1,193 @@
+"""End-to-end: the localizer on synthetic scenes, the bundled example and real training images."""
+
+import concurrent.futures
+import json
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+import textloc
+from textloc import Config, TextLocalizer, TextRegion
+from _synth import blank, found, grille, noise, stripes, text_scene
+
+REPO = Path(__file__).resolve().parents[1]
+BACKENDS = ["taichi", "reference"]
+
+
+@pytest.fixture(scope="module", params=BACKENDS)
+def loc(request):
+    return TextLocalizer(backend=request.param)
+
+
+@pytest.fixture(scope="module")
+def taichi_loc():
+    return TextLocalizer()
+
+
+@pytest.mark.parametrize("dark_text", [True, False], ids=["dark-on-light", "light-on-dark"])
+def test_text_lines_are_found_in_both_polarities(loc, dark_text):
+    hits = total = false_alarms = 0
+    for seed in range(8):
+        img, boxes = text_scene(seed, dark_text=dark_text)
+        regions = loc.detect(img)
+        hits += sum(found(regions, b) for b in boxes)
+        total += len(boxes)
+        false_alarms += sum(not any(found([r], b, min_cover=0.0) for b in boxes) for r in regions)
+    assert hits >= 0.9 * total, f"found {hits} of {total} text lines"
+    assert false_alarms <= 2, f"{false_alarms} detections away from any text"
+
+
+@pytest.mark.parametrize(
+    "make",
+    [
+        lambda: blank(),
+        lambda: blank(value=0),
+        lambda: blank(value=255),
+        lambda: noise(1),
+        lambda: stripes(4),
+        lambda: stripes(10),
+        lambda: stripes(8, vertical=False),
+        lambda: grille(),
+    ],
+    ids=["grey", "black", "white", "noise", "stripes4", "stripes10", "hstripes8", "grille"],
+)
+def test_nothing_in_text_free_images(loc, make):
+    assert loc.detect(make()) == []
+
+
+def test_backends_agree(taichi_loc):
+    ref = TextLocalizer(backend="reference")
+    for seed in range(4):
+        img, _ = text_scene(100 + seed, dark_text=bool(seed % 2))
+        a = [r.to_dict() for r in taichi_loc.detect(img)]
+        b = [r.to_dict() for r in ref.detect(img)]
+        assert len(a) == len(b)
+        for ra, rb in zip(a, b):
+            assert {k: ra[k] for k in "xywh"} == {k: rb[k] for k in "xywh"}
+            assert ra["score"] == pytest.approx(rb["score"], rel=1e-7, abs=1e-9)
+
+
+def test_bundled_example(taichi_loc):
+    img = cv2.imread(str(REPO / "examples" / "doorplate.png"))
+    regions = taichi_loc.detect(img)
+    signs = [(398, 128, 516, 156), (64, 108, 240, 136), (405, 168, 505, 188)]  # drawn in make_example.py
+    assert sum(found(regions, b) for b in signs) >= 2
+    assert all(r.y < 250 for r in regions), "nothing but the signs should be found"
+
+
+def test_regions_are_json_ready(taichi_loc):
+    img, _ = text_scene(3, dark_text=True)
+    regions = taichi_loc.detect(img)
+    assert regions and all(isinstance(r, TextRegion) for r in regions)
+    scores = [r.score for r in regions]
+    assert scores == sorted(scores, reverse=True)
+    for r in regions:
+        d = r.to_dict()
+        assert set(d) == {"x", "y", "w", "h", "score", "polygon"}
+        assert all(type(d[k]) is int for k in "xywh") and type(d["score"]) is float
+        assert len(d["polygon"]) == 4 and all(type(v) is float for p in d["polygon"] for v in p)
+        json.dumps(d)
+        assert 0 <= r.x and 0 <= r.y and r.x + r.w <= img.shape[1] and r.y + r.h <= img.shape[0]
+        poly = np.array(d["polygon"])
+        # the oriented box lies around the axis-aligned one (it is drawn from the same pixels)
+        assert poly[:, 0].min() >= r.x - 2 and poly[:, 0].max() <= r.x + r.w + 2
+        assert poly[:, 1].min() >= r.y - 2 and poly[:, 1].max() <= r.y + r.h + 2
+    with pytest.raises(Exception):
+        regions[0].x = 5
+
+
+def test_oriented_box_follows_rotated_text(taichi_loc):
+    img = np.full((400, 400), 200, np.uint8)
+    cv2.putText(img, "ROTATED LINE", (60, 215), cv2.FONT_HERSHEY_DUPLEX, 1.1, 20, 2, cv2.LINE_AA)
+    m = cv2.getRotationMatrix2D((200, 200), 12, 1.0)
+    img = cv2.warpAffine(img, m, (400, 400), borderValue=200)
+    regions = taichi_loc.detect(img)
+    assert regions
+    p = np.array(regions[0].polygon)
+    angle = np.degrees(np.arctan2(p[1, 1] - p[0, 1], p[1, 0] - p[0, 0]))
+    assert -20 < angle < -5, f"top edge at {angle:.1f} deg"
+
+
+def test_color_inputs_equal_grey(taichi_loc):
+    img, _ = text_scene(5, dark_text=False)
+    bgr = cv2.cvtColor(img, cv2.COLOR_GRAY2BGR)
+    bgra = cv2.cvtColor(img, cv2.COLOR_GRAY2BGRA)
+    a = taichi_loc.detect(img)
+    assert taichi_loc.detect(bgr) == a
+    assert taichi_loc.detect(bgra) == a
+    assert taichi_loc.detect(np.asfortranarray(img)) == a  # non-contiguous input is copied
+
+
+def test_max_side_reports_input_pixels():
+    img, boxes = text_scene(7, dark_text=True)
+    big = cv2.resize(img, None, fx=2, fy=2, interpolation=cv2.INTER_LINEAR)
+    loc = TextLocalizer(Config(max_side=640))
+    regions = loc.detect(big)
+    assert sum(found(regions, b * 2) for b in boxes) >= len(boxes) - 1
+    assert all(r.x + r.w <= big.shape[1] and r.y + r.h <= big.shape[0] for r in regions)
+
+
+@pytest.mark.parametrize(
+    "image, exc, match",
+    [
+        (np.zeros((20, 20), np.float32), TypeError, r"got float32 array of shape \(20, 20\)"),
+        (np.zeros((20, 20), np.uint16), TypeError, r"got uint16 array"),
+        (np.zeros((20, 20, 2), np.uint8), ValueError, r"got uint8 array of shape \(20, 20, 2\)"),
+        (np.zeros((2, 20, 20, 3), np.uint8), ValueError, r"got uint8 array of shape \(2, 20, 20, 3\)"),
+        (np.zeros((0, 20), np.uint8), ValueError, r"must not be empty"),
+        ([[0, 1], [2, 3]], TypeError, r"image must be a uint8 array .* got list"),
+        (None, TypeError, r"got NoneType"),
+    ],
+)
+def test_bad_images_are_refused(taichi_loc, image, exc, match):
+    with pytest.raises(exc, match=match):
+        taichi_loc.detect(image)
+
+
+def test_tiny_images(taichi_loc):
+    for shape in [(1, 1), (1, 50), (50, 1), (7, 9)]:
+        assert taichi_loc.detect(np.zeros(shape, np.uint8)) == []
+
+
+def test_bad_arguments():
+    with pytest.raises(TypeError, match=r"config must be a textloc.Config, got dict"):
+        TextLocalizer(config={})
+    with pytest.raises(ValueError, match=r"unsupported backend, got 'cuda'"):
+        TextLocalizer(backend="cuda")
+    with pytest.raises(textloc.ModelError, match=r"model file not found"):
+        TextLocalizer(model="/nonexistent/model.npz")
+
+
+def test_contains_text():
+    img, _ = text_scene(11, dark_text=True)
+    assert textloc.contains_text(img) is True
+    assert textloc.contains_text(blank()) is False
+    assert textloc.contains_text(noise(4)) is False
+
+
+def test_threads_get_the_serial_results(taichi_loc):
+    images = [text_scene(20 + i, dark_text=bool(i % 2))[0] for i in range(6)]
+    serial = [taichi_loc.detect(im) for im in images]
+    with concurrent.futures.ThreadPoolExecutor(max_workers=6) as ex:
+        parallel = list(ex.map(taichi_loc.detect, images * 2))
+    assert parallel == serial * 2
+
+
+@pytest.mark.data
+def test_smoke_on_real_training_images(data_dir, taichi_loc):
+    from textloc.datasets import read_dataset
+    from textloc.evaluate import ImageDetections, evaluate
+
+    samples = read_dataset(data_dir / "au-mstr-latin" / "train")[:15]
+    loc = TextLocalizer(Config(max_side=640))
+    dets = []
+    for s in samples:
+        img = cv2.imread(str(s.image))
+        regions = loc.detect(img)
+        dets.append(ImageDetections(image=str(s.image), boxes=[[r.x, r.y, r.w, r.h] for r in regions],
+                                    scores=[r.score for r in regions]))
+    res = evaluate(samples, dets)
+    # door plates and shop signs: a working localizer finds a fair share of the words
+    assert res.deteval.recall > 0.2 and res.deteval.precision > 0.3, res.to_dict()

@@ -1,0 +1,131 @@
+"""The verification SVM: scikit-learn conventions, the npz format, and the shipped model."""
+
+import json
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+from sklearn.base import clone
+from sklearn.exceptions import NotFittedError
+
+from textloc import ModelError, SVMModel, TextClassifier
+from textloc.model import default_model_path, load_default_model, signed_log1p
+
+HERE = Path(__file__).resolve().parent
+
+
+@pytest.fixture(scope="module")
+def train_features():
+    d = np.load(HERE / "data" / "train_features.npz", allow_pickle=False)
+    return d["X"], d["y"]
+
+
+def test_estimator_conventions(train_features):
+    X, y = train_features
+    clf = TextClassifier(C=3.0, gamma=0.1)
+    assert clf.get_params() == {"C": 3.0, "gamma": 0.1}
+    with pytest.raises(NotFittedError):
+        clf.decision_function(X)
+    assert clf.fit(X, y) is clf
+    assert list(clf.classes_) == [0, 1] and clf.n_features_in_ == 9
+    assert not hasattr(clone(clf), "pipeline_")
+
+
+def test_runtime_decision_equals_sklearn(train_features, tmp_path):
+    X, y = train_features
+    clf = TextClassifier(C=10.0, gamma=0.03).fit(X, y)
+    model = clf.to_model({"note": "test"})
+    ref = clf.decision_function(X)
+    np.testing.assert_allclose(model.decision_function(X), ref, rtol=1e-9, atol=1e-9)
+    model.save(tmp_path / "m.npz")
+    loaded = SVMModel.load(tmp_path / "m.npz")
+    np.testing.assert_allclose(loaded.decision_function(X), ref, rtol=1e-9, atol=1e-9)
+    assert loaded.metadata["note"] == "test"
+    # the sign agrees with predict()
+    assert np.array_equal(clf.predict(X), (ref > 0).astype(int))
+
+
+def test_signed_log1p_is_odd_and_monotone():
+    x = np.linspace(-1e6, 1e6, 1001)
+    y = signed_log1p(x)
+    assert np.all(np.diff(y) > 0)
+    np.testing.assert_array_equal(signed_log1p(-x), -y)
+
+
+def test_shipped_model_loads_without_warnings_and_says_what_it_was_trained_on(train_features):
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        m = SVMModel.load(default_model_path())
+    meta = m.metadata
+    assert meta["feature_version"] == 1
+    assert sorted(meta["trained_on"]) == sorted(["msra-td500/train", "au-mstr-latin/train", "icdar2013-born-digital"])
+    assert not any("test" in t for t in meta["trained_on"])
+    X, y = train_features
+    acc = np.mean((m.decision_function(X) > 0) == (y == 1))
+    assert acc > 0.7  # these rows are training candidates: the model must separate them well
+    assert load_default_model() is load_default_model()
+
+
+def _write_copy(tmp_path, **changes):
+    with np.load(default_model_path(), allow_pickle=False) as z:
+        data = {k: z[k] for k in z.files}
+    data.update(changes)
+    p = tmp_path / "bad.npz"
+    np.savez(p, **data)
+    return p
+
+
+def test_missing_model_file(tmp_path):
+    with pytest.raises(ModelError, match=r"model file not found: '.*nope\.npz'"):
+        SVMModel.load(tmp_path / "nope.npz")
+
+
+def test_truncated_model_file(tmp_path):
+    raw = Path(default_model_path()).read_bytes()
+    p = tmp_path / "trunc.npz"
+    p.write_bytes(raw[: len(raw) // 2])
+    with pytest.raises(ModelError, match=r"cannot read model file '.*trunc\.npz'"):
+        SVMModel.load(p)
+
+
+def test_tampered_model_file(tmp_path):
+    with np.load(default_model_path(), allow_pickle=False) as z:
+        dual = z["dual_coef"].copy()
+    dual[0] += 1e-6
+    p = _write_copy(tmp_path, dual_coef=dual)
+    with pytest.raises(ModelError, match=r"bad\.npz' fails its SHA-256 check"):
+        SVMModel.load(p)
+
+
+def test_pickled_content_is_refused(tmp_path):
+    p = _write_copy(tmp_path, support_vectors=np.array([{"evil": 1}], dtype=object))
+    with pytest.raises(ModelError, match=r"cannot read model file .*bad\.npz"):
+        SVMModel.load(p)
+
+
+def test_wrong_format_and_missing_arrays(tmp_path):
+    with np.load(default_model_path(), allow_pickle=False) as z:
+        meta = json.loads(str(z["metadata"]))
+    meta["format"] = "other"
+    p = _write_copy(tmp_path, metadata=np.array(json.dumps(meta)))
+    with pytest.raises(ModelError, match=r"is not a textloc-svm v1 model"):
+        SVMModel.load(p)
+    q = tmp_path / "few.npz"
+    np.savez(q, metadata=np.array("{}"))
+    with pytest.raises(ModelError, match=r"few\.npz' lacks arrays"):
+        SVMModel.load(q)
+
+
+def test_incompatible_feature_version(train_features):
+    X, y = train_features
+    clf = TextClassifier().fit(X, y)
+    with pytest.raises(ModelError, match=r"feature_version 0 does not match"):
+        clf.to_model({"feature_version": 0})
+
+
+def test_decision_function_input_shape():
+    m = load_default_model()
+    with pytest.raises(ValueError, match=r"X must have shape \(n, 9\), got \(2, 3\)"):
+        m.decision_function(np.zeros((2, 3)))
+    assert m.decision_function(np.zeros((0, 9))).shape == (0,)

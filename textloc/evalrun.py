@@ -1,0 +1,84 @@
+"""``textloc eval``: detection over an annotated dataset, both protocols, a report."""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from pathlib import Path
+
+import cv2
+
+from ._progress import progress
+from .config import Config
+from .datasets import read_dataset
+from .evaluate import ImageDetections, evaluate, load_detections_jsonl
+
+__all__ = ["detect_dataset", "run_eval", "format_summary"]
+
+
+def detect_dataset(samples, localizer, *, show_progress=True):
+    """Run ``localizer`` over every sample's image; a list of :class:`ImageDetections` (ms = time in detect)."""
+    out = []
+    for s in progress(samples, desc="detect", enabled=show_progress):
+        img = cv2.imread(str(s.image), cv2.IMREAD_COLOR)
+        if img is None:
+            out.append(ImageDetections(image=str(s.image), error="cannot read image"))
+            continue
+        t0 = time.perf_counter()
+        regions = localizer.detect(img)
+        ms = (time.perf_counter() - t0) * 1e3
+        out.append(ImageDetections(
+            image=str(s.image),
+            boxes=[[r.x, r.y, r.w, r.h] for r in regions],
+            scores=[r.score for r in regions],
+            polygons=[r.polygon for r in regions] if regions else None,
+            width=img.shape[1], height=img.shape[0], ms=ms,
+        ))
+    return out
+
+
+def format_summary(result, title: str) -> str:
+    d, i = result.deteval, result.iou
+    ms = result.ms_median
+    lines = [
+        title,
+        f"  images {len(result.images)}",
+        f"  DetEval (ICDAR 2013, union split rule)  P {d.precision:.3f}  R {d.recall:.3f}  F {d.f:.3f}",
+        f"  IoU >= 0.5 one-to-one                   P {i.precision:.3f}  R {i.recall:.3f}  F {i.f:.3f}",
+        f"  paper criteria: recall (eq. 13) {result.recall:.3f}, false alarm rate (eq. 14) "
+        f"{result.false_alarm_rate:.3f}, duplicate rate {result.duplicate_rate:.3f}",
+    ]
+    if ms is not None:
+        lines.append(f"  speed (eq. 15) {result.images_per_second:.1f} images/s; ms per image median {ms:.2f}, "
+                     f"p95 {result.ms_p95:.2f}")
+    return "\n".join(lines)
+
+
+def run_eval(args) -> int:
+    samples = read_dataset(args.data)
+    if args.detections:
+        dets = load_detections_jsonl(args.detections)
+        name = Path(args.detections).stem
+        result = evaluate(samples, dets, missing="empty")
+    else:
+        from .localizer import TextLocalizer
+
+        loc = TextLocalizer(Config(max_side=args.max_side), model=args.model)
+        loc.warmup()
+        dets = detect_dataset(samples, loc, show_progress=not args.quiet)
+        name = "textloc"
+        result = evaluate(samples, dets)
+    side = f"longest side {args.max_side}" if args.max_side else "native resolution"
+    title = f"{name} on {args.data} ({side}; axis-aligned boxes)"
+    print(format_summary(result, title))
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump(result.to_dict(images=True), f, indent=1)
+    if args.report:
+        from .report import write_report
+
+        files = write_report(result, args.report, samples=samples, detections=dets, title=title, name=name)
+        print(f"report: {files.markdown}, {files.html}, {len(files.gallery)} gallery images"
+              + "".join(f"\n  note: {n}" for n in files.notes), file=sys.stderr)
+    return 0
