@@ -64,6 +64,7 @@ def _stdout_reserved():
 
 
 def _read_image(path):
+    """Decode as stored (EXIF orientation ignored: coordinates refer to the stored pixel grid, as ground truth does)."""
     import cv2
     import numpy as np
 

@@ -21,7 +21,7 @@ def detect_dataset(samples, localizer, *, show_progress=True):
     """Run ``localizer`` over every sample's image; a list of :class:`ImageDetections` (ms = time in detect)."""
     out = []
     for s in progress(samples, desc="detect", enabled=show_progress):
-        img = cv2.imread(str(s.image), cv2.IMREAD_COLOR)
+        img = cv2.imread(str(s.image), cv2.IMREAD_COLOR | cv2.IMREAD_IGNORE_ORIENTATION)
         if img is None:
             out.append(ImageDetections(image=str(s.image), error="cannot read image"))
             continue

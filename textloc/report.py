@@ -152,7 +152,7 @@ def _rect(b):
 
 
 def _draw(sample, det: ImageDetections, res, max_side: int):
-    img = cv2.imread(str(sample.image), cv2.IMREAD_COLOR)
+    img = cv2.imread(str(sample.image), cv2.IMREAD_COLOR | cv2.IMREAD_IGNORE_ORIENTATION)
     if img is None:
         return None
     scale = min(1.0, max_side / max(img.shape[:2]))

@@ -132,7 +132,7 @@ def collect(samples, config: Config, *, max_side: int = 640, backend: str = "tai
     X, y, groups = [], [], []
     n_amb = 0
     for gi, s in enumerate(progress(samples, desc="candidates", enabled=show_progress)):
-        img = cv2.imread(str(s.image), cv2.IMREAD_GRAYSCALE)
+        img = cv2.imread(str(s.image), cv2.IMREAD_GRAYSCALE | cv2.IMREAD_IGNORE_ORIENTATION)
         if img is None:
             raise OSError(f"cannot read image {str(s.image)!r}")
         gray = fit_max_side(img, max_side)

@@ -1,0 +1,119 @@
+"""The ``textloc`` command, run as a user would: a separate process, stdout parsed."""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from _synth import text_scene
+
+REPO = Path(__file__).resolve().parents[1]
+EXAMPLE = REPO / "examples" / "doorplate.png"
+KEYS = {"image", "width", "height", "ms", "regions"}
+REGION_KEYS = {"x", "y", "w", "h", "score", "polygon"}
+
+
+def run(*args, cwd=None):
+    env = dict(os.environ, PYTHONPATH=str(REPO))
+    return subprocess.run([sys.executable, "-m", "textloc", *map(str, args)], capture_output=True, text=True,
+                          cwd=cwd, env=env, timeout=300)
+
+
+def test_json_to_stdout_is_exactly_one_line_per_image(tmp_path):
+    p = run("detect", EXAMPLE, "--json", "-")
+    assert p.returncode == 0, p.stderr
+    lines = p.stdout.splitlines()
+    assert len(lines) == 1, p.stdout
+    rec = json.loads(lines[0])
+    assert set(rec) == KEYS
+    assert rec["image"] == str(EXAMPLE) and (rec["width"], rec["height"]) == (640, 480)
+    assert isinstance(rec["ms"], float) and rec["ms"] > 0
+    assert rec["regions"], "the bundled example has text"
+    for r in rec["regions"]:
+        assert set(r) == REGION_KEYS and len(r["polygon"]) == 4
+
+
+def test_bad_file_is_reported_and_the_others_processed(tmp_path):
+    bad = tmp_path / "broken.png"
+    bad.write_bytes(b"not an image")
+    img, _ = text_scene(2, dark_text=True)
+    good_dir = tmp_path / "imgs"
+    good_dir.mkdir()
+    for i in range(2):
+        cv2.imwrite(str(good_dir / f"s{i}.png"), img)
+    out = tmp_path / "out.jsonl"
+    draw = tmp_path / "drawn"
+    p = run("detect", bad, good_dir, str(tmp_path / "nothing*.jpg"), "--json", out, "--draw", draw)
+    assert p.returncode == 1
+    recs = [json.loads(line) for line in out.read_text().splitlines()]
+    assert [r["image"] for r in recs] == [str(bad), str(good_dir / "s0.png"), str(good_dir / "s1.png"),
+                                         str(tmp_path / "nothing*.jpg")]
+    assert set(recs[0]) == {"image", "error"} and set(recs[3]) == {"image", "error"}
+    assert all(set(r) == KEYS and r["regions"] for r in recs[1:3])
+    assert "broken.png" in p.stderr
+    assert sorted(f.name for f in draw.iterdir()) == ["s0.png", "s1.png"]
+    assert "region(s)" in p.stdout  # the human summary when JSON goes to a file
+
+
+def test_max_side_keeps_original_coordinates(tmp_path):
+    img = cv2.imread(str(EXAMPLE))
+    big = cv2.resize(img, None, fx=3, fy=3, interpolation=cv2.INTER_CUBIC)
+    path = tmp_path / "big.png"
+    cv2.imwrite(str(path), big)
+    p = run("detect", path, "--max-side", "640", "--json", "-")
+    assert p.returncode == 0, p.stderr
+    rec = json.loads(p.stdout)
+    assert (rec["width"], rec["height"]) == (1920, 1440)
+    p0 = run("detect", EXAMPLE, "--json", "-")
+    small = json.loads(p0.stdout)["regions"]
+    for r in rec["regions"]:
+        assert any(abs(r["x"] - 3 * s["x"]) <= 6 and abs(r["w"] - 3 * s["w"]) <= 12 for s in small)
+
+
+def test_usage_errors_exit_2():
+    p = run("detect", EXAMPLE, "--max-side", "abc")
+    assert p.returncode == 2 and "expected a positive integer, got 'abc'" in p.stderr
+    p = run("detect", EXAMPLE, "--model", "/nonexistent.npz")
+    assert p.returncode == 2 and "model file not found" in p.stderr
+
+
+def _icdar_dataset(root: Path, n: int, seed0: int):
+    (root / "images").mkdir(parents=True)
+    (root / "gt").mkdir()
+    for i in range(n):
+        img, boxes = text_scene(seed0 + i, dark_text=bool(i % 2), h=240, w=320, lines=2)
+        cv2.imwrite(str(root / "images" / f"img_{i + 1}.png"), img)
+        with open(root / "gt" / f"gt_img_{i + 1}.txt", "w") as f:
+            for x0, y0, x1, y1 in boxes.astype(int):
+                f.write(f'{x0}, {y0}, {x1 - 1}, {y1 - 1}, "word"\r\n')
+
+
+def test_train_is_deterministic_and_its_model_is_usable(tmp_path):
+    data = tmp_path / "synthetic"
+    _icdar_dataset(data, 8, 500)
+    outs = []
+    for k in range(2):
+        out = tmp_path / f"m{k}.npz"
+        p = run("train", "--data", data, "--out", out, "--folds", "2", "--quiet", "--seed", "3")
+        assert p.returncode == 0, p.stderr
+        outs.append(out)
+    assert "cross-validation" in p.stdout and "support vectors" in p.stdout
+    with np.load(outs[0]) as a, np.load(outs[1]) as b:
+        for k in a.files:
+            if k != "metadata":
+                np.testing.assert_array_equal(a[k], b[k])
+    p = run("detect", EXAMPLE, "--model", outs[0], "--json", "-")
+    assert p.returncode == 0, p.stderr
+    rep = tmp_path / "report"
+    p = run("eval", "--data", data, "--report", rep, "--quiet", "--model", outs[0])
+    assert p.returncode == 0, p.stderr
+    assert "DetEval" in p.stdout and (rep / "summary.md").is_file() and (rep / "summary.html").is_file()
+    jl = tmp_path / "dets.jsonl"
+    run("detect", data / "images", "--json", jl)
+    p = run("eval", "--data", data, "--detections", jl)
+    assert p.returncode == 0, p.stderr and "IoU" in p.stdout
