@@ -52,7 +52,7 @@ import numpy as np
 
 HERE = Path(__file__).resolve().parent
 REPO = HERE.parent.parent
-DEFAULT_DATA = Path("/work/shared/data/msra-td500/test")
+DEFAULT_DATA = REPO.parent / "shared" / "data" / "msra-td500" / "test"
 DEFAULT_OUT = REPO / "bench" / "out" / "peers"
 IMAGE_EXTS = {".jpg", ".jpeg", ".png", ".bmp"}
 PEERS = ("mser", "swt", "ppocr")

@@ -23,7 +23,7 @@ sys.path.insert(0, str(REPO))
 
 from textloc import datasets, evaluate as ev  # noqa: E402
 
-DEFAULT_DATA = Path("/work/shared/data/msra-td500/test")
+DEFAULT_DATA = REPO.parent / "shared" / "data" / "msra-td500" / "test"
 DEFAULT_OUT = REPO / "bench" / "out" / "peers"
 PEER_ORDER = {"mser": 0, "swt": 1, "ppocr": 2}
 PEER_LABEL = {"mser": "MSER+grouping", "swt": "SWT", "ppocr": "PP-OCRv5 det"}
