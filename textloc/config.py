@@ -2,9 +2,11 @@
 
 The defaults are the paper's values where the paper gives one (Qazanfari &
 Shiri, arXiv 1709.09634, Fig. 6 and eqs. 8-9).  Where it is silent or vague we
-chose, and each choice below says how it was measured — always on the
-training splits (MSRA-TD500 train + AU-MSTR latin train at longest side 640),
-never on a test split.  ``Config.paper()`` gives the single-scale variant with
+chose, and each choice below quotes the measurement behind it: candidate
+recall (every candidate passing the region rules counted as a detection, no
+SVM) at IoU >= 0.5 and DetEval recall, on the training splits (MSRA-TD500
+train + AU-MSTR latin train, 421 images at longest side 640), never on a test
+split; ``bench/tune_candidates.py`` prints them.  ``Config.paper()`` gives the single-scale variant with
 nothing added to the paper.
 """
 
@@ -48,34 +50,34 @@ class Config:
         The paper's "smoothing with S(3,4)" (Fig. 6), operator unspecified.
         ``"box"`` (a 3x4 mean) keeps thin strokes; ``"morph"`` (grey opening
         then closing with S(3,4)) erases every stroke narrower than 4 px before
-        the S(1,5) difference can see it.  Measured on the training splits
-        (candidate recall at IoU >= 0.5, Otsu x0.8, close 3x9, one scale):
-        box 0.244, none 0.250, morph 0.038.  We keep the paper's smoothing
-        step as a box mean.
+        the S(1,5) difference can see it.  Candidate recall at IoU >= 0.5 /
+        DetEval recall (one scale): box 0.242 / 0.303, none 0.249 / 0.288,
+        morph 0.038 / 0.010.  We keep the smoothing step, as a box mean.
     smooth_size, se_size : (rows, cols)
         S(3,4) and S(1,5) (Fig. 6).
     close_size : (rows, cols)
         The closing of D "to fill gaps between characters"; size not given in
-        the paper.  3x9 joins characters of one line (candidate recall 0.244
-        vs 0.256 for 1x15 and 0.249 for 3x15, with fewer candidates per image:
-        12.5 vs 16.3 and 11.2).
+        the paper.  3x9: 0.242 / 0.303 with 12.5 candidates per image; 1x15
+        0.255 / 0.331 (16.3); 3x15 0.247 / 0.337 (11.2); with the three
+        scales 3x9 gives 0.389 / 0.414 (19.6) and 3x15 0.369 / 0.422 (17.9):
+        3x9 for the better IoU recall.
     threshold_mode, threshold_factor : str, float
         The paper thresholds the closed D at "a value between 0.8 and 1.2"
         without saying of what.  We read it as a factor on Otsu's level of D
         (``threshold_mode="otsu"``; ``t = floor(factor * otsu(D))``, mask =
-        closed D > t).  ``"mean"`` uses the mean of D instead (D is sparse:
-        its mean is 0.1-1.7 on training images, so factors near 1 keep almost
-        every pixel — recall 0.109 with 38 candidates per image at factor 1),
-        ``"fixed"`` uses ``threshold_value``.  Factor 0.8, 1.0, 1.2 gave
-        candidate recall 0.244, 0.226, 0.214: we use 0.8.
+        closed D > t).  ``"mean"`` uses the mean of D instead; D is sparse
+        (its mean is 0.1-1.7 on training images) so a factor near 1 keeps
+        almost every pixel (0.108 / 0.227, 38 candidates per image); ``"fixed"``
+        uses ``threshold_value``.  Otsu factors 0.8, 1.0, 1.2 gave 0.242 / 0.303,
+        0.223 / 0.246, 0.212 / 0.220: we use 0.8.
     threshold_value : int or None
         The threshold when ``threshold_mode="fixed"`` (0..255).
     scales : tuple of float
         Image scales searched (1.0 = the input after ``max_side``).  The
         paper uses one scale; its S(1,5) difference only sees strokes
         narrower than 5 px, so larger text is missed.  Adding 1/2 and 1/4
-        raised candidate recall on the training splits from 0.244 to 0.345
-        and 0.390 (candidates per image 12.5 -> 17.5 -> 19.7) for about 1/3
+        raised candidate recall from 0.242 / 0.303 to 0.345 / 0.372 and
+        0.389 / 0.414 (candidates per image 12.5 -> 17.4 -> 19.6) for 1/3
         more pixels.
     min_aspect : float
         Keep a region if W/H > ``min_aspect`` (eq. 8, 1.5).
