@@ -7,5 +7,7 @@ each kernel returns are in :mod:`tikernels.reference`.
 """
 
 from ._runtime import RuntimeInfo, init, is_initialized, runtime_info
+from ._wavelet import dwt_moments, haar_dwt
+from ._labeling import label
 
-__all__ = ["RuntimeInfo", "init", "is_initialized", "runtime_info"]
+__all__ = ["RuntimeInfo", "init", "is_initialized", "runtime_info", "haar_dwt", "dwt_moments", "label"]
