@@ -12,9 +12,18 @@ pixel work done by Taichi kernels (:mod:`tikernels`).
 
 from .config import Config
 from .localizer import TextLocalizer, TextRegion, contains_text
-from .model import ModelError, SVMModel, TextClassifier
+from .model import ModelError, SVMModel
 
 __version__ = "0.1.0"
 
 __all__ = ["Config", "TextLocalizer", "TextRegion", "contains_text", "SVMModel", "TextClassifier", "ModelError",
            "__version__"]
+
+
+def __getattr__(name):
+    # TextClassifier needs scikit-learn (~1.4 s to import): only load it when asked for.
+    if name == "TextClassifier":
+        from .classifier import TextClassifier
+
+        return TextClassifier
+    raise AttributeError(f"module 'textloc' has no attribute {name!r}")

@@ -1,9 +1,9 @@
-"""Step 2 of the method (paper §III-B): the text / non-text SVM and its file format.
+"""Step 2 of the method (paper §III-B): the runtime text / non-text SVM and its file format.
 
-* :class:`TextClassifier` — a scikit-learn estimator: ``StandardScaler`` then
-  an RBF ``SVC`` in a ``Pipeline``; ``fit`` returns self, learned state ends
-  in ``_``.
-* :class:`SVMModel` — what ``detect`` runs: the same decision function in
+* :class:`~textloc.classifier.TextClassifier` (in :mod:`textloc.classifier`,
+  which imports scikit-learn) trains it.
+* :class:`SVMModel` — what ``detect`` runs, with NumPy only (importing
+  scikit-learn alone takes ~1.4 s here, more than the start-up budget): the same decision function in
   plain NumPy from the scaler's mean/scale, the support vectors, dual
   coefficients, intercept and gamma.  Stored as ``.npz`` of plain numeric
   arrays plus a JSON metadata string (``np.load(allow_pickle=False)``; no
@@ -19,15 +19,9 @@ import os
 from importlib import resources
 
 import numpy as np
-from sklearn.base import BaseEstimator, ClassifierMixin
-from sklearn.pipeline import Pipeline
-from sklearn.preprocessing import FunctionTransformer, StandardScaler
-from sklearn.svm import SVC
-from sklearn.utils.validation import check_is_fitted
-
 from .features import FEATURE_VERSION, N_FEATURES
 
-__all__ = ["TextClassifier", "SVMModel", "ModelError", "signed_log1p", "default_model_path", "load_default_model"]
+__all__ = ["SVMModel", "ModelError", "signed_log1p", "default_model_path", "load_default_model"]
 
 FORMAT = "textloc-svm"
 FORMAT_VERSION = 1
@@ -52,71 +46,6 @@ def signed_log1p(X):
     """
     X = np.asarray(X, np.float64)
     return np.sign(X) * np.log1p(np.abs(X))
-
-
-class TextClassifier(ClassifierMixin, BaseEstimator):
-    """RBF SVM on log-compressed, standardised DWT-moment features (label 1 = text).
-
-    The pipeline is ``signed_log1p`` -> ``StandardScaler`` -> ``SVC(kernel="rbf")``.
-
-    Parameters
-    ----------
-    C : float
-        SVM regularisation.
-    gamma : float or {"scale"}
-        RBF width on the standardised features.
-
-    Examples
-    --------
-    >>> rng = np.random.default_rng(0)
-    >>> X = np.r_[rng.normal(0, 1, (20, 9)), rng.normal(3, 1, (20, 9))]
-    >>> y = np.r_[np.zeros(20), np.ones(20)].astype(int)
-    >>> clf = TextClassifier(C=1.0).fit(X, y)
-    >>> float(clf.score(X, y))
-    1.0
-    """
-
-    def __init__(self, C=1.0, gamma="scale"):
-        self.C = C
-        self.gamma = gamma
-
-    def fit(self, X, y):
-        X = np.asarray(X, np.float64)
-        y = np.asarray(y)
-        self.pipeline_ = Pipeline(
-            [
-                ("log", FunctionTransformer(signed_log1p)),
-                ("scale", StandardScaler()),
-                ("svm", SVC(kernel="rbf", C=self.C, gamma=self.gamma)),
-            ]
-        ).fit(X, y)
-        self.classes_ = self.pipeline_.classes_
-        self.n_features_in_ = X.shape[1]
-        return self
-
-    def decision_function(self, X):
-        check_is_fitted(self, "pipeline_")
-        return self.pipeline_.decision_function(np.asarray(X, np.float64))
-
-    def predict(self, X):
-        check_is_fitted(self, "pipeline_")
-        return self.pipeline_.predict(np.asarray(X, np.float64))
-
-    def to_model(self, metadata: "dict | None" = None) -> "SVMModel":
-        """The fitted pipeline as a runtime :class:`SVMModel`."""
-        check_is_fitted(self, "pipeline_")
-        if list(self.classes_) != [0, 1]:
-            raise ValueError(f"TextClassifier must be fitted on labels 0/1, got classes {list(self.classes_)}")
-        scaler, svm = self.pipeline_.named_steps["scale"], self.pipeline_.named_steps["svm"]
-        return SVMModel(
-            scaler_mean=scaler.mean_,
-            scaler_scale=scaler.scale_,
-            support_vectors=svm.support_vectors_,
-            dual_coef=svm.dual_coef_[0],
-            intercept=float(svm.intercept_[0]),
-            gamma=float(svm._gamma),
-            metadata=dict(metadata or {}),
-        )
 
 
 class SVMModel:

@@ -36,7 +36,7 @@ from ._progress import progress
 from .candidates import extract_candidates
 from .config import Config
 from .features import FEATURE_NAMES, FEATURE_VERSION
-from .model import SVMModel, TextClassifier
+from .classifier import TextClassifier
 
 __all__ = ["POSITIVE_COVER", "NEGATIVE_COVER", "TrainingSet", "TrainingSummary", "label_candidates",
            "collect", "synthetic_negatives", "collect_synthetic", "train"]
