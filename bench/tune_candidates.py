@@ -72,7 +72,7 @@ def main(argv=None) -> int:
         cfg = dataclasses.replace(BASE, **change)
         dets = []
         for s, (shape, g) in zip(samples, grays):
-            c = extract_candidates(g, cfg, ops, keep_labels=False)
+            c = extract_candidates(g, cfg, ops, keep_masks=False)
             f = shape[1] / g.shape[1]
             b = c.boxes * f
             dets.append(ImageDetections(image=str(s.image), boxes=[[x0, y0, x1 - x0, y1 - y0] for x0, y0, x1, y1 in b]))

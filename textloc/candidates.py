@@ -31,12 +31,13 @@ MIN_LEVEL_SIDE = 8
 
 @dataclasses.dataclass(frozen=True)
 class Level:
-    """One scale of the search: its size relative to the input and its label image."""
+    """One scale of the search: its size relative to the input, threshold and candidate mask."""
 
     scale_x: float
     scale_y: float
     threshold: int
-    labels: "np.ndarray | None"
+    mask: "np.ndarray | None"
+    connectivity: int = 8
 
 
 @dataclasses.dataclass(frozen=True)
@@ -95,11 +96,11 @@ def region_rules(stats: np.ndarray, config: Config, height: int) -> np.ndarray:
     )
 
 
-def extract_candidates(gray: np.ndarray, config: Config, ops, *, keep_labels: bool = True) -> Candidates:
+def extract_candidates(gray: np.ndarray, config: Config, ops, *, keep_masks: bool = True) -> Candidates:
     """Candidates of a grey image over all scales (see module docstring).
 
     ``ops`` is a namespace from :func:`textloc._ops.get_ops`.  With
-    ``keep_labels`` the label images are kept for :func:`oriented_box`.
+    ``keep_masks`` the candidate masks are kept for :func:`oriented_box`.
     The features of all candidates are computed in one call on ``gray``
     itself (the paper's "original image"), inside each candidate's box
     mapped to ``gray``'s pixels.
@@ -109,7 +110,7 @@ def extract_candidates(gray: np.ndarray, config: Config, ops, *, keep_labels: bo
     for li, s in enumerate(config.scales):
         ws, hs = max(1, round(W * s)), max(1, round(H * s))
         if min(ws, hs) < MIN_LEVEL_SIDE and li > 0:
-            levels.append(Level(ws / W, hs / H, -1, None))
+            levels.append(Level(ws / W, hs / H, -1, None, config.connectivity))
             continue
         g = resize_to(gray, ws, hs)
         mask, t = ops.candidate_map(
@@ -122,9 +123,9 @@ def extract_candidates(gray: np.ndarray, config: Config, ops, *, keep_labels: bo
             threshold_factor=config.threshold_factor,
             threshold_value=config.threshold_value,
         )
-        st, labels = ops.label(mask, connectivity=config.connectivity, return_labels=keep_labels)
+        st, _ = ops.label(mask, connectivity=config.connectivity)
         sx, sy = ws / W, hs / H
-        levels.append(Level(sx, sy, int(t), labels))
+        levels.append(Level(sx, sy, int(t), mask if keep_masks else None, config.connectivity))
         idx = np.flatnonzero(region_rules(st, config, hs))
         if idx.size == 0:
             continue
@@ -164,16 +165,23 @@ def oriented_box(cands: Candidates, i: int) -> np.ndarray:
     """Minimum-area rectangle of candidate ``i``'s pixels, as 4 corners in input pixels.
 
     Corners are in continuous coordinates (a pixel is a unit square),
-    clockwise from the top-left one.  Without a label image the axis-aligned
-    box is returned.
+    clockwise from the top-left one.  The component's pixels are recovered by
+    labelling the crop of its level's mask to its box (``cv2`` on a few
+    hundred pixels: cheaper than writing a full label image per level) and
+    taking the component that spans the whole crop with the right area.
+    Without a mask the axis-aligned box is returned.
     """
     x0, y0, x1, y1 = cands.boxes[i]
     level = cands.levels[cands.level[i]]
-    if level.labels is None:
+    if level.mask is None:
         return np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]], np.float64)
-    x, y, w, h, _ = (int(v) for v in cands.stats[i])
-    sub = (level.labels[y : y + h, x : x + w] == cands.component[i] + 1).astype(np.uint8)
-    pts = cv2.findNonZero(sub).reshape(-1, 2).astype(np.float32) + np.float32([x + 0.5, y + 0.5])
+    x, y, w, h, area = (int(v) for v in cands.stats[i])
+    crop = np.ascontiguousarray(level.mask[y : y + h, x : x + w])
+    _, lab, st, _ = cv2.connectedComponentsWithStats(crop, connectivity=level.connectivity, ltype=cv2.CV_32S)
+    hit = np.flatnonzero((st[1:, 0] == 0) & (st[1:, 1] == 0) & (st[1:, 2] == w) & (st[1:, 3] == h)
+                         & (st[1:, 4] == area))
+    sub = (lab == hit[0] + 1) if hit.size else (crop != 0)
+    pts = cv2.findNonZero(sub.astype(np.uint8)).reshape(-1, 2).astype(np.float32) + np.float32([x + 0.5, y + 0.5])
     (cx, cy), (rw, rh), angle = cv2.minAreaRect(pts)
     corners = cv2.boxPoints(((cx, cy), (rw + 1.0, rh + 1.0), angle)).astype(np.float64)
     corners[:, 0] /= level.scale_x

@@ -137,7 +137,7 @@ def collect(samples, config: Config, *, max_side: int = 640, backend: str = "tai
             raise OSError(f"cannot read image {str(s.image)!r}")
         gray = fit_max_side(img, max_side)
         scale = gray.shape[1] / img.shape[1]
-        cands = extract_candidates(gray, config, ops, keep_labels=False)
+        cands = extract_candidates(gray, config, ops, keep_masks=False)
         if len(cands) == 0:
             continue
         text, dc = _masks(s, gray.shape, scale)
@@ -195,7 +195,7 @@ def synthetic_negatives(n: int, *, seed: int = 0, shape=(240, 320)):
 def collect_synthetic(n: int, config: Config, *, seed: int = 0, backend: str = "taichi") -> np.ndarray:
     """Features of every candidate found in ``n`` :func:`synthetic_negatives` images."""
     ops = get_ops(backend)
-    feats = [extract_candidates(g, config, ops, keep_labels=False).features for g in synthetic_negatives(n, seed=seed)]
+    feats = [extract_candidates(g, config, ops, keep_masks=False).features for g in synthetic_negatives(n, seed=seed)]
     return np.concatenate(feats) if feats else np.zeros((0, 9))
 
 
