@@ -96,6 +96,39 @@ def region_rules(stats: np.ndarray, config: Config, height: int) -> np.ndarray:
     )
 
 
+def level_image(gray: np.ndarray, scale: float, cache: dict):
+    """The grey image at ``scale`` and its exact scale factors ``(img, sx, sy)``.
+
+    A power-of-two scale is made by repeated exact halving (odd last row /
+    column dropped, then a 2x2 area mean): OpenCV's integer-factor path,
+    about 30x faster here than an area resize to a non-integer factor.
+    ``cache`` maps scales already made for this image to their results.
+
+    Examples
+    --------
+    >>> img, sx, sy = level_image(np.zeros((7, 9), np.uint8), 0.5, {})
+    >>> img.shape, sx, sy
+    ((3, 4), 0.5, 0.5)
+    """
+    if scale in cache:
+        return cache[scale]
+    H, W = gray.shape
+    k = round(-np.log2(scale))
+    if scale < 1 and 2.0 ** -k == scale:
+        prev, _, _ = level_image(gray, scale * 2, cache)
+        h2, w2 = prev.shape[0] // 2, prev.shape[1] // 2
+        if h2 >= 1 and w2 >= 1:
+            img = cv2.resize(prev[: 2 * h2, : 2 * w2], (w2, h2), interpolation=cv2.INTER_AREA)
+        else:
+            img = np.zeros((max(h2, 1), max(w2, 1)), np.uint8)
+        out = (img, scale, scale)
+    else:
+        ws, hs = max(1, round(W * scale)), max(1, round(H * scale))
+        out = (resize_to(gray, ws, hs), ws / W, hs / H)
+    cache[scale] = out
+    return out
+
+
 def extract_candidates(gray: np.ndarray, config: Config, ops, *, keep_masks: bool = True) -> Candidates:
     """Candidates of a grey image over all scales (see module docstring).
 
@@ -107,12 +140,13 @@ def extract_candidates(gray: np.ndarray, config: Config, ops, *, keep_masks: boo
     """
     H, W = gray.shape
     boxes, lev, stats_all, comp, levels = [], [], [], [], []
+    cache = {1.0: (gray, 1.0, 1.0)}
     for li, s in enumerate(config.scales):
-        ws, hs = max(1, round(W * s)), max(1, round(H * s))
-        if min(ws, hs) < MIN_LEVEL_SIDE and li > 0:
-            levels.append(Level(ws / W, hs / H, -1, None, config.connectivity))
+        g, sx, sy = level_image(gray, s, cache)
+        hs = g.shape[0]
+        if min(g.shape) < MIN_LEVEL_SIDE and li > 0:
+            levels.append(Level(sx, sy, -1, None, config.connectivity))
             continue
-        g = resize_to(gray, ws, hs)
         mask, t = ops.candidate_map(
             g,
             smooth=config.smooth,
@@ -124,7 +158,6 @@ def extract_candidates(gray: np.ndarray, config: Config, ops, *, keep_masks: boo
             threshold_value=config.threshold_value,
         )
         st, _ = ops.label(mask, connectivity=config.connectivity)
-        sx, sy = ws / W, hs / H
         levels.append(Level(sx, sy, int(t), mask if keep_masks else None, config.connectivity))
         idx = np.flatnonzero(region_rules(st, config, hs))
         if idx.size == 0:
