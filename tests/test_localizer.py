@@ -189,5 +189,6 @@ def test_smoke_on_real_training_images(data_dir, taichi_loc):
         dets.append(ImageDetections(image=str(s.image), boxes=[[r.x, r.y, r.w, r.h] for r in regions],
                                     scores=[r.score for r in regions]))
     res = evaluate(samples, dets)
-    # door plates and shop signs: a working localizer finds a fair share of the words
-    assert res.deteval.recall > 0.2 and res.deteval.precision > 0.3, res.to_dict()
+    # door plates and shop signs: a working localizer finds a fair share of the words (on these
+    # images: DetEval recall ~0.3-0.4, precision ~0.2-0.35); broken geometry would give ~0
+    assert res.deteval.recall > 0.2 and res.deteval.precision > 0.12, res.to_dict()

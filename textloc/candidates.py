@@ -198,23 +198,23 @@ def oriented_box(cands: Candidates, i: int) -> np.ndarray:
     """Minimum-area rectangle of candidate ``i``'s pixels, as 4 corners in input pixels.
 
     Corners are in continuous coordinates (a pixel is a unit square),
-    clockwise from the top-left one.  The component's pixels are recovered by
-    labelling the crop of its level's mask to its box (``cv2`` on a few
-    hundred pixels: cheaper than writing a full label image per level) and
-    taking the component that spans the whole crop with the right area.
+    clockwise from the top-left one.  The component is found again in the
+    crop of its level's mask to its box: its outer contour is the one whose
+    bounding rectangle is the whole crop (``cv2.findContours``, 8-connected;
+    the rectangle of a pixel set is that of its outer boundary, so this
+    equals ``cv2.minAreaRect`` of all its pixels at a tenth of the cost).
     Without a mask the axis-aligned box is returned.
     """
     x0, y0, x1, y1 = cands.boxes[i]
     level = cands.levels[cands.level[i]]
     if level.mask is None:
         return np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]], np.float64)
-    x, y, w, h, area = (int(v) for v in cands.stats[i])
+    x, y, w, h, _ = (int(v) for v in cands.stats[i])
     crop = np.ascontiguousarray(level.mask[y : y + h, x : x + w])
-    _, lab, st, _ = cv2.connectedComponentsWithStats(crop, connectivity=level.connectivity, ltype=cv2.CV_32S)
-    hit = np.flatnonzero((st[1:, 0] == 0) & (st[1:, 1] == 0) & (st[1:, 2] == w) & (st[1:, 3] == h)
-                         & (st[1:, 4] == area))
-    sub = (lab == hit[0] + 1) if hit.size else (crop != 0)
-    pts = cv2.findNonZero(sub.astype(np.uint8)).reshape(-1, 2).astype(np.float32) + np.float32([x + 0.5, y + 0.5])
+    contours, _ = cv2.findContours(crop, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    whole = [c for c in contours if cv2.boundingRect(c) == (0, 0, w, h)]
+    pts = (whole[0] if whole else np.concatenate(contours)).reshape(-1, 2).astype(np.float32)
+    pts += np.float32([x + 0.5, y + 0.5])
     (cx, cy), (rw, rh), angle = cv2.minAreaRect(pts)
     corners = cv2.boxPoints(((cx, cy), (rw + 1.0, rh + 1.0), angle)).astype(np.float64)
     corners[:, 0] /= level.scale_x

@@ -67,32 +67,21 @@ def nms(boxes: np.ndarray, scores: np.ndarray, iou: float, *, inside: float = 0.
     >>> nms(b, np.array([0.9, 0.8, 0.6, 0.7]), 0.5).tolist()
     [0, 2]
     """
+    n = len(boxes)
     order = np.argsort(-scores, kind="stable")
     area = (boxes[:, 2] - boxes[:, 0]) * (boxes[:, 3] - boxes[:, 1])
-
-    def inter(i, k):
-        iw = np.clip(np.minimum(boxes[k, 2], boxes[i, 2]) - np.maximum(boxes[k, 0], boxes[i, 0]), 0, None)
-        ih = np.clip(np.minimum(boxes[k, 3], boxes[i, 3]) - np.maximum(boxes[k, 1], boxes[i, 1]), 0, None)
-        return iw * ih
-
+    iw = np.clip(np.minimum(boxes[:, None, 2], boxes[None, :, 2]) - np.maximum(boxes[:, None, 0], boxes[None, :, 0]), 0, None)
+    ih = np.clip(np.minimum(boxes[:, None, 3], boxes[None, :, 3]) - np.maximum(boxes[:, None, 1], boxes[None, :, 1]), 0, None)
+    inter = iw * ih
+    overlap = (inter >= iou * (area[:, None] + area[None, :] - inter)).tolist()
+    # contained[i][k]: box i lies for >= `inside` of its area in the larger box k
+    contained = ((inter >= inside * area[:, None]) & (area[None, :] > area[:, None])).tolist()
     keep = []
-    for i in order:
-        if keep:
-            k = np.asarray(keep)
-            it = inter(i, k)
-            if np.any(it >= iou * (area[k] + area[i] - it)):
-                continue
-        keep.append(int(i))
-    keep = np.asarray(keep, np.int64)
-    if len(keep) < 2:
-        return keep
-    final = []
-    for i in keep:
-        others = keep[(keep != i) & (area[keep] > area[i])]
-        if others.size and np.any(inter(i, others) >= inside * area[i]):
-            continue
-        final.append(int(i))
-    return np.asarray(final, np.int64)
+    for i in order.tolist():
+        if not any(overlap[i][k] for k in keep):
+            keep.append(i)
+    final = [i for i in keep if not any(contained[i][k] for k in keep if k != i)]
+    return np.asarray(final, np.int64).reshape(-1)
 
 
 class TextLocalizer:

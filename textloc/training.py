@@ -8,7 +8,13 @@
    lies inside annotated text, non-text if less than ``NEGATIVE_COVER`` lies
    inside text or don't-care regions, otherwise (ambiguous) it is not used.
    Annotations are rasterised as their polygons (MSRA-TD500 lines are
-   rotated), so "inside" is counted in pixels.
+   rotated), so "inside" is counted in pixels.  A box with little text in
+   much background is a false alarm under both protocols (DetEval wants
+   40 % of a detection on text), so it must be learnt as non-text: with
+   ``NEGATIVE_COVER`` 0.25 instead of 0.1, DetEval F on held-out training
+   images (MSRA-TD500 train[200:], AU-MSTR train[80:], model trained on the
+   rest) went 0.180 -> 0.180 and 0.352 -> 0.384, IoU F 0.221 -> 0.226 and
+   0.142 -> 0.150.
 3. Classes are balanced by sampling the larger class down to the smaller one
    (seeded), capped at ``max_per_class`` samples each: the number of support
    vectors, hence the cost of ``detect``, grows with the training set.
@@ -42,7 +48,7 @@ __all__ = ["POSITIVE_COVER", "NEGATIVE_COVER", "TrainingSet", "TrainingSummary",
            "collect", "synthetic_negatives", "collect_synthetic", "train"]
 
 POSITIVE_COVER = 0.5
-NEGATIVE_COVER = 0.1
+NEGATIVE_COVER = 0.25
 
 C_GRID = (0.3, 1.0, 3.0, 10.0)
 GAMMA_GRID = (0.03, 0.1, 0.3, 1.0)
