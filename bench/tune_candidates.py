@@ -49,6 +49,7 @@ VARIANTS = [
     ("close 3x21", {"close_size": (3, 21)}),
     ("scales 1, 1/2", {"scales": (1.0, 0.5)}),
     ("scales 1, 1/2, 1/4 (default)", {"scales": (1.0, 0.5, 0.25)}),
+    ("scales 1, 1/2, 1/4, levels not packed", {"scales": (1.0, 0.5, 0.25), "pack_levels": False}),
     ("scales 1, 1/2, 1/4 with close 3x15", {"scales": (1.0, 0.5, 0.25), "close_size": (3, 15)}),
 ]
 

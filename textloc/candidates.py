@@ -55,8 +55,6 @@ class Candidates:
         Index into ``levels`` / ``Config.scales``.
     stats : (n, 5) int32
         ``x, y, w, h, area`` of the component in its level's pixels.
-    component : (n,) int
-        Index of the component in its level's labelling (label value - 1).
     levels : tuple of Level
     """
 
@@ -64,7 +62,6 @@ class Candidates:
     features: np.ndarray
     level: np.ndarray
     stats: np.ndarray
-    component: np.ndarray
     levels: tuple
 
     def __len__(self) -> int:
@@ -129,26 +126,51 @@ def level_image(gray: np.ndarray, scale: float, cache: dict):
     return out
 
 
+def _group_image(imgs, gap: int):
+    """One image holding ``imgs`` side by side, ``gap`` columns of constant grey between them."""
+    if len(imgs) == 1:
+        return imgs[0], [0]
+    h = max(g.shape[0] for g in imgs)
+    w = sum(g.shape[1] for g in imgs) + gap * (len(imgs) - 1)
+    out = np.full((h, w), int(imgs[0].mean()), np.uint8)
+    offsets, x = [], 0
+    for g in imgs:
+        out[: g.shape[0], x : x + g.shape[1]] = g
+        offsets.append(x)
+        x += g.shape[1] + gap
+    return out, offsets
+
+
 def extract_candidates(gray: np.ndarray, config: Config, ops, *, keep_masks: bool = True) -> Candidates:
     """Candidates of a grey image over all scales (see module docstring).
 
     ``ops`` is a namespace from :func:`textloc._ops.get_ops`.  With
     ``keep_masks`` the candidate masks are kept for :func:`oriented_box`.
+    With ``config.pack_levels`` the levels after the first are packed side by
+    side into one image (separated by a constant-grey gap wider than every
+    structuring element can reach) that gets one candidate map, hence one
+    threshold, and one labelling: two kernel launches fewer per image.
     The features of all candidates are computed in one call on ``gray``
     itself (the paper's "original image"), inside each candidate's box
     mapped to ``gray``'s pixels.
     """
     H, W = gray.shape
-    boxes, lev, stats_all, comp, levels = [], [], [], [], []
     cache = {1.0: (gray, 1.0, 1.0)}
-    for li, s in enumerate(config.scales):
-        g, sx, sy = level_image(gray, s, cache)
-        hs = g.shape[0]
-        if min(g.shape) < MIN_LEVEL_SIDE and li > 0:
-            levels.append(Level(sx, sy, -1, None, config.connectivity))
-            continue
+    made = [level_image(gray, s, cache) for s in config.scales]
+    levels = [None] * len(made)
+    usable = [i for i, (g, _, _) in enumerate(made) if i == 0 or min(g.shape) >= MIN_LEVEL_SIDE]
+    for i, (g, sx, sy) in enumerate(made):
+        if i not in usable:
+            levels[i] = Level(sx, sy, -1, None, config.connectivity)
+    groups = [[i] for i in usable]
+    if config.pack_levels and len(usable) > 2:
+        groups = [usable[:1], usable[1:]]
+    gap = 2 + config.smooth_size[1] + 2 * config.se_size[1] + 2 * config.close_size[1]
+    boxes, lev, stats_all = [], [], []
+    for group in groups:
+        img, offsets = _group_image([made[i][0] for i in group], gap)
         mask, t = ops.candidate_map(
-            g,
+            img,
             smooth=config.smooth,
             smooth_size=config.smooth_size,
             se_size=config.se_size,
@@ -158,25 +180,28 @@ def extract_candidates(gray: np.ndarray, config: Config, ops, *, keep_masks: boo
             threshold_value=config.threshold_value,
         )
         st, _ = ops.label(mask, connectivity=config.connectivity)
-        levels.append(Level(sx, sy, int(t), mask if keep_masks else None, config.connectivity))
-        idx = np.flatnonzero(region_rules(st, config, hs))
-        if idx.size == 0:
-            continue
-        st = st[idx]
-        x, y, w, h = (st[:, i].astype(np.float64) for i in range(4))
-        boxes.append(np.stack([x / sx, y / sy, (x + w) / sx, (y + h) / sy], axis=1))
-        lev.append(np.full(idx.size, li, np.int64))
-        stats_all.append(st)
-        comp.append(idx)
+        for li, ox in zip(group, offsets):
+            g, sx, sy = made[li]
+            hs, ws = g.shape
+            levels[li] = Level(sx, sy, int(t), mask[:hs, ox : ox + ws] if keep_masks else None, config.connectivity)
+            inside = (st[:, 0] >= ox) & (st[:, 0] + st[:, 2] <= ox + ws) & (st[:, 1] + st[:, 3] <= hs)
+            sl = st[inside]
+            if ox:
+                sl = sl.copy()
+                sl[:, 0] -= ox
+            sl = sl[region_rules(sl, config, hs)]
+            if len(sl) == 0:
+                continue
+            x, y, w, h = (sl[:, i].astype(np.float64) for i in range(4))
+            boxes.append(np.stack([x / sx, y / sy, (x + w) / sx, (y + h) / sy], axis=1))
+            lev.append(np.full(len(sl), li, np.int64))
+            stats_all.append(sl)
     if not boxes:
-        return Candidates(
-            np.zeros((0, 4)), np.zeros((0, 9)), np.zeros(0, np.int64),
-            np.zeros((0, 5), np.int32), np.zeros(0, np.int64), tuple(levels),
-        )
+        return Candidates(np.zeros((0, 4)), np.zeros((0, 9)), np.zeros(0, np.int64), np.zeros((0, 5), np.int32),
+                          tuple(levels))
     boxes = np.concatenate(boxes)
     features = ops.dwt_moments(gray, pixel_rects(boxes, W, H))
-    return Candidates(boxes, features, np.concatenate(lev), np.concatenate(stats_all), np.concatenate(comp),
-                      tuple(levels))
+    return Candidates(boxes, features, np.concatenate(lev), np.concatenate(stats_all), tuple(levels))
 
 
 def pixel_rects(boxes: np.ndarray, width: int, height: int) -> np.ndarray:

@@ -59,7 +59,7 @@ class Config:
         The closing of D "to fill gaps between characters"; size not given in
         the paper.  3x9: 0.242 / 0.303 with 12.5 candidates per image; 1x15
         0.255 / 0.331 (16.3); 3x15 0.247 / 0.337 (11.2); with the three
-        scales 3x9 gives 0.389 / 0.414 (19.6) and 3x15 0.369 / 0.422 (17.9):
+        scales 3x9 gives 0.378 / 0.414 (19.2) and 3x15 0.368 / 0.414 (17.3):
         3x9 for the better IoU recall.
     threshold_mode, threshold_factor : str, float
         The paper thresholds the closed D at "a value between 0.8 and 1.2"
@@ -76,9 +76,14 @@ class Config:
         Image scales searched (1.0 = the input after ``max_side``).  The
         paper uses one scale; its S(1,5) difference only sees strokes
         narrower than 5 px, so larger text is missed.  Adding 1/2 and 1/4
-        raised candidate recall from 0.242 / 0.303 to 0.345 / 0.372 and
-        0.389 / 0.414 (candidates per image 12.5 -> 17.4 -> 19.6) for 1/3
+        raised candidate recall from 0.242 / 0.303 to 0.344 / 0.372 and
+        0.378 / 0.414 (candidates per image 12.5 -> 17.5 -> 19.2) for 1/3
         more pixels.
+    pack_levels : bool
+        Pack the levels after the first side by side into one image that
+        gets one candidate map (one threshold) and one labelling: two kernel
+        launches fewer (each costs ~0.2-0.4 ms of Python-side overhead).
+        Candidate recall 0.378 / 0.414 packed vs 0.386 / 0.414 separate.
     min_aspect : float
         Keep a region if W/H > ``min_aspect`` (eq. 8, 1.5).
     min_density : float
@@ -117,6 +122,7 @@ class Config:
     threshold_factor: float = 0.8
     threshold_value: "int | None" = None
     scales: tuple = (1.0, 0.5, 0.25)
+    pack_levels: bool = True
     min_aspect: float = 1.5
     min_density: float = 0.1
     min_height: int = 6
@@ -150,6 +156,8 @@ class Config:
             raise ValueError(f"scales must be a non-empty tuple of numbers in (0, 1], got {self.scales!r}")
         for s in self.scales:
             _number(s, "scales", 0.0, 1.0, lo_open=True)
+        if not isinstance(self.pack_levels, bool):
+            raise ValueError(f"pack_levels must be a bool, got {self.pack_levels!r}")
         _number(self.min_aspect, "min_aspect", 0.0)
         _number(self.min_density, "min_density", 0.0, 1.0)
         for name in ("min_height", "min_width"):
