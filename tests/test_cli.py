@@ -99,7 +99,7 @@ def test_train_is_deterministic_and_its_model_is_usable(tmp_path):
     outs = []
     for k in range(2):
         out = tmp_path / f"m{k}.npz"
-        p = run("train", "--data", data, "--out", out, "--folds", "2", "--quiet", "--seed", "3")
+        p = run("train", "--data", data, "--out", out, "--folds", "2", "--quiet", "--seed", "3", "--synthetic", "30")
         assert p.returncode == 0, p.stderr
         outs.append(out)
     assert "cross-validation" in p.stdout and "support vectors" in p.stdout

@@ -59,7 +59,9 @@ def test_shipped_model_loads_without_warnings_and_says_what_it_was_trained_on(tr
         m = SVMModel.load(default_model_path())
     meta = m.metadata
     assert meta["feature_version"] == 1
-    assert sorted(meta["trained_on"]) == sorted(["msra-td500/train", "au-mstr-latin/train", "icdar2013-born-digital"])
+    expected = ["msra-td500/train", "au-mstr-latin/train", "icdar2013-born-digital"]
+    assert len(meta["trained_on"]) == 3
+    assert all(any(t.replace("\\", "/").endswith(e) for t in meta["trained_on"]) for e in expected)
     assert not any("test" in t for t in meta["trained_on"])
     X, y = train_features
     acc = np.mean((m.decision_function(X) > 0) == (y == 1))

@@ -150,7 +150,7 @@ def _cmd_detect(args) -> int:
 def _cmd_train(args) -> int:
     from .config import Config
     from .datasets import read_dataset
-    from .training import collect, train
+    from .training import collect, collect_synthetic, train
 
     samples = []
     for d in args.data:
@@ -159,18 +159,21 @@ def _cmd_train(args) -> int:
     config = Config()
     t0 = time.monotonic()
     ts = collect(samples, config, max_side=args.max_side, show_progress=not args.quiet)
+    syn = collect_synthetic(args.synthetic, config, seed=args.seed + 1)
     meta = {
         "trained_on": [os.path.normpath(d) for d in args.data],
         "n_images": len(samples),
         "max_side": args.max_side,
         "config": config.to_dict(),
+        "synthetic_negative_images": args.synthetic,
     }
-    model, summary = train(ts, seed=args.seed, folds=args.folds, max_per_class=args.max_per_class, metadata=meta,
+    model, summary = train(ts, synthetic=syn, seed=args.seed, folds=args.folds, max_per_class=args.max_per_class, metadata=meta,
                            show_progress=not args.quiet)
     model.save(args.out)
     total = time.monotonic() - t0
     print(f"candidates: {summary.n_positive} text, {summary.n_negative} non-text, {summary.n_ambiguous} ambiguous "
-          f"(dropped); used {summary.n_used_per_class} per class")
+          f"(dropped), {summary.n_synthetic} synthetic non-text from {args.synthetic} images; "
+          f"used {summary.n_used_per_class} per class")
     print(f"cross-validation ({args.folds}-fold, grouped by image, F1):")
     for r in summary.cv_results:
         mark = "  <- best" if (r["C"], r["gamma"]) == (summary.best_C, summary.best_gamma) else ""
@@ -217,6 +220,8 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--max-side", type=_positive_int, default=640, metavar="N",
                    help="images are downscaled to this longest side, as for detection (default 640)")
     t.add_argument("--max-per-class", type=int, default=1000, metavar="N")
+    t.add_argument("--synthetic", type=int, default=400, metavar="N",
+                   help="text-free synthetic images (grilles, stripes...) whose candidates are hard negatives")
     t.add_argument("--quiet", action="store_true", help="no progress bars")
     t.set_defaults(func=_cmd_train)
 
