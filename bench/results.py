@@ -60,6 +60,41 @@ def score_row(name, side, path, samples):
             f"{r.duplicate_rate:.3f} | {r.ms_median:.1f} | {r.ms_p95:.1f} | {r.images_per_second:.1f} |")
 
 
+def target_lines(kernels_json, pipeline_json):
+    """Table rows ``| target | measured | met |`` from the benchmark JSON files of this run."""
+    import json
+
+    rows = []
+
+    def row(target, measured, ok):
+        rows.append(f"| {target} | {measured} | {'yes' if ok else '**no**'} |")
+
+    if kernels_json is not None and kernels_json.exists():
+        res = json.loads(kernels_json.read_text())["results"]
+        by = {r["name"]: r for r in res}
+        for name, target, limit in (
+            ("fused map (box) 640x480", "fused candidate map at 640x480 <= 2x the OpenCV chain", 2.0),
+            ("label stats 640x480", "labelling + stats <= cv2.connectedComponentsWithStats (640x480)", 1.0),
+            ("label stats 1920x1080", "labelling + stats <= cv2.connectedComponentsWithStats (1920x1080)", 1.0),
+            ("dwt_moments 50 640x480", "50-rectangle DWT moments >= 10x faster than pywt + NumPy", 0.1),
+        ):
+            r = by.get(name)
+            if r and r["equal"]:
+                row(target, f"{r['ours_median_ms']:.3f} ms vs {r['ref_median_ms']:.3f} ms, ratio {r['ratio']:.2f}",
+                    r["ratio"] <= limit)
+    if pipeline_json is not None and pipeline_json.exists():
+        p = json.loads(pipeline_json.read_text())
+        t = p["taichi_ms"]["median"]
+        row("`detect()` median <= 3 ms per image (longest side 640)", f"{t:.2f} ms", t <= 3.0)
+        row("`detect()` >= 3x faster than the OpenCV + NumPy pipeline",
+            f"{1 / p['ratio_median']:.2f}x ({p['reference_ms']['median']:.2f} ms)", 1 / p["ratio_median"] >= 3.0)
+        warm = sorted(s["first_detect_s"] for s in p["startup"][1:]) or [p["startup"][0]["first_detect_s"]]
+        med = warm[len(warm) // 2]
+        row("`import textloc` to first `detect()` <= 1.5 s (warm cache)",
+            f"{med:.2f} s median of {len(warm)} warm runs", med <= 1.5)
+    return rows
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--data", type=Path, default=DEFAULT_DATA)
@@ -100,6 +135,7 @@ def main(argv=None) -> int:
         pipeline = run([sys.executable, HERE / "pipeline.py", "--data", args.data, "--json", OUT / "pipeline.json"],
                        capture_output=True).stdout
 
+    targets = target_lines(OUT / "kernels.json" if kernels else None, OUT / "pipeline.json" if pipeline else None)
     info = machine_info()
     md = [
         "# textloc: measured results",
@@ -127,6 +163,9 @@ def main(argv=None) -> int:
         *rows,
         "",
     ]
+    if targets:
+        md += ["## Targets (from the issues), as measured in this run", "", "| target | measured | met |",
+               "|---|---|---|", *targets, ""]
     if pipeline:
         md += ["## `detect()` vs the same pipeline in OpenCV + NumPy (`bench/pipeline.py`)", "", "```",
                pipeline.rstrip(), "```", ""]
