@@ -16,7 +16,7 @@ How the kernel works
   histogram for Otsu).  Pass 2 computes ``t`` from all bands' statistics and
   makes the band's mask.  Integer statistics: results do not depend on the
   thread count.
-* Grey rows are 64-pixel ``u8`` vectors whose max LLVM turns into AVX2 byte
+* Grey rows are 16-pixel ``u8`` vectors whose max LLVM turns into SSE byte
   max; erosions are complemented dilations; windows grow by one-pixel shift
   steps (see :mod:`tikernels._swar`).
 * ``opening(S) then closing(S)`` is ``E(D(D(E(x))))``; the two dilations merge
@@ -43,16 +43,16 @@ import types
 
 import numpy as np
 
-from ._morphology import _as_pixels, _blur_simd_block, _nbands, _Output
+from ._morphology import _as_pixels, _blur_simd_block, _elems, _nbands, _Output, _pad
 from ._runtime import LOCK, launch, runtime_info, ti_module
-from ._swar import funcs
+from ._swar import LANES, _macro, funcs
 from ._validate import as_int, as_ksize, as_u8_image
 
 __all__ = ["candidate_map", "otsu_level"]
 
 _SMOOTH = {"none": 0, "morph": 1, "box": 2}
 _MODES = {"fixed": 0, "mean": 1, "otsu": 2}
-_MIN_CAPACITY = 1 << 18  # grey scratch elements (64 px, 16 MiB): enough for 1920x1080; grows by doubling
+_MIN_CAPACITY = (16 << 20) // LANES  # grey scratch elements (16 MiB): enough for 1920x1080; grows by doubling
 _NO_T = 1 << 62  # "this t is never reached" in the mean-mode table
 
 
@@ -151,9 +151,9 @@ def otsu_level(hist) -> int:
 
 
 # ------------------------------------------------------------------ kernels
-def _halo(smooth, sr, er):
+def _halo(smooth, sr, er, cr):
     """Vertical reach (rows, an upper bound for both sides) of pass 1 around a band."""
-    reach = 2 * (er - 1)
+    reach = 2 * (er - 1) + 2 * (cr - 1)
     if smooth == 1:
         reach += 4 * (sr - 1)
     elif smooth == 2:
@@ -162,106 +162,101 @@ def _halo(smooth, sr, er):
 
 
 def _layout(h, w, nb, smooth, sr, er, cr):
-    """Scratch sizes (vector elements, scalar words) mirrored by the kernel's index arithmetic."""
-    ne = (w + 63) >> 6
-    rb = (h + nb - 1) // nb + 2 * _halo(smooth, sr, er)
-    vec = max(nb * (4 * rb * ne + ne + 16), 64 * nb * (3 * ne + 16))  # v16 has vec // 64 elements
-    rbb = (h + nb - 1) // nb + 2 * cr
-    sca = nb * (2 * rbb * ne + (ne + 16))
-    return vec, sca, h * ne
+    """Grey scratch elements needed (mirrors the kernel's index arithmetic; v16 has a quarter as many)."""
+    ne = _elems(w)
+    rb = (h + nb - 1) // nb + 2 * _halo(smooth, sr, er, cr)
+    return max(nb * (4 * rb * ne + ne + _pad()), 4 * nb * (3 * ne + 2 * _pad()))
 
 
 @functools.lru_cache(maxsize=None)
-def _kernels(vcap: int, scap: int, dcap: int):
+def _kernels(vcap: int):
+    """Scratch fields for ``vcap`` grey elements, and the fused kernels on them (each compiled on first use)."""
     runtime_info()
     ti = ti_module()
-    sw = funcs()
+    sw = funcs(LANES)
+    L = LANES
+    LW = LANES // 8
+    PAD = sw.PAD
     u64 = ti.u64
     u8 = ti.u8
     i32 = ti.i32
     i64 = ti.i64
-    el2 = ti.types.ndarray(dtype=ti.types.vector(8, u64), ndim=2)
-    px2 = ti.types.ndarray(dtype=ti.types.vector(64, u8), ndim=2)
+    nd2 = ti.types.ndarray(dtype=u64, ndim=2)  # (H, W64 / 8) output words
+    px2 = ti.types.ndarray(dtype=ti.types.vector(L, u8), ndim=2)  # (H, W64 / L) grey elements
 
     fb = ti.FieldsBuilder()
-    vf = ti.Vector.field(64, u8)  # grey rows: 4 regions + a row buffer per band
+    vf = ti.Vector.field(L, u8)  # grey rows: 4 regions + a row buffer per band
     fb.dense(ti.i, vcap).place(vf)
-    bs = ti.field(u64)  # bit rows: 2 regions + a row buffer per band
-    fb.dense(ti.i, scap).place(bs)
-    dw = ti.Vector.field(8, u64)  # D of the whole image as words (row r at r * NE)
-    fb.dense(ti.i, dcap).place(dw)
-    v16 = ti.Vector.field(64, ti.u16)  # box-filter sums, 3 * NE + 16 elements per band
-    fb.dense(ti.i, vcap // 64).place(v16)
-    sums = ti.field(i64)
-    fb.dense(ti.i, 16).place(sums)
+    v16 = ti.Vector.field(L, ti.u16)  # box-filter sums, 3 * NE + 2 * PAD elements per band
+    fb.dense(ti.i, vcap // 4).place(v16)
     hist = ti.field(i32)  # 8 interleaved sub-histograms per band (breaks store-to-load chains)
     fb.dense(ti.ij, (16 * 8, 256)).place(hist)
+    hm = ti.field(i64)  # merged histogram (integer atomics: independent of the thread count)
+    fb.dense(ti.i, 256).place(hm)
+    total = ti.field(i64)  # sum of D
+    fb.dense(ti.i, 1).place(total)
     table = ti.field(i64)
     fb.dense(ti.i, 256).place(table)
-    lut = ti.field(u64)
-    fb.dense(ti.i, 256).place(lut)
     tres = ti.field(i32)
     fb.dense(ti.i, 1).place(tres)
     fb.finalize()
-
-    @ti.kernel
-    def init_lut():
-        for b in range(256):
-            v = u64(0)
-            for j in range(8):
-                if (b >> j) & 1:
-                    v |= u64(0xFF) << ti.cast(8 * j, u64)
-            lut[b] = v
 
     @ti.kernel
     def set_table(t: ti.types.ndarray(dtype=i64, ndim=1)):
         for k in range(256):
             table[k] = t[k]
 
-    @ti.func
+    @ti.kernel
+    def read_hist(out: ti.types.ndarray(dtype=i64, ndim=1)):
+        for v in range(256):
+            out[v] = hm[v]
+
+    @_macro
     def fld(c, shift, bits):
-        return ti.cast((c >> i64(shift)) & i64((1 << bits) - 1), i32)
+        """Bits shift .. shift + bits - 1 of the i64 c, as i32 (plain Python: runs at compile time)."""
+        return ti.cast((c >> shift) & ((1 << bits) - 1), i32)
 
-    def make_fused(BOX):
-        """The fused kernel; two compiled variants: smoothing "box" (BOX) and "morph"/"none".
+    # the chain's morphology ops on band regions: (source region, destination region, is max), packed
+    # as src | dst << 2 | max << 4; op 7 is D = |A - B| -> 1 (see make_fused)
+    OPS = ti.Vector([s | d << 2 | m << 4 for s, d, m in [
+        (0, 1, 0), (1, 0, 1), (0, 1, 0),  # S = E(D(E(x))) by (sr, sc), the two dilations merged
+        (1, 2, 0), (1, 3, 1), (2, 0, 1), (3, 2, 0),  # A1 = E(S), B1 = D(S), A = D(A1), B = E(B1)
+        (0, 0, 0), (1, 3, 1), (3, 0, 0)]], dt=i32)  # (D), D(D), C = E(D(D))
 
-        The box code roughly doubles the (cached, once per machine) compile
-        time, so the default path does not carry it.
+    def make_fused(BOX, MODE):
+        """The fused kernel for smoothing "box" (BOX) or "morph"/"none", threshold mode MODE (0, 1, 2).
+
+        Each combination is its own compiled kernel carrying only its code: a
+        process's first call pays Python's AST transform and LLVM's code
+        generation (the offline cache holds LLVM IR) for that variant only.
         """
 
         @ti.kernel
-        def fused(src: px2, dst: el2, c0: i64, c1: i64) -> i32:
-            # c0: W[0:20] NB[20:24] smooth[24:26] mode[26:28] phase[28:30] tfix[30:39] wsimd[39:59]
+        def fused(src: px2, dst: nd2, c0: i64, c1: i64) -> i32:
+            # c0: W[0:20] NB[20:24] smooth[24:26] phase[28:30] tfix[30:39] wsimd[39:59]
             # c1: sr[0:8] sc[8:16] er[16:24] ec[24:32] cr[32:40] cc[40:48]
             H = src.shape[0]
-            NE = src.shape[1]
             W = fld(c0, 0, 20)
             NB = fld(c0, 20, 4)
             smooth = fld(c0, 24, 2)
-            mode = fld(c0, 26, 2)
             phase = fld(c0, 28, 2)
-            tfix = fld(c0, 30, 9)
-            wsimd = fld(c0, 39, 20)
             sr = fld(c1, 0, 8)
-            sc = fld(c1, 8, 8)
             er = fld(c1, 16, 8)
-            ec = fld(c1, 24, 8)
             cr = fld(c1, 32, 8)
-            cc = fld(c1, 40, 8)
-            # layout (mirrors _layout)
-            reach = 2 * (er - 1)
-            if smooth == 1:
-                reach += 4 * (sr - 1)
-            elif smooth == 2:
-                reach += sr - 1
-            HALO = reach + 1
+            NE = sw.elems(W)  # grey elements per row
+            # band layout (mirrors _layout): 4 regions of RB rows, then the row buffer
+            HALO = 2 * (er - 1) + 2 * (cr - 1) + 1
+            if ti.static(BOX):
+                HALO += sr - 1
+            elif smooth == 1:
+                HALO += 4 * (sr - 1)
             RB = (H + NB - 1) // NB + 2 * HALO
-            PBUF = NE + 16
-            BAND = 4 * RB * NE + PBUF
-            RBB = (H + NB - 1) // NB + 2 * cr
-            SBAND = 2 * RBB * NE + (NE + 16)
-            lastn = W - 64 * (NE - 1)
-            lane = sw.lanes()
+            BAND = 4 * RB * NE + NE + PAD
+            if ti.static(MODE != 0):
+                if (phase & 1) != 0:
+                    total[0] = 0
+                    for v in range(256):
+                        hm[v] = 0
 
             # ---------------------------------------------------------- pass 1
             for it in range(NB * 512):
@@ -270,233 +265,178 @@ def _kernels(vcap: int, scap: int, dcap: int):
                     y0 = b * H // NB
                     y1 = (b + 1) * H // NB
                     org = b * BAND - (y0 - HALO) * NE  # region k row r at org + k * RB * NE + r * NE
-                    pb = b * BAND + 4 * RB * NE
-                    # rows to produce, from the end of the chain backwards
+                    sc = fld(c1, 8, 8)
+                    ec = fld(c1, 24, 8)
+                    cc = fld(c1, 40, 8)
+                    # rows each step must produce, from the end of the chain backwards (clipped)
+                    cu = cr // 2
+                    m0 = ti.max(y0 - cu, 0)  # D(D)
+                    m1 = ti.min(y1 + cr - 1 - cu, H)
+                    g0 = ti.max(m0 - cu, 0)  # D, A, B
+                    g1 = ti.min(m1 + cr - 1 - cu, H)
                     ae = er // 2
-                    de = er - 1 - ae
-                    a0 = ti.max(y0 - ae, 0)  # A1 = E(S), B1 = D(S)
-                    a1 = ti.min(y1 + de, H)
+                    a0 = ti.max(g0 - ae, 0)  # A1 = E(S), B1 = D(S)
+                    a1 = ti.min(g1 + er - 1 - ae, H)
                     s0 = ti.max(a0 - ae, 0)  # S
-                    s1 = ti.min(a1 + de, H)
+                    s1 = ti.min(a1 + er - 1 - ae, H)
                     au = sr // 2
                     ad = sr - 1 - au
                     p0 = ti.max(s0 - au, 0)  # smoothing op 1 (the merged dilation)
                     p1 = ti.min(s1 + ad, H)
                     q0 = ti.max(p0 - 2 * au, 0)  # smoothing op 0
                     q1 = ti.min(p1 + 2 * ad, H)
-                    i0 = ti.max(q0 - au, 0)  # input rows for op 0
-                    i1 = ti.min(q1 + ad, H)
+                    first = 3
                     if ti.static(BOX):
-                        sw.box_rows(src, s0, s1, H, W, sr, sc, wsimd, v16, b * (3 * NE + 16) + 8,
-                                    vf, False, org + RB * NE, NE)
+                        sw.box_rows(src, s0, s1, H, W, sr, sc, fld(c0, 39, 20), v16, b * (3 * NE + 2 * PAD),
+                                    vf, org + RB * NE, NE)
                     else:
                         c0r = s0
                         c1r = s1
                         creg = 1
                         if smooth == 1:
-                            c0r = i0
-                            c1r = i1
+                            c0r = ti.max(q0 - au, 0)  # input rows for op 0
+                            c1r = ti.min(q1 + ad, H)
                             creg = 0
+                            first = 0
                         for r in range(c0r, c1r):
                             for e in range(NE):
                                 vf[org + creg * RB * NE + r * NE + e] = src[r, e]
-                    # the grey chain on band regions: 0/1 smoothing ping-pong (S ends in 1);
-                    # A1 = E(S) -> 2, B1 = D(S) -> 3, A = D(A1) -> 0, B = E(B1) -> 2
-                    first = 3
-                    if smooth == 1:
-                        first = 0
-                    for op in range(first, 7):
-                        kr = er
-                        kc = ec
-                        mx = 0
-                        sreg = 1
-                        dreg = 2
-                        r0 = a0
-                        r1 = a1
-                        if op < 3:
-                            kr = sr
-                            kc = sc
-                            sreg = op % 2
-                            dreg = 1 - sreg
-                            r0 = s0
-                            r1 = s1
-                            if op == 0:
-                                r0 = q0
-                                r1 = q1
-                            elif op == 1:
-                                kr = 2 * sr - 1
-                                kc = 2 * sc - 1
-                                mx = 1
-                                r0 = p0
-                                r1 = p1
-                        elif op == 4:
-                            mx = 1
-                            dreg = 3
-                        elif op == 5:
-                            mx = 1
-                            sreg = 2
-                            dreg = 0
-                            r0 = y0
-                            r1 = y1
-                        elif op == 6:
-                            sreg = 3
-                            dreg = 2
-                            r0 = y0
-                            r1 = y1
-                        ar = kr // 2
-                        ac = kc // 2
-                        if op == 1:
-                            ar = 2 * (sr // 2)
-                            ac = 2 * (sc // 2)
-                        sw.morph_rows(vf, org + sreg * RB * NE, NE, org + dreg * RB * NE, NE,
-                                      r0, r1, H, W, kr, kc, ar, ac, mx, pb)
-                    # D = |A - B| and the band's statistic
-                    tot = i64(0)
-                    if mode == 2:
-                        for q in range(8):
-                            for v in range(256):
-                                hist[8 * b + q, v] = 0
-                    zero = sw.zeros8()
-                    for r in range(y0, y1):
-                        for e in range(NE):
-                            x = vf[org + r * NE + e]
-                            y = vf[org + 2 * RB * NE + r * NE + e]
-                            d = ti.select(x > y, x - y, y - x)
-                            if e == NE - 1:
-                                d = ti.select(lane < lastn, d, zero)
-                            dw[r * NE + e] = sw.to64(d)
-                            if mode == 1:
-                                tot += sw.sum8(d)
-                            elif mode == 2:
-                                w = dw[r * NE + e]
-                                nz = u64(0)
-                                for j in ti.static(range(8)):
-                                    nz |= w[j]
-                                nv = ti.min(64, W - 64 * e)
-                                if nz == 0:
-                                    hist[8 * b, 0] = hist[8 * b, 0] + nv
-                                else:
-                                    for j in ti.static(range(8)):
-                                        for k in range(8):
-                                            if 8 * j + k < nv:
-                                                v = ti.cast((w[j] >> ti.cast(8 * k, u64)) & u64(0xFF), i32)
-                                                hist[8 * b + k, v] = hist[8 * b + k, v] + 1
-                    sums[b] = tot
+                    # per-op rectangle, anchor and output rows (op 1 is the merged dilation)
+                    KR = ti.Vector([sr, 2 * sr - 1, sr, er, er, er, er, 1, cr, cr])
+                    KC = ti.Vector([sc, 2 * sc - 1, sc, ec, ec, ec, ec, 1, cc, cc])
+                    AR = ti.Vector([au, 2 * au, au, ae, ae, ae, ae, 0, cu, cu])
+                    bs = sc // 2
+                    be = ec // 2
+                    bc = cc // 2
+                    AC = ti.Vector([bs, 2 * bs, bs, be, be, be, be, 0, bc, bc])
+                    R0 = ti.Vector([q0, p0, s0, a0, a0, g0, g0, g0, m0, y0])
+                    R1 = ti.Vector([q1, p1, s1, a1, a1, g1, g1, g1, m1, y1])
+                    ops = OPS
+                    for op in range(first, 10):
+                        if op != 7:
+                            o = ops[op]
+                            sw.morph_rows(vf, org + (o & 3) * RB * NE, NE, org + ((o >> 2) & 3) * RB * NE, NE,
+                                          R0[op], R1[op], H, W, KR[op], KC[op], AR[op], AC[op], o >> 4,
+                                          b * BAND + 4 * RB * NE)
+                        else:
+                            # D = |A - B| (eq. 5) -> region 1, and the band's statistics of D
+                            lastn = W - L * (NE - 1)
+                            if ti.static(MODE == 2):
+                                for q in range(8):
+                                    for v in range(256):
+                                        hist[8 * b + q, v] = 0
+                            tot = i64(0)
+                            for r in range(g0, g1):
+                                acc = sw.zeros(i32)
+                                for e in range(NE):
+                                    x = vf[org + r * NE + e]
+                                    y = vf[org + 2 * RB * NE + r * NE + e]
+                                    d = ti.select(x > y, x - y, y - x)
+                                    if e == NE - 1:
+                                        d = ti.select(sw.lanes() < lastn, d, sw.zeros(u8))
+                                    vf[org + RB * NE + r * NE + e] = d
+                                    if ti.static(MODE != 0):
+                                        acc += ti.cast(d, i32)
+                                    if ti.static(MODE == 2):
+                                        if r >= y0 and r < y1:
+                                            for k in range(ti.min(L, W - L * e)):
+                                                v = ti.cast(d[k], i32)
+                                                hist[8 * b + (k & 7), v] = hist[8 * b + (k & 7), v] + 1
+                                if ti.static(MODE != 0):
+                                    if r >= y0 and r < y1:
+                                        tot += i64(sw.sum_lanes(acc))
+                            if ti.static(MODE != 0):
+                                ti.atomic_add(total[0], tot)
+                            if ti.static(MODE == 2):
+                                for v in range(256):
+                                    c = 0
+                                    for q in range(8):
+                                        c += hist[8 * b + q, v]
+                                    if c != 0:
+                                        ti.atomic_add(hm[v], i64(c))
 
-            # ---------------------------------------------------------- pass 2
+            # ------------------------------------------ threshold (serial, once)
+            t = fld(c0, 30, 9)
+            if (phase & 1) != 0:
+                if ti.static(MODE == 1):
+                    # t = #{k : table[k] <= sum} (table non-decreasing): a binary search
+                    s = total[0]
+                    lo = 0
+                    hi = 255
+                    while lo < hi:
+                        mid = (lo + hi) >> 1
+                        if table[mid] <= s:
+                            lo = mid + 1
+                        else:
+                            hi = mid
+                    t = lo
+                if ti.static(MODE == 2):
+                    # Otsu from the merged histogram: maximise (N s1 - S n1)^2 / (n1 (N - n1)) over
+                    # the first levels of runs of equal n1 (where h > 0).  float64 decides unless the
+                    # best two partitions are within 1e-9 (relative): then t = -1 and Python redoes
+                    # it exactly (otsu_level).  table[level] = clip(floor(factor * level)).
+                    N = i64(H) * i64(W)
+                    S = total[0]
+                    n1 = i64(0)
+                    s1 = i64(0)
+                    best = ti.f64(-1.0)  # f64: a bare -1.0 would declare f32 variables
+                    second = ti.f64(-1.0)
+                    level = 0
+                    for v in range(256):
+                        hv = hm[v]
+                        n1 += hv
+                        s1 += hv * v
+                        if hv > 0 and n1 > 0 and n1 < N:
+                            num = ti.cast(N * s1 - S * n1, ti.f64)
+                            sig = num * num / (ti.cast(n1, ti.f64) * ti.cast(N - n1, ti.f64))
+                            if sig > best:
+                                second = best
+                                best = sig
+                                level = v
+                            elif sig > second:
+                                second = sig
+                    t = ti.cast(table[level], i32)
+                    if second >= 0.0 and second >= best * ti.f64(1.0 - 1e-9):
+                        t = -1
+            tres[0] = t
+
+            # ------------------------------------- pass 2: mask = C > t (SWAR bytes)
             for it in range(NB * 512):
-                if it % 512 == 0 and (phase & 2) != 0:
+                tb = tres[0]
+                if it % 512 == 0 and tb >= 0:  # (t < 0: Otsu near tie, Python relaunches with t)
                     b = it // 512
                     y0 = b * H // NB
                     y1 = (b + 1) * H // NB
-                    t = tfix
-                    if mode == 1:
-                        total = i64(0)
-                        for k in range(NB):
-                            total += sums[k]
-                        t = 0
-                        for k in range(255):
-                            if table[k] <= total:
-                                t += 1
-                    elif mode == 2 and (phase & 1) != 0:
-                        # Otsu from the merged histogram: maximise (N s1 - S n1)^2 / (n1 (N - n1)) over
-                        # the first levels of runs of equal n1 (where h > 0).  float64 decides unless the
-                        # best two partitions are within 1e-9 (relative): then t = -1 and Python redoes
-                        # it exactly (otsu_level).  table[level] = clip(floor(factor * level)).
-                        N = i64(H) * i64(W)
-                        S = i64(0)
-                        for v in range(256):
-                            hv = i64(0)
-                            for q in range(8 * NB):
-                                hv += hist[q, v]
-                            S += hv * v
-                        n1 = i64(0)
-                        s1 = i64(0)
-                        best = ti.f64(-1.0)  # f64: a bare -1.0 would declare f32 variables
-                        second = ti.f64(-1.0)
-                        level = 0
-                        for v in range(256):
-                            hv = i64(0)
-                            for q in range(8 * NB):
-                                hv += hist[q, v]
-                            n1 += hv
-                            s1 += hv * v
-                            if hv > 0 and n1 > 0 and n1 < N:
-                                num = ti.cast(N * s1 - S * n1, ti.f64)
-                                sig = num * num / (ti.cast(n1, ti.f64) * ti.cast(N - n1, ti.f64))
-                                if sig > best:
-                                    second = best
-                                    best = sig
-                                    level = v
-                                elif sig > second:
-                                    second = sig
-                        t = ti.cast(table[level], i32)
-                        if second >= 0.0 and second >= best * ti.f64(1.0 - 1e-9):
-                            t = -1
-                    if b == 0:
-                        tres[0] = t
-                    sbase = b * SBAND
-                    borg = sbase - (y0 - cr) * NE  # bit region k row r at borg + k * RBB * NE + r * NE
-                    bpb = sbase + 2 * RBB * NE
-                    cu = cr // 2
-                    cd = cr - 1 - cu
-                    m0 = ti.max(y0 - cu, 0)
-                    m1 = ti.min(y1 + cd, H)
-                    g0 = ti.max(m0 - cu, 0)
-                    g1 = ti.min(m1 + cd, H)
-                    T1 = ti.cast(ti.min(t + 1, 255), u64) * u64(0x0101010101010101)
-                    for r in range(g0, g1):
-                        for e in range(NE):
-                            bits = u64(0)
-                            if t < 255 and t >= 0:
-                                bits = sw.gt_bits(dw[r * NE + e], T1)
-                            bs[borg + r * NE + e] = bits
-                    for op in range(2):
-                        r0 = m0
-                        r1 = m1
-                        if op == 1:
-                            r0 = y0
-                            r1 = y1
-                        sw.bin_rows(bs, borg + op * RBB * NE, NE, bs, borg + (1 - op) * RBB * NE, NE,
-                                    r0, r1, H, W, cr, cc, 1 - op, bs, bpb)
+                    org = b * BAND - (y0 - HALO) * NE
+                    T1 = ti.cast(ti.min(tb + 1, 255), u64) * u64(0x0101010101010101)
+                    on = u64(0) - ti.cast(tb < 255, u64)
                     for r in range(y0, y1):
                         for e in range(NE):
-                            bits = bs[borg + r * NE + e]
-                            dst[r, e] = ti.Vector([lut[ti.cast((bits >> u64(8 * j)) & u64(0xFF), i32)]
-                                                   for j in ti.static(range(8))])
+                            w = sw.to64(vf[org + r * NE + e])
+                            for j in ti.static(range(LW)):
+                                dst[r, e * LW + j] = sw.ge_mask(w[j], T1) & on
             return tres[0]
 
         return fused
 
-    @ti.kernel
-    def read_hist(out: ti.types.ndarray(dtype=i64, ndim=1), NB: i32):
-        for v in range(256):
-            acc = i64(0)
-            for q in range(8 * NB):
-                acc += hist[q, v]
-            out[v] = acc
+    @functools.lru_cache(maxsize=None)
+    def fused(box: bool, mode: int):
+        return make_fused(box, mode)
 
-    init_lut()
-    fused = make_fused(False)
-    fused_box = make_fused(True)
-    return types.SimpleNamespace(fused=fused, fused_box=fused_box, set_table=set_table, read_hist=read_hist)
+    return types.SimpleNamespace(fused=fused, set_table=set_table, read_hist=read_hist)
 
 
-_STATE = {"caps": None, "table_key": None, "kernels": None}
+_STATE = {"cap": 0, "table_key": None, "kernels": None}
 
 
-def _kernels_for(vec: int, sca: int, dwn: int):
-    """Kernels whose scratch holds the given sizes (capacities grow by doubling; call under LOCK)."""
-    old = _STATE["caps"] or (_MIN_CAPACITY, _MIN_CAPACITY // 2, _MIN_CAPACITY // 8)
-    caps = []
-    for have, need in zip(old, (vec, sca, dwn)):
-        while have < need:
-            have *= 2
-        caps.append(have)
-    caps = tuple(caps)
-    if _STATE["kernels"] is None or caps != _STATE["caps"]:
-        _STATE.update(caps=caps, table_key=None)
-        _STATE["kernels"] = _kernels(*caps)
+def _kernels_for(need: int):
+    """Kernels whose scratch holds ``need`` grey elements (capacity grows by doubling; call under LOCK)."""
+    cap = max(_STATE["cap"], _MIN_CAPACITY)
+    while cap < need:
+        cap *= 2
+    if _STATE["kernels"] is None or cap != _STATE["cap"]:
+        _STATE.update(cap=cap, table_key=None)
+        _STATE["kernels"] = _kernels(cap)
     return _STATE["kernels"]
 
 
@@ -591,24 +531,24 @@ def candidate_map(
     src = _as_pixels(img)
     wsimd = w - w % _blur_simd_block() if sm == 2 else 0
     c1 = sr | sc << 8 | er << 16 | ec << 24 | cr << 32 | cc << 40
-    sizes = _layout(h, w, nb, sm, sr, er, cr)
+    need = _layout(h, w, nb, sm, sr, er, cr)
 
     def c0(phase, t):
-        return w | nb << 20 | sm << 24 | mode << 26 | phase << 28 | t << 30 | wsimd << 39
+        return w | nb << 20 | sm << 24 | phase << 28 | t << 30 | wsimd << 39
 
     with LOCK:
-        k = _kernels_for(*sizes)
+        k = _kernels_for(need)
         if mode in (1, 2):
             key = (mode, factor, h * w if mode == 1 else 0)
             if _STATE["table_key"] != key:
                 table = _mean_table(factor, h * w) if mode == 1 else _otsu_table(factor)
                 launch(k.set_table, table)
                 _STATE["table_key"] = key
-        fused = k.fused_box if sm == 2 else k.fused
-        t = int(launch(fused, src, dst.blocks, c0(3, tfix), c1))
+        fused = k.fused(sm == 2, mode)
+        t = int(launch(fused, src, dst.words, c0(3, tfix), c1))
         if t < 0:  # Otsu near-tie: decide exactly, then make the mask with that t
             hist = np.empty(256, np.int64)
-            launch(k.read_hist, hist, nb)
+            launch(k.read_hist, hist)
             t = min(max(math.floor(factor * otsu_level(hist)), 0), 255)
-            launch(fused, src, dst.blocks, c0(2, t), c1)
+            launch(fused, src, dst.words, c0(2, t), c1)
     return dst.result(), t

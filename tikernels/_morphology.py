@@ -7,15 +7,15 @@ rows // 2)``, with replicated borders (the min/max over the window clipped to
 the image).  Its size is a run-time kernel argument: one compiled kernel serves
 every size.
 
-How the kernels work (see :mod:`tikernels._swar`): rows of 64-pixel ``u8``
-vectors that LLVM turns into AVX2 byte max, erosion as the complement of a
+How the kernels work (see :mod:`tikernels._swar`): rows of 16-pixel ``u8``
+vectors that LLVM turns into SSE byte max, erosion as the complement of a
 dilation, a vertical max over the window's rows then one-pixel shift-and-max
 steps along the row.  The image is cut into one band of rows per Taichi
 thread (one top-level loop of ``bands * 512`` iterations, because Taichi hands
 out chunks of at least 512 iterations); an opening/closing keeps its
 intermediate rows in per-band scratch, recomputing the few halo rows a band
 needs from its neighbours.  ``absdiff`` and ``threshold`` are byte-lane SWAR
-on ``u64`` words.  The box mean sums in 64-lane ``u16`` vectors and rounds
+on ``u64`` words.  The box mean sums in 16-lane ``u16`` vectors and rounds
 like OpenCV (see :func:`box_filter`).
 
 Every call costs ~0.2 ms of Taichi launch overhead (Python-side argument
@@ -31,23 +31,33 @@ import types
 import numpy as np
 
 from ._runtime import LOCK, launch, runtime_info, ti_module
-from ._swar import funcs
+from ._swar import LANES, funcs
 from ._validate import as_int, as_ksize, as_u8_image
 
 __all__ = ["erode", "dilate", "opening", "closing", "box_filter", "absdiff", "threshold"]
 
-_MIN_CAPACITY = 1 << 20  # scratch bytes / 8 (vf has capacity // 8 elements of 64 bytes); doubles when needed
+_MIN_CAPACITY = (8 << 20) // LANES  # grey scratch elements (8 MiB; v16 has a quarter as many); doubles when needed
 
 
 def _as_pixels(img: np.ndarray) -> np.ndarray:
-    """(H, W) uint8 -> (H, ceil(W/64), 64) uint8 elements of 64 pixels (zero-copy when W % 64 == 0)."""
+    """(H, W) uint8 -> (H, W64 / LANES, LANES) elements, W64 = W rounded up to 64 (zero-copy when W % 64 == 0)."""
     h, w = img.shape
-    ne = (w + 63) // 64
-    if w % 64:
-        padded = np.zeros((h, ne * 64), np.uint8)
+    wp = -(-w // 64) * 64
+    if w != wp:
+        padded = np.zeros((h, wp), np.uint8)
         padded[:, :w] = img
         img = padded
-    return img.reshape(h, ne, 64)
+    return img.reshape(h, wp // LANES, LANES)
+
+
+def _elems(w: int) -> int:
+    """Grey vector elements covering ``w`` pixels (``elems`` in :mod:`tikernels._swar`)."""
+    return -(-w // LANES)
+
+
+def _pad() -> int:
+    """Row-buffer elements beyond ``_elems(w)`` (``PAD`` in :mod:`tikernels._swar`)."""
+    return 2 * -(-255 // LANES) + 4
 
 
 # ------------------------------------------------------------------ helpers
@@ -128,39 +138,49 @@ def _ksize(ksize):
 # ------------------------------------------------------------------ kernels
 @functools.lru_cache(maxsize=None)
 def _kernels(capacity: int):
-    """Compile-once kernels sharing scratch fields sized by ``capacity`` (see _MIN_CAPACITY)."""
+    """Compile-once kernels sharing scratch fields sized by ``capacity`` grey elements (see _MIN_CAPACITY)."""
     runtime_info()  # the runtime must be up before fields are created
     ti = ti_module()
-    sw = funcs()
+    sw = funcs(LANES)
+    L = LANES
+    LW = LANES // 8
+    PAD = sw.PAD
     u64 = ti.u64
     i64 = ti.i64
-    nd2 = ti.types.ndarray(dtype=u64, ndim=2)
-    el2 = ti.types.ndarray(dtype=ti.types.vector(8, u64), ndim=2)  # (H, W/64) elements of 64 pixels as words
-    px2 = ti.types.ndarray(dtype=ti.types.vector(64, ti.u8), ndim=2)  # the same as 64 bytes (fast to load)
+    nd2 = ti.types.ndarray(dtype=u64, ndim=2)  # (H, W64 / 8) words
+    px2 = ti.types.ndarray(dtype=ti.types.vector(L, ti.u8), ndim=2)  # (H, W64 / L) grey elements
 
     fb = ti.FieldsBuilder()
-    vf = ti.Vector.field(64, ti.u8)  # grey rows, 64 pixels per element
-    fb.dense(ti.i, capacity // 8).place(vf)
-    v16 = ti.Vector.field(64, ti.u16)  # box-filter sums
-    fb.dense(ti.i, capacity // 64).place(v16)
+    vf = ti.Vector.field(L, ti.u8)  # grey rows, L pixels per element
+    fb.dense(ti.i, capacity).place(vf)
+    v16 = ti.Vector.field(L, ti.u16)  # box-filter sums
+    fb.dense(ti.i, capacity // 4).place(v16)
     fb.finalize()
+
+    @ti.func
+    def store_words(dst: ti.template(), r, NE, ob):
+        """Row r of dst (words) = grey elements vf[ob:ob + NE]."""
+        for e in range(NE):
+            w = sw.to64(vf[ob + e])
+            for j in ti.static(range(LW)):
+                dst[r, e * LW + j] = w[j]
 
     @ti.func
     def field(c, shift, bits):
         return ti.cast((c >> i64(shift)) & i64((1 << bits) - 1), ti.i32)
 
     @ti.kernel
-    def morph(src: px2, dst: el2, c: i64):
+    def morph(src: px2, dst: nd2, c: i64):
         # c: W[0:20] NB[20:24] nops[24:26] max1[26] max2[27] kr1[28:36] kc1[36:44] kr2[44:52] kc2[52:60]
         H = src.shape[0]
-        NE = src.shape[1]
         W = field(c, 0, 20)
+        NE = sw.elems(W)
         NB = field(c, 20, 4)
         nops = field(c, 24, 2)
         kr2 = field(c, 44, 8)
         halo = field(c, 28, 8) + kr2 - 2
         RB = (H + NB - 1) // NB + 2 * halo
-        band = 2 * RB * NE + ((W + 63) >> 6) + 16  # region 0, region 1, row buffer (see _morph)
+        band = 2 * RB * NE + NE + PAD  # region 0, region 1, row buffer (see _morph)
         for it in range(NB * 512):
             if it % 512 == 0:
                 b = it // 512
@@ -191,15 +211,14 @@ def _kernels(capacity: int):
                     sw.morph_rows(vf, sb, NE, db, NE, o0, o1, H, W, kr, kc, kr // 2, kc // 2, mx, pb)
                 ob = base + (nops % 2) * RB * NE
                 for r in range(y0, y1):
-                    for e in range(NE):
-                        dst[r, e] = sw.to64(vf[ob + r * NE + e])
+                    store_words(dst, r, NE, ob + r * NE)
 
     @ti.kernel
-    def box(src: px2, dst: el2, c: i64):
+    def box(src: px2, dst: nd2, c: i64):
         # c: W[0:20] NB[20:24] kr[24:32] kc[32:40] wsimd[40:60]
         H = src.shape[0]
-        NE = src.shape[1]
         W = field(c, 0, 20)
+        NE = sw.elems(W)
         NB = field(c, 20, 4)
         kr = field(c, 24, 8)
         kc = field(c, 32, 8)
@@ -210,10 +229,9 @@ def _kernels(capacity: int):
                 y0 = b * H // NB
                 y1 = (b + 1) * H // NB
                 ob = (b * ((H + NB - 1) // NB + 1) - y0) * NE  # output row r at ob + r * NE in vf
-                sw.box_rows(src, y0, y1, H, W, kr, kc, wsimd, v16, b * (3 * NE + 16) + 8, vf, False, ob, NE)
+                sw.box_rows(src, y0, y1, H, W, kr, kc, wsimd, v16, b * (3 * NE + 2 * PAD), vf, ob, NE)
                 for r in range(y0, y1):
-                    for e in range(NE):
-                        dst[r, e] = sw.to64(vf[ob + r * NE + e])
+                    store_words(dst, r, NE, ob + r * NE)
 
     @ti.kernel
     def absdiff(a: nd2, bb: nd2, dst: nd2, NB: ti.i32):
@@ -226,7 +244,7 @@ def _kernels(capacity: int):
                     for j in range(NW):
                         x = a[r, j]
                         y = bb[r, j]
-                        m = sw.hi_to_mask(sw.ge_hi(x, y))
+                        m = sw.ge_mask(x, y)
                         d = (x ^ y) & m
                         dst[r, j] = (y ^ d) - (x ^ d)  # max - min, no borrows
 
@@ -246,7 +264,7 @@ def _kernels(capacity: int):
                     for j in range(NW):
                         m = u64(0)
                         if t1 < 256:
-                            m = sw.hi_to_mask(sw.ge_hi(src[r, j], T1))
+                            m = sw.ge_mask(src[r, j], T1)
                         dst[r, j] = m & mv
 
     return types.SimpleNamespace(morph=morph, box=box, absdiff=absdiff, thresh=thresh, capacity=capacity)
@@ -274,14 +292,14 @@ def _morph(image, ops, out):
     src = _as_pixels(img)
     (kr1, kc1, mx1) = ops[0]
     (kr2, kc2, mx2) = ops[1] if len(ops) > 1 else (1, 1, 0)
-    ne = (w + 63) >> 6
+    ne = _elems(w)
     rb = _band_rows(h, nb) + 2 * (kr1 + kr2 - 2)
-    need = 8 * nb * (2 * rb * ne + ne + 16)  # mirrors the kernel's band size (in u8x64 elements)
+    need = nb * (2 * rb * ne + ne + _pad())  # mirrors the kernel's band size (grey elements)
     c = (w | nb << 20 | len(ops) << 24 | mx1 << 26 | mx2 << 27 | kr1 << 28 | kc1 << 36
          | kr2 << 44 | kc2 << 52)
     with LOCK:
         k = _kernels_for(need)
-        launch(k.morph, src, dst.blocks, c)
+        launch(k.morph, src, dst.words, c)
     return dst.result()
 
 
@@ -431,11 +449,11 @@ def box_filter(image, ksize, *, out=None):
     src = _as_pixels(img)
     wsimd = w - w % _blur_simd_block()
     c = w | nb << 20 | kr << 24 | kc << 32 | wsimd << 40
-    ne = (w + 63) >> 6
-    need = max(64 * nb * (3 * ne + 24), 8 * nb * (_band_rows(h, nb) + 1) * ne)  # v16: need // 64, vf: need // 8
+    ne = _elems(w)
+    need = max(4 * nb * (3 * ne + 2 * _pad()), nb * (_band_rows(h, nb) + 1) * ne)  # v16: need // 4, vf: need
     with LOCK:
         k = _kernels_for(need)
-        launch(k.box, src, dst.blocks, c)
+        launch(k.box, src, dst.words, c)
     return dst.result()
 
 

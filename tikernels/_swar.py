@@ -1,18 +1,39 @@
-"""Row-level building blocks (``ti.func``) shared by the morphology and candidate kernels.
+"""Row-level building blocks shared by the morphology and candidate kernels.
 
 Layout
 ------
-Grey rows live in a ``ti.Vector.field(64, u8)``: one *element* = 64
-consecutive pixels of a row.  Min/max of two elements is written as
-``ti.select(a < b, b, a)`` on 64 ``u8`` lanes, which LLVM's SLP vectoriser
-turns into AVX2 byte max instructions (``ti.max``/``ti.min`` on u8 would
-abort the process).  Measured on this CPU: 3-8 cycles per element for a
-horizontal step, against ~25 for byte-lane SWAR in ``u64`` words and ~35 for
-a bit-sliced layout.  Images enter and leave kernels as ``(H, W/64)``
-ndarrays (zero-copy views of a uint8 image with ``W % 64 == 0``): read as
-``vector(64, u8)`` (fast loads) and written as ``vector(8, u64)`` words via
-:func:`to64` (stores into ``vector(64, u8)`` ndarrays were 5x slower).
-Binary rows use one ``u64`` per 64 pixels (pixel ``x`` = bit ``x % 64``).
+Grey rows live in a ``ti.Vector.field(LANES, u8)``: one *element* = ``LANES``
+consecutive pixels of a row.  Max of two elements is ``ti.select(a < b, b,
+a)`` on ``u8`` lanes, which LLVM's SLP vectoriser turns into one SSE byte max
+(``ti.max``/``ti.min`` on u8 would abort the process).  Images enter kernels
+as ``(H, W64 / LANES)`` ndarrays of ``vector(LANES, u8)`` (zero-copy views of a
+uint8 image padded to ``W64 = 64 * ceil(W / 64)`` columns) and leave them as
+``u64`` words (:func:`to64`; stores of u8 vectors into ndarrays measured 5x
+slower).
+
+Compile time
+------------
+A process's first call of a kernel pays two costs that grow with the code,
+even when Taichi's offline cache is warm (the cache holds LLVM IR, not machine
+code): Taichi's Python AST transform (per AST node visited, each
+``ti.static`` unroll and each ``ti.func`` *call site* again, plus reading the
+source of every called ``ti.func``) and LLVM's instruction selection and
+register allocation.  So:
+
+* 16 lanes, not 64: Taichi scalarises vector ops, and a vector load from a
+  field becomes 16 scalar loads that the instruction selector fuses back into
+  one ``movdqu``; 64 lanes quadrupled that for no measurable speed-up here.
+* Leaf helpers (:func:`funcs` ``.fwd1``, ``.to64``, ``.ge_mask``, ...) are
+  plain Python functions called from kernel code: Taichi runs them at compile
+  time on its expressions, with no AST transform and no source lookup.  Only
+  :func:`morph_rows` and :func:`box_rows`, which hold run-time loops, are
+  ``ti.func``.  (They use ``taichi.lang.impl.subscript``, ``matrix.make_matrix`` and
+  ``expr.make_constant_expr``, what the AST transform itself emits for
+  ``v[k]``, ``ti.Vector([...])`` and typed literals; taichi 1.7.4 is the
+  final release.)
+* Inner loops whose trip count is tiny at run time (the rows of a window) are
+  not innermost: LLVM's loop vectoriser turned ``for y in rows: v = max(v,
+  V[y])`` into 32-row gathers, 8,000 instructions of dead weight.
 
 Morphology
 ----------
@@ -30,9 +51,9 @@ row is:
 
 Only two shuffles (shift by one pixel each way) are compiled, so every size
 shares one kernel; the step count is linear in ``kc``, which for the small
-windows used here beats a logarithmic scheme needing more shuffle variants
-(each costs ~1 s of cold compile time).  Nothing here imports taichi at module
-import time: :func:`funcs` builds the ``ti.func`` objects on first use.
+windows used here beats a logarithmic scheme needing more shuffle variants.
+Nothing here imports taichi at module import time: :func:`funcs` builds
+everything on first use.
 """
 
 # (no "from __future__ import annotations": Taichi reads the annotations at run time)
@@ -42,102 +63,127 @@ import types
 
 from ._runtime import ti_module
 
-__all__ = ["funcs"]
+__all__ = ["funcs", "LANES"]
+
+#: Pixels per grey vector element (see the module docstring).
+LANES = 16
 
 HI = 0x8080808080808080
 LO7 = 0x7F7F7F7F7F7F7F7F
 
 
+def _macro(fn):
+    """Mark a plain Python helper that builds Taichi expressions when kernel code calls it.
+
+    Taichi runs any plain function called from kernel code at compile time, as
+    it runs its own Python-level ops (``ti.select``, ``ti.cast``); but taichi
+    1.7.4 warns "Calling non-taichi function" (a ``SyntaxWarning``, an error
+    under our pytest settings) unless the function's ``__module__`` starts with
+    ``taichi.``, which is how it recognises its own.  Our helpers are meant to
+    run exactly like those, so they are marked the same way.
+    """
+    fn.__module__ = "taichi._tikernels_macro"
+    return fn
+
+
 @functools.lru_cache(maxsize=None)
-def funcs():
-    """Build (once) and return a namespace of the ``ti.func`` helpers."""
+def funcs(n_lanes: int = LANES):
+    """Build (once per lane count) and return a namespace of the kernel building blocks."""
+    if n_lanes not in (8, 16, 32, 64):
+        raise ValueError(f"n_lanes must be one of 8, 16, 32, 64, got {n_lanes!r}")
     ti = ti_module()
+    from taichi.lang.expr import make_constant_expr
+    from taichi.lang.impl import subscript
+    from taichi.lang.matrix import make_matrix
+
     u64 = ti.u64
-
-    @ti.func
-    def sh(n):
-        return ti.cast(n, u64)
-
-    # ------------------------------------------------------- lane arithmetic
-    @ti.func
-    def ge_hi(x, y):
-        """0x80 in each byte lane where x >= y (unsigned), else 0; no borrows across lanes."""
-        t = (x | u64(HI)) - (y & u64(LO7))
-        return ((x & ~y) | (~(x ^ y) & t)) & u64(HI)
-
-    @ti.func
-    def hi_to_mask(g):
-        """0x80 per lane -> 0xFF per lane."""
-        return (g << u64(1)) - (g >> u64(7))
-
-    # ------------------------------------------------------------ u8 lanes
     u8 = ti.u8
+    u16 = ti.u16
+    i32 = ti.i32
+    L = n_lanes
+    SH = L.bit_length() - 1  # log2(L)
+    LW = L // 8  # u64 words per element
+    PAD = 2 * ((255 + L - 1) // L) + 4  # row-buffer elements beyond elems(W) (see morph_rows / box_rows)
 
-    @ti.func
-    def to64(v):
-        """vector(64, u8) -> vector(8, u64), pixel k = byte k % 8 of word k // 8.
+    # ------------------------------------------- compile-time helpers (plain Python)
+    @_macro
+    def at(v, k):
+        """Lane k (a Python int) of a vector expression."""
+        return subscript(None, v, k)
 
-        Cheap (~7 cycles) when v was just loaded: LLVM sees a reinterpretation.
-        On a computed vector it measured ~10x slower, so results are stored
-        as u8 elements first and converted on the way out.
-        """
-        return ti.Vector([
-            ti.cast(v[8 * j], u64) | (ti.cast(v[8 * j + 1], u64) << u64(8))
-            | (ti.cast(v[8 * j + 2], u64) << u64(16)) | (ti.cast(v[8 * j + 3], u64) << u64(24))
-            | (ti.cast(v[8 * j + 4], u64) << u64(32)) | (ti.cast(v[8 * j + 5], u64) << u64(40))
-            | (ti.cast(v[8 * j + 6], u64) << u64(48)) | (ti.cast(v[8 * j + 7], u64) << u64(56))
-            for j in ti.static(range(8))])
+    @_macro
+    def k64(c):
+        """The u64 constant c."""
+        return make_constant_expr(c, u64)
 
-    @ti.func
-    def vmax8(a, b):
+    @_macro
+    def zeros(dt):
+        """The zero L-lane vector of type dt (a Python-scope vector read by a kernel would be i32)."""
+        return make_matrix([0] * L, dt)
+
+    @_macro
+    def lanes():
+        """The i32 vector 0, 1, .., L - 1."""
+        return make_matrix(list(range(L)), i32)
+
+    @_macro
+    def elems(W):
+        """Elements covering W pixels."""
+        return (W + (L - 1)) >> SH
+
+    @_macro
+    def vmax(a, b):
         return ti.select(a < b, b, a)
 
-    @ti.func
+    @_macro
     def fwd1(a, n):
         """Element a seen one pixel to the right (lane k = pixel k + 1); n = next element."""
-        return ti.Vector([a[k] for k in ti.static(range(1, 64))] + [n[0]])
+        return make_matrix([at(a, k) for k in range(1, L)] + [at(n, 0)])
 
-    @ti.func
+    @_macro
     def bwd1(a, p):
         """Element a seen one pixel to the left (lane k = pixel k - 1); p = previous element."""
-        return ti.Vector([p[63]] + [a[k] for k in ti.static(range(63))])
+        return make_matrix([at(p, L - 1)] + [at(a, k) for k in range(L - 1)])
 
-    @ti.func
-    def zeros8():
-        return ti.Vector.zero(u8, 64)
+    @_macro
+    def to64(v):
+        """vector(L, u8) -> list of L / 8 u64 words, pixel k = byte k % 8 of word k // 8.
 
-    @ti.func
-    def lanes():
-        return ti.Vector([k for k in ti.static(range(64))])
-
-    @ti.func
-    def gt_bits(w, T1):
-        """Bit k of the result = (pixel k of the element of words w >= T1 byte); T1 = (t + 1) * 0x0101..01.
-
-        Byte-lane SWAR on the 8 words plus a multiply gathering the 8 lane high
-        bits of each word (packing u8 compare lanes into bits measured 2.5x slower).
+        Cheap on a vector just loaded from memory (LLVM sees a reinterpretation).
         """
-        g = ge_hi(w, T1)
-        acc = u64(0)
-        for j in ti.static(range(8)):
-            acc |= (((g[j] >> u64(7)) * u64(0x0102040810204080)) >> u64(56)) << u64(8 * j)
-        return acc
+        words = []
+        for j in range(LW):
+            w = ti.cast(at(v, 8 * j), u64)
+            for k in range(1, 8):
+                w = w | (ti.cast(at(v, 8 * j + k), u64) << k64(8 * k))
+            words.append(w)
+        return words
 
-    @ti.func
-    def sum8(v):
-        """Sum of the 64 lanes."""
-        # a pairwise tree (Matrix.sum would unroll a 64-iteration static loop)
-        a = ti.Vector([ti.cast(v[k], ti.i32) + ti.cast(v[k + 32], ti.i32) for k in ti.static(range(32))])
-        b = ti.Vector([a[k] + a[k + 16] for k in ti.static(range(16))])
-        c = ti.Vector([b[k] + b[k + 8] for k in ti.static(range(8))])
-        d = ti.Vector([c[k] + c[k + 4] for k in ti.static(range(4))])
-        return d[0] + d[1] + d[2] + d[3]
+    @_macro
+    def ge_hi(x, y):
+        """0x80 in each byte lane of u64 words where x >= y (unsigned), else 0; no borrows across lanes."""
+        t = (x | k64(HI)) - (y & k64(LO7))
+        return ((x & ~y) | (~(x ^ y) & t)) & k64(HI)
 
-    @ti.func
-    def buf_elems(W, kc, ac):
-        """Elements of a row buffer for width W, window kc, anchor ac (see :func:`morph_rows`)."""
-        return ((W + 63) >> 6) + ti.max((ac + 63) >> 6, 1) + ti.max((kc - 1 - ac + 63) >> 6, 1) + 2
+    @_macro
+    def hi_to_mask(g):
+        """0x80 per lane -> 0xFF per lane."""
+        return (g << k64(1)) - (g >> k64(7))
 
+    @_macro
+    def ge_mask(x, y):
+        """0xFF in each byte lane of u64 words where x >= y (unsigned), else 0."""
+        return hi_to_mask(ge_hi(x, y))
+
+    @_macro
+    def sum_lanes(v):
+        """Sum of the lanes of an integer vector (a pairwise tree)."""
+        xs = [at(v, k) for k in range(L)]
+        while len(xs) > 1:
+            xs = [xs[k] + xs[k + len(xs) // 2] for k in range(len(xs) // 2)]
+        return xs[0]
+
+    # ------------------------------------------------- run-time loops (ti.func)
     @ti.func
     def morph_rows(V: ti.template(), sb, srs, db, drs, r0, r1, H, W, kr, kc, ar, ac, is_max, pb):
         """Rows r0..r1-1 of erode / dilate (is_max) by a kr x kc rectangle anchored at (ac, ar).
@@ -146,67 +192,51 @@ def funcs():
         columns ``x - ac .. x - ac + kc - 1``, clipped to the image (OpenCV's
         ``BORDER_REPLICATE``; OpenCV's own anchor is ``(kc // 2, kr // 2)``).
         Source row y element e is ``V[sb + y * srs + e]``, output row r goes to
-        ``V[db + r * drs:]``; ``V[pb:]`` is the row buffer (:func:`buf_elems`
-        elements).  (Fusing two steps per pass in registers measured no faster:
-        the steps are bound by the shuffle and max, not by loads and stores.)
+        ``V[db + r * drs:]``; ``V[pb:]`` is the row buffer (``elems(W) + PAD``
+        elements; ``ac`` and ``kc - 1 - ac`` are at most 254).
         """
         xm = ti.select(is_max != 0, u8(0), u8(255))
-        NE = (W + 63) >> 6
-        lane = lanes()
-        lastn = W - 64 * (NE - 1)
-        PL = ti.max((ac + 63) >> 6, 1)
+        NE = elems(W)
+        lastn = W - L * (NE - 1)
+        PL = ti.max((ac + L - 1) >> SH, 1)
         fw = kc - 1 - ac
-        PR = ti.max((fw + 63) >> 6, 1)
+        PR = ti.max((fw + L - 1) >> SH, 1)
         I0 = pb + 1 + PL  # [pb]: zero, left padding, interior, right padding, zero
         e0 = pb + 1
         e1 = I0 + NE
-        zero = zeros8()
         for r in range(r0, r1):
             ya = ti.max(r - ar, 0)
             yb = ti.min(r - ar + kr - 1, H - 1)
             for e in range(pb, I0):
-                V[e] = zero
+                V[e] = zeros(u8)
+            # vertical max row by row (an inner loop over the few rows would be "vectorised")
             for e in range(NE):
-                v = V[sb + ya * srs + e] ^ xm
-                for y in range(ya + 1, yb + 1):
-                    v = vmax8(v, V[sb + y * srs + e] ^ xm)
-                V[I0 + e] = v
-            V[I0 + NE - 1] = ti.select(lane < lastn, V[I0 + NE - 1], zero)
+                V[I0 + e] = V[sb + ya * srs + e] ^ xm
+            for y in range(ya + 1, yb + 1):
+                for e in range(NE):
+                    V[I0 + e] = vmax(V[I0 + e], V[sb + y * srs + e] ^ xm)
+            V[I0 + NE - 1] = ti.select(lanes() < lastn, V[I0 + NE - 1], zeros(u8))
             for e in range(I0 + NE, I0 + NE + PR + 1):
-                V[e] = zero
+                V[e] = zeros(u8)
             # forward steps (window grows to the right), left to right, in place; the right padding
             # stays zero (it only sees padding), the left padding element is needed by later
             # backward steps and is updated too
             for _ in range(fw):
                 for e in range(e0, e1):
                     a = V[e]
-                    V[e] = vmax8(a, fwd1(a, V[e + 1]))
+                    V[e] = vmax(a, fwd1(a, V[e + 1]))
             # backward steps (window grows to the left), right to left, in place
             for _ in range(ac):
                 for i in range(e1 - e0):
                     e = e1 - 1 - i
                     a = V[e]
-                    V[e] = vmax8(a, bwd1(a, V[e - 1]))
+                    V[e] = vmax(a, bwd1(a, V[e - 1]))
             for e in range(NE):
                 V[db + r * drs + e] = V[I0 + e] ^ xm
 
-    u16 = ti.u16
-
-    @ti.func
-    def lane_at(v, i):
-        """Lane i (run-time, 0..63) of a 64-lane vector (static selects: no dynamic indexing)."""
-        x = v[0]
-        for k in ti.static(range(1, 32)):
-            if i == k:
-                x = v[k]
-        for k in ti.static(range(32, 64)):
-            if i == k:
-                x = v[k]
-        return x
-
     @ti.func
     def box_rows(src: ti.template(), r0, r1, H, W, kr, kc, wsimd, T: ti.template(), tb,
-                 dst: ti.template(), DND: ti.template(), db, drs):
+                 dst: ti.template(), db, drs):
         """Rows r0..r1-1 of OpenCV's uint8 box mean (``cv2.blur``, BORDER_REPLICATE), rows*cols <= 256.
 
         OpenCV 5.1 ``ColumnSum<ushort, uchar>`` (box_filter.simd.hpp), used for
@@ -218,16 +248,15 @@ def funcs():
         value 256) is saturated to 255 by OpenCV's SIMD body but wraps to 0 in
         its scalar tail, the pixels ``x >= wsimd``.
 
-        Sums are 64-lane u16 vectors: the vertical sum over the replicated rows
+        Sums are L-lane u16 vectors: the vertical sum over the replicated rows
         goes to a row framed by replicated elements; the horizontal sum adds
         the row shifted by one pixel at a time (``kc - 1`` shifts, replicated
         border pixels counted as often as OpenCV counts them).  ``src`` is an
-        (H, NE) ndarray of 64-pixel u8 elements; ``T[tb:]`` is a u16 element
-        field with ``3 * NE + 12`` elements of room; output row r goes to
-        ``dst[r, :]`` as words (DND, an ndarray) or ``dst[db + r * drs:]``
-        (u8 element field).
+        (H, >= elems(W)) ndarray of L-pixel u8 elements; ``T[tb:]`` is a u16
+        element field with ``3 * elems(W) + 2 * PAD`` elements of room; output
+        row r goes to ``dst[db + r * drs:]`` (u8 element field).
         """
-        NE = (W + 63) >> 6
+        NE = elems(W)
         ar = kr // 2
         ac = kc // 2
         fw = kc - 1 - ac
@@ -238,10 +267,9 @@ def funcs():
             delta += 1
         else:
             scale += 1
-        lane = lanes()
-        lastn = W - 64 * (NE - 1)
-        PL = ti.max((ac + 63) >> 6, 1)
-        PR = ti.max((fw + 63) >> 6, 1)
+        lastn = W - L * (NE - 1)
+        PL = ti.max((ac + L - 1) >> SH, 1)
+        PR = ti.max((fw + L - 1) >> SH, 1)
         V0 = tb + PL  # original row with PL / PR replicated elements around it
         X0 = tb + PL + NE + PR + PL  # working copy, same framing
         S0 = X0 + NE + PR  # accumulated sums (NE elements)
@@ -250,18 +278,19 @@ def funcs():
         de32 = ti.cast(delta, ti.u32)
         for r in range(r0, r1):
             for e in range(NE):
-                acc = ti.Vector.zero(u16, 64)
+                acc = zeros(u16)
                 for i in range(kr):
                     acc += ti.cast(src[ti.min(ti.max(r - ar + i, 0), H - 1), e], u16)
                 T[V0 + e] = acc
                 T[S0 + e] = acc
             first = T[V0][0]
-            lastv = lane_at(T[V0 + NE - 1], lastn - 1)
-            T[V0 + NE - 1] = ti.select(lane < lastn, T[V0 + NE - 1], ti.Vector([lastv for _ in ti.static(range(64))]))
+            lastel = T[V0 + NE - 1]
+            lastv = lastel[lastn - 1]  # run-time lane index
+            T[V0 + NE - 1] = ti.select(lanes() < lastn, lastel, zeros(u16) + lastv)
             for e in range(PL):
-                T[V0 - 1 - e] = ti.Vector([first for _ in ti.static(range(64))])
+                T[V0 - 1 - e] = zeros(u16) + first
             for e in range(PR):
-                T[V0 + NE + e] = ti.Vector([lastv for _ in ti.static(range(64))])
+                T[V0 + NE + e] = zeros(u16) + lastv
             for d in range(2):
                 steps = fw
                 if d == 1:
@@ -271,17 +300,13 @@ def funcs():
                 for _ in range(steps):
                     if d == 0:
                         for e in range(NE):
-                            a = T[X0 + e]
-                            nx = T[X0 + e + 1]
-                            sft = ti.Vector([a[k] for k in ti.static(range(1, 64))] + [nx[0]])
+                            sft = fwd1(T[X0 + e], T[X0 + e + 1])
                             T[X0 + e] = sft
                             T[S0 + e] = T[S0 + e] + sft  # not +=: that would be an atomic add
                     else:
                         for i in range(NE):
                             e = NE - 1 - i
-                            a = T[X0 + e]
-                            pv = T[X0 + e - 1]
-                            sft = ti.Vector([pv[63]] + [a[k] for k in ti.static(range(63))])
+                            sft = bwd1(T[X0 + e], T[X0 + e - 1])
                             T[X0 + e] = sft
                             T[S0 + e] = T[S0 + e] + sft  # not +=: that would be an atomic add
             for e in range(NE):
@@ -291,94 +316,9 @@ def funcs():
                 v = (xs * sh32 + ((xs * sl32) >> ti.u32(12))) >> ti.u32(11)
                 if n == 1:
                     v = ti.cast(T[S0 + e], ti.u32)
-                x = lane + 64 * e
+                x = lanes() + L * e
                 v = ti.select(v > ti.u32(255), ti.select(x < wsimd, ti.u32(255), ti.u32(0)), v)
-                o = ti.cast(v, u8)
-                if ti.static(DND):
-                    dst[r, e] = to64(o)
-                else:
-                    dst[db + r * drs + e] = o
+                dst[db + r * drs + e] = ti.cast(v, u8)
 
-    # ------------------------------------------------------ binary row ops
-    @ti.func
-    def bin_vpad(S: ti.template(), sb, srs, ya, yb, P: ti.template(), pb, NBK, W, kc, ac, is_or):
-        """Bit row P[pb:] = (OR | AND over rows ya..yb) shifted right by ac pixels, replicated."""
-        qa = ac >> 6
-        ra = sh(ac & 63)
-        shl = u64(63) - ra
-        prev = u64(0)
-        for j in range(NBK):
-            v = S[sb + ya * srs + j]
-            for y in range(ya + 1, yb + 1):
-                x = S[sb + y * srs + j]
-                v = ti.select(is_or != 0, v | x, v & x)
-            P[pb + j + qa] = ((prev >> u64(1)) >> shl) | (v << ra)
-            prev = v
-        P[pb + NBK + qa] = (prev >> u64(1)) >> shl
-        if ac > 0:
-            rep = u64(0) - ((P[pb + qa] >> ra) & u64(1))
-            for w in range(qa):
-                P[pb + w] = rep
-            lm = (u64(1) << ra) - u64(1)
-            P[pb + qa] = (P[pb + qa] & ~lm) | (rep & lm)
-        e = W + ac
-        npw = (W + kc - 1 + 63) >> 6
-        if e < npw * 64:
-            s = e - 1
-            rep = u64(0) - ((P[pb + (s >> 6)] >> sh(s & 63)) & u64(1))
-            we = e >> 6
-            lm = (u64(1) << sh(e & 63)) - u64(1)
-            P[pb + we] = (P[pb + we] & lm) | (rep & ~lm)
-            for w in range(we + 1, npw):
-                P[pb + w] = rep
-
-    @ti.func
-    def bin_hwindow(P: ti.template(), pb, W, kc, is_or, D: ti.template(), db):
-        """D[db + i] = forward window OR/AND over kc bits of the padded bit row P[pb:] (W bits)."""
-        NBK = (W + 63) >> 6
-        m = 0
-        while (2 << m) <= kc:
-            m += 1
-        nsteps = m
-        if (1 << m) < kc:
-            nsteps += 1
-        if nsteps == 0:
-            for i in range(NBK):
-                D[db + i] = P[pb + i]
-        L = W + kc - 1
-        for k in range(nsteps):
-            s = 1 << k
-            if k == m:
-                s = kc - (1 << m)
-            L -= s
-            nout = (L + 63) >> 6
-            q = s >> 6
-            r = sh(s & 63)
-            shl = u64(63) - r
-            cur = P[pb + q]
-            last = k == nsteps - 1
-            for i in range(nout):
-                nxt = P[pb + i + q + 1]
-                g = (cur >> r) | ((nxt << u64(1)) << shl)
-                x = P[pb + i]
-                v = ti.select(is_or != 0, x | g, x & g)
-                if last:
-                    D[db + i] = v
-                else:
-                    P[pb + i] = v
-                cur = nxt
-
-    @ti.func
-    def bin_rows(S: ti.template(), sb, srs, D: ti.template(), db, drs,
-                 r0, r1, H, W, kr, kc, is_or, P: ti.template(), pb):
-        """Rows r0..r1-1 of binary dilate (is_or) / erode of bit rows (OpenCV anchor, replicate)."""
-        NBK = (W + 63) >> 6
-        ar = kr // 2
-        ac = kc // 2
-        for r in range(r0, r1):
-            ya = ti.max(r - ar, 0)
-            yb = ti.min(r - ar + kr - 1, H - 1)
-            bin_vpad(S, sb, srs, ya, yb, P, pb, NBK, W, kc, ac, is_or)
-            bin_hwindow(P, pb, W, kc, is_or, D, db + r * drs)
-
-    return types.SimpleNamespace(**{k: v for k, v in locals().items() if k not in ("ti", "u64", "u8", "u16")})
+    return types.SimpleNamespace(**{k: v for k, v in locals().items()
+                                    if k not in ("ti", "n_lanes", "subscript", "make_constant_expr", "make_matrix")})
