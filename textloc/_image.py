@@ -1,17 +1,61 @@
-"""Input images: validation, grey conversion and resizing."""
+"""Input images: validation, grey conversion, resizing, and reading image files safely.
+
+Arrays (:func:`to_gray`, used by ``TextLocalizer.detect``) must be ``uint8``
+``(H, W)`` grey, ``(H, W, 1)``, ``(H, W, 3)`` BGR or ``(H, W, 4)`` BGRA, with
+``1 <= H, W <= MAX_SIDE`` and at most ``MAX_ARRAY_PIXELS`` pixels.  Any
+memory layout is accepted (non-contiguous, negative-stride, broadcast and
+read-only views are copied to a C-contiguous array when needed; the input is
+never written).  Anything else raises :class:`~textloc.errors.ImageTypeError`
+(wrong type or dtype: also a ``TypeError``),
+:class:`~textloc.errors.ImageTooLargeError` or
+:class:`~textloc.errors.ImageError` (both also ``ValueError``).
+
+Files (:func:`read_image`, used by the ``textloc`` command) are read only
+when their format is one we can size from the header (PNG, JPEG, GIF, BMP,
+TIFF, WebP, PBM/PGM/PPM) and the header's width x height is at most
+``max_pixels`` (default ``MAX_FILE_PIXELS``): a decompression bomb (a small
+file claiming 100000 x 100000 pixels) is refused before any pixel is decoded.
+"""
 
 from __future__ import annotations
+
+import os
+import stat
+import struct
 
 import cv2
 import numpy as np
 
-__all__ = ["to_gray", "resize_to", "fit_max_side"]
+from tikernels._validate import MAX_WIDTH
+
+from .errors import ImageError, ImageFileError, ImageTooLargeError, ImageTypeError
+
+__all__ = ["to_gray", "resize_to", "fit_max_side", "read_image", "image_size", "MAX_FILE_PIXELS",
+           "MAX_ARRAY_PIXELS", "MAX_SIDE"]
 
 ACCEPTED = "a uint8 array of shape (H, W) grey, (H, W, 3) BGR or (H, W, 4) BGRA"
+
+#: Default pixel limit of :func:`read_image` (8192 x 8192; a decoded BGR image of that size takes 192 MiB).
+MAX_FILE_PIXELS = 1 << 26
+#: Pixel limit of arrays given to ``detect`` (16384 x 16384).
+MAX_ARRAY_PIXELS = 1 << 28
+#: Longest side accepted for arrays (the kernels pack the row width in 20 bits).
+MAX_SIDE = MAX_WIDTH
 
 
 def to_gray(image, name: str = "image") -> np.ndarray:
     """Return the C-contiguous uint8 grey image of ``image`` or raise.
+
+    Raises
+    ------
+    ImageTypeError
+        ``image`` is not a ``numpy.ndarray`` or its dtype is not ``uint8``
+        (float, bool, int64... are refused rather than guessed at: convert
+        with e.g. ``np.clip(a, 0, 255).astype(np.uint8)``).
+    ImageTooLargeError
+        More than ``MAX_ARRAY_PIXELS`` pixels or a side longer than ``MAX_SIDE``.
+    ImageError
+        Any other shape, or an empty image.
 
     Examples
     --------
@@ -20,25 +64,28 @@ def to_gray(image, name: str = "image") -> np.ndarray:
     >>> to_gray(np.zeros((2, 3), np.float32))
     Traceback (most recent call last):
     ...
-    TypeError: image must be a uint8 array of shape (H, W) grey, (H, W, 3) BGR or (H, W, 4) BGRA, got float32 array of shape (2, 3)
+    textloc.errors.ImageTypeError: image must be a uint8 array of shape (H, W) grey, (H, W, 3) BGR or (H, W, 4) BGRA, got float32 array of shape (2, 3)
     """
     if not isinstance(image, np.ndarray):
-        raise TypeError(f"{name} must be {ACCEPTED}, got {type(image).__name__}")
+        raise ImageTypeError(f"{name} must be {ACCEPTED}, got {type(image).__name__}")
     if image.dtype != np.uint8:
-        raise TypeError(f"{name} must be {ACCEPTED}, got {image.dtype} array of shape {image.shape}")
+        raise ImageTypeError(f"{name} must be {ACCEPTED}, got {image.dtype} array of shape {image.shape}")
     if image.ndim == 3 and image.shape[2] == 1:
         image = image[:, :, 0]
+    if image.ndim not in (2, 3) or (image.ndim == 3 and image.shape[2] not in (3, 4)):
+        raise ImageError(f"{name} must be {ACCEPTED}, got uint8 array of shape {image.shape}")
+    h, w = image.shape[:2]
+    if h < 1 or w < 1:
+        raise ImageError(f"{name} must not be empty, got shape {image.shape}")
+    if h > MAX_SIDE or w > MAX_SIDE or h * w > MAX_ARRAY_PIXELS:
+        raise ImageTooLargeError(
+            f"{name} is too large, got shape {image.shape} ({h * w} pixels); accepted: sides <= {MAX_SIDE} "
+            f"and at most {MAX_ARRAY_PIXELS} pixels (downscale it first)"
+        )
     if image.ndim == 2:
-        gray = image
-    elif image.ndim == 3 and image.shape[2] == 3:
-        gray = cv2.cvtColor(np.ascontiguousarray(image), cv2.COLOR_BGR2GRAY)
-    elif image.ndim == 3 and image.shape[2] == 4:
-        gray = cv2.cvtColor(np.ascontiguousarray(image), cv2.COLOR_BGRA2GRAY)
-    else:
-        raise ValueError(f"{name} must be {ACCEPTED}, got uint8 array of shape {image.shape}")
-    if gray.shape[0] < 1 or gray.shape[1] < 1:
-        raise ValueError(f"{name} must not be empty, got shape {image.shape}")
-    return np.ascontiguousarray(gray)
+        return np.ascontiguousarray(image)
+    code = cv2.COLOR_BGR2GRAY if image.shape[2] == 3 else cv2.COLOR_BGRA2GRAY
+    return cv2.cvtColor(np.ascontiguousarray(image), code)
 
 
 def resize_to(gray: np.ndarray, width: int, height: int) -> np.ndarray:
@@ -55,3 +102,283 @@ def fit_max_side(gray: np.ndarray, max_side: "int | None") -> np.ndarray:
         return gray
     s = max_side / max(h, w)
     return resize_to(gray, max(1, round(w * s)), max(1, round(h * s)))
+
+
+# ------------------------------------------------------------------------------------ files
+FORMATS = ("PNG", "JPEG", "GIF", "BMP", "TIFF", "WebP", "PNM")
+_JPEG_SOF = {0xC0, 0xC1, 0xC2, 0xC3, 0xC5, 0xC6, 0xC7, 0xC9, 0xCA, 0xCB, 0xCD, 0xCE, 0xCF}
+
+
+class _Short(Exception):
+    """The header ends early."""
+
+
+def _u(data: bytes, fmt: str, off: int):
+    n = struct.calcsize(fmt)
+    if off < 0 or off + n > len(data):
+        raise _Short
+    return struct.unpack_from(fmt, data, off)
+
+
+def _png(d):
+    if d[12:16] != b"IHDR":
+        raise _Short
+    w, h = _u(d, ">II", 16)
+    return w, h
+
+
+def _jpeg(d):
+    i = 2
+    while True:
+        (b,) = _u(d, "B", i)
+        if b != 0xFF:
+            raise _Short  # not at a marker: corrupt
+        while True:  # fill bytes
+            i += 1
+            (m,) = _u(d, "B", i)
+            if m != 0xFF:
+                break
+        i += 1
+        if m == 0x01 or 0xD0 <= m <= 0xD7:
+            continue
+        if m in (0xD9, 0xDA):  # end of image / start of scan before any frame header
+            raise _Short
+        (length,) = _u(d, ">H", i)
+        if length < 2:
+            raise _Short
+        if m in _JPEG_SOF:
+            _, h, w = _u(d, ">BHH", i + 2)
+            if h == 0:  # height given later by a DNL marker: not supported
+                raise _Short
+            return w, h
+        i += length
+
+
+def _gif(d):
+    w, h, flags = _u(d, "<HHB", 6)
+    i = 13 + (3 << ((flags & 7) + 1) if flags & 0x80 else 0)
+    W, H = w, h
+    while True:  # every frame must fit the limit too: the decoder allocates the largest
+        (b,) = _u(d, "B", i)
+        if b == 0x3B:  # trailer
+            return W, H
+        if b == 0x21:  # extension: label, then sub-blocks
+            i += 2
+        elif b == 0x2C:
+            x, y, fw, fh, f = _u(d, "<HHHHB", i + 1)
+            W, H = max(W, x + fw), max(H, y + fh)
+            i += 10 + (3 << ((f & 7) + 1) if f & 0x80 else 0) + 1  # descriptor, local table, LZW size
+        else:
+            raise _Short
+        while True:
+            (n,) = _u(d, "B", i)
+            i += 1 + n
+            if n == 0:
+                break
+
+
+def _bmp(d):
+    (size,) = _u(d, "<I", 14)
+    if size == 12:
+        return _u(d, "<HH", 18)
+    w, h = _u(d, "<ii", 18)
+    return abs(w), abs(h)
+
+
+def _tiff(d):
+    e = "<" if d[:2] == b"II" else ">"
+    (ifd,) = _u(d, e + "I", 4)
+    (n,) = _u(d, e + "H", ifd)
+    size = {}
+    for k in range(n):
+        tag, typ, _ = _u(d, e + "HHI", ifd + 2 + 12 * k)
+        if tag in (256, 257):
+            v = _u(d, e + "H", ifd + 10 + 12 * k)[0] if typ == 3 else _u(d, e + "I", ifd + 10 + 12 * k)[0]
+            size[tag] = v
+    if 256 not in size or 257 not in size:
+        raise _Short
+    return size[256], size[257]
+
+
+def _webp(d):
+    kind = d[12:16]
+    if kind == b"VP8X":
+        if len(d) < 30:
+            raise _Short
+        return int.from_bytes(d[24:27], "little") + 1, int.from_bytes(d[27:30], "little") + 1
+    if kind == b"VP8L":
+        (sig, bits) = _u(d, "<BI", 20)
+        if sig != 0x2F:
+            raise _Short
+        return (bits & 0x3FFF) + 1, ((bits >> 14) & 0x3FFF) + 1
+    if kind == b"VP8 ":
+        if d[23:26] != b"\x9d\x01\x2a":
+            raise _Short
+        w, h = _u(d, "<HH", 26)
+        return w & 0x3FFF, h & 0x3FFF
+    raise _Short
+
+
+def _pnm(d):
+    tokens, i = [], 2
+    while len(tokens) < 2:
+        if i >= len(d) or i > 4096:
+            raise _Short
+        c = d[i : i + 1]
+        if c == b"#":
+            j = d.find(b"\n", i)
+            i = len(d) if j < 0 else j + 1
+        elif c.isspace():
+            i += 1
+        else:
+            j = i
+            while j < len(d) and not d[j : j + 1].isspace() and d[j : j + 1] != b"#":
+                j += 1
+            tok = d[i:j]
+            if not tok.isdigit():
+                raise _Short
+            tokens.append(int(tok))
+            i = j
+    return tokens[0], tokens[1]
+
+
+def _sniff(d: bytes):
+    if d[:8] == b"\x89PNG\r\n\x1a\n":
+        return "PNG", _png
+    if d[:2] == b"\xff\xd8":
+        return "JPEG", _jpeg
+    if d[:6] in (b"GIF87a", b"GIF89a"):
+        return "GIF", _gif
+    if d[:2] == b"BM":
+        return "BMP", _bmp
+    if d[:4] in (b"II*\x00", b"MM\x00*"):
+        return "TIFF", _tiff
+    if d[:4] == b"RIFF" and d[8:12] == b"WEBP":
+        return "WebP", _webp
+    if len(d) >= 3 and d[:1] == b"P" and d[1:2] in b"123456" and d[2:3].isspace():
+        return "PNM", _pnm
+    return None, None
+
+
+def image_size(data: bytes):
+    """``(format, width, height)`` read from the header of encoded image ``data``, without decoding.
+
+    Raises :class:`~textloc.errors.ImageFileError` when the format is not one
+    of ``FORMATS`` or the header is truncated or corrupt.
+
+    Examples
+    --------
+    >>> ok, png = cv2.imencode(".png", np.zeros((3, 5), np.uint8))
+    >>> image_size(png.tobytes())
+    ('PNG', 5, 3)
+    """
+    data = data if isinstance(data, bytes) else bytes(data)
+    fmt, parse = _sniff(data)
+    if fmt is None:
+        head = data[:8]
+        raise ImageFileError(
+            f"unsupported or unrecognised image format (first bytes {head!r}); accepted: {', '.join(FORMATS)}"
+        )
+    try:
+        w, h = parse(data)
+    except (_Short, struct.error):
+        raise ImageFileError(f"truncated or corrupt {fmt} header") from None
+    return fmt, int(w), int(h)
+
+
+def read_image(path, *, max_pixels: int = MAX_FILE_PIXELS) -> np.ndarray:
+    """Decode an image file as stored: uint8 ``(H, W)`` grey, ``(H, W, 3)`` BGR or ``(H, W, 4)`` BGRA.
+
+    The header is checked before any pixel is decoded: the format must be one
+    of PNG, JPEG, GIF, BMP, TIFF, WebP or PBM/PGM/PPM (sniffed from the bytes,
+    not the file name), and ``width * height <= max_pixels``; the file itself
+    may not exceed ``8 * max_pixels + 1 MiB`` bytes.
+
+    * EXIF orientation is **ignored**: pixels are returned in the stored
+      grid, the coordinates the datasets' ground truth and ``textloc eval``
+      use (a camera that tags its frames as rotated gets boxes in the stored
+      frame).
+    * 16-bit samples keep their top byte (``v >> 8``); grey + alpha is
+      returned as BGRA; CMYK JPEG as BGR; an animated GIF gives its first frame;
+      a multi-page TIFF its first page.
+
+    Raises
+    ------
+    ImageFileError
+        The path is missing, not a regular file or unreadable (also an
+        ``OSError``), or the content is empty, not an image, in an unsupported
+        format, truncated, corrupt, or has samples other than 8/16-bit unsigned.
+    ImageTooLargeError
+        The header (or the file size) exceeds ``max_pixels``.
+
+    Examples
+    --------
+    >>> import tempfile, os
+    >>> p = os.path.join(tempfile.mkdtemp(), "x.png")
+    >>> cv2.imwrite(p, np.full((4, 6), 7, np.uint8))
+    True
+    >>> read_image(p).shape
+    (4, 6)
+    >>> read_image(p, max_pixels=10)  # doctest: +ELLIPSIS
+    Traceback (most recent call last):
+    ...
+    textloc.errors.ImageTooLargeError: ...x.png': PNG header says 6 x 4 = 24 pixels, more than max_pixels = 10
+    """
+    if isinstance(max_pixels, bool) or not isinstance(max_pixels, (int, np.integer)) or max_pixels < 1:
+        raise ValueError(f"max_pixels must be an int >= 1, got {max_pixels!r}")
+    path = os.fspath(path)
+    where = repr(path)
+    try:
+        st = os.stat(path)
+    except OSError as exc:
+        raise ImageFileError(f"{where}: cannot read: {exc.strerror or exc}") from None
+    if not stat.S_ISREG(st.st_mode):
+        kind = "a directory" if stat.S_ISDIR(st.st_mode) else "not a regular file"
+        raise ImageFileError(f"{where}: cannot read: it is {kind}; expected an image file")
+    limit = 8 * int(max_pixels) + (1 << 20)
+    if st.st_size > limit:
+        raise ImageTooLargeError(f"{where}: {st.st_size} bytes, more than {limit} for max_pixels = {max_pixels}")
+    if st.st_size == 0:
+        raise ImageFileError(f"{where}: empty file (0 bytes); expected an image file")
+    try:
+        with open(path, "rb") as f:
+            data = f.read(limit + 1)
+    except OSError as exc:
+        raise ImageFileError(f"{where}: cannot read: {exc.strerror or exc}") from None
+    return decode_image(data, max_pixels=max_pixels, name=where)
+
+
+def decode_image(data: bytes, *, max_pixels: int = MAX_FILE_PIXELS, name: str = "image data") -> np.ndarray:
+    """:func:`read_image` for bytes already in memory (same checks and result; ``name`` is used in messages)."""
+    if len(data) == 0:
+        raise ImageFileError(f"{name}: empty (0 bytes); expected an image file")
+    try:
+        fmt, w, h = image_size(data)
+    except ImageFileError as exc:
+        raise ImageFileError(f"{name}: {exc}") from None
+    if w < 1 or h < 1:
+        raise ImageFileError(f"{name}: {fmt} header says {w} x {h} pixels; expected a non-empty image")
+    if w * h > max_pixels:
+        raise ImageTooLargeError(
+            f"{name}: {fmt} header says {w} x {h} = {w * h} pixels, more than max_pixels = {max_pixels}"
+        )
+    try:
+        img = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
+    except cv2.error as exc:
+        detail = str(exc).strip().splitlines()[-1] if str(exc).strip() else "decoder error"
+        raise ImageFileError(f"{name}: cannot decode {fmt} data ({detail})") from None
+    if img is None or img.size == 0:
+        raise ImageFileError(f"{name}: cannot decode {fmt} data (truncated, corrupt or unsupported variant)")
+    if img.shape[0] * img.shape[1] > max_pixels:  # the decoder disagrees with the header
+        raise ImageTooLargeError(f"{name}: decoded to shape {img.shape}, more than max_pixels = {max_pixels}")
+    if img.dtype == np.uint16:
+        img = (img >> 8).astype(np.uint8)
+    elif img.dtype != np.uint8:
+        raise ImageFileError(f"{name}: {fmt} with {img.dtype} samples is not supported; expected 8- or 16-bit unsigned")
+    if img.ndim == 3 and img.shape[2] == 1:
+        img = img[:, :, 0]
+    elif img.ndim == 3 and img.shape[2] == 2:  # grey + alpha, should a decoder return it so: keep the grey
+        img = img[:, :, 0]
+    if not (img.ndim == 2 or (img.ndim == 3 and img.shape[2] in (3, 4))):
+        raise ImageFileError(f"{name}: decoded to unsupported shape {img.shape}")
+    return np.ascontiguousarray(img)

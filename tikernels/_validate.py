@@ -4,7 +4,9 @@ Kernels take C-contiguous ``uint8`` 2-D arrays.  Anything else is converted
 when the conversion is lossless (bool, other integer or float dtypes whose
 values are whole numbers in 0..255, non-contiguous views) and refused
 otherwise with an error that names the argument, what was received and what
-is accepted.  A bad argument must never reach a kernel: some Taichi failures
+is accepted.  Images wider than ``MAX_WIDTH`` are refused: the kernels pack
+the width into a 20-bit field, and a wider image used to give wrong results
+silently.  A bad argument must never reach a kernel: some Taichi failures
 abort the whole process.
 """
 
@@ -14,9 +16,13 @@ import numbers
 
 import numpy as np
 
-__all__ = ["as_u8_image", "as_ksize", "as_int"]
+__all__ = ["as_u8_image", "as_ksize", "as_int", "MAX_WIDTH"]
 
 _ACCEPTED = "a 2-D (H, W) uint8 array, or an array losslessly convertible to uint8"
+
+#: Widest image the kernels take: they pack the row width into a 20-bit field of one
+#: int64 kernel argument, and pad rows to a multiple of 64 pixels.
+MAX_WIDTH = (1 << 20) - 64
 
 
 def as_u8_image(image, name: str = "image") -> np.ndarray:
@@ -42,6 +48,8 @@ def as_u8_image(image, name: str = "image") -> np.ndarray:
         raise ValueError(f"{name} must be a 2-D array (H, W), got shape {image.shape}")
     if image.shape[0] < 1 or image.shape[1] < 1:
         raise ValueError(f"{name} must not be empty, got shape {image.shape}")
+    if image.shape[1] > MAX_WIDTH:
+        raise ValueError(f"{name} is too wide, got shape {image.shape}; the width must be <= {MAX_WIDTH}")
     dt = image.dtype
     if dt == np.uint8:
         return np.ascontiguousarray(image)

@@ -1,0 +1,511 @@
+"""A corpus of bad inputs, each with its expected outcome.
+
+Every case either works (with the result checked) or raises the documented
+:mod:`textloc.errors` class; none may crash the interpreter.  Arrays go
+through ``TextLocalizer.detect`` and ``contains_text``; files (made here, at
+run time, in ``tmp_path``) through :func:`textloc.read_image` and through the
+``textloc detect`` command in a subprocess (exit status, one stderr line per
+bad file, a JSON error record).
+"""
+
+import json
+import os
+import re
+import struct
+import subprocess
+import sys
+import zlib
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+import textloc
+from textloc import TextLocalizer, read_image
+from textloc._image import MAX_ARRAY_PIXELS, MAX_FILE_PIXELS, MAX_SIDE, decode_image, image_size
+from textloc.errors import ImageError, ImageFileError, ImageTooLargeError, ImageTypeError, TextlocError
+from _synth import text_scene
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+# ------------------------------------------------------------------ crafted image files
+def _chunk(kind, payload):
+    return struct.pack(">I", len(payload)) + kind + payload + struct.pack(">I", zlib.crc32(kind + payload) & 0xFFFFFFFF)
+
+
+def png_bytes(width, height, color_type, depth, raw, *, idat=None):
+    """A PNG written by hand (``raw``: filter byte + samples per row), so any header can be claimed."""
+    ihdr = struct.pack(">IIBBBBB", width, height, depth, color_type, 0, 0, 0)
+    data = zlib.compress(raw) if idat is None else idat
+    return b"\x89PNG\r\n\x1a\n" + _chunk(b"IHDR", ihdr) + _chunk(b"IDAT", data) + _chunk(b"IEND", b"")
+
+
+def _seg(marker, payload):
+    return b"\xff" + bytes([marker]) + struct.pack(">H", len(payload) + 2) + payload
+
+
+def cmyk_jpeg(values=(200, 40, 20, 230)):
+    """An 8x8 baseline JPEG with 4 components (Adobe marker: CMYK, no transform), each constant.
+
+    DC-only blocks: with a DC quantiser of 8 the DC coefficient is ``v - 128``;
+    every ``|v - 128|`` is in Huffman category 7, so one 1-bit DC code and one
+    1-bit AC code (end of block) encode the whole scan.
+    """
+    assert all(64 <= abs(v - 128) <= 127 for v in values)
+    dqt = _seg(0xDB, b"\x00" + bytes([8] * 64))
+    sof = _seg(0xC0, struct.pack(">BHHB", 8, 8, 8, 4) + b"".join(bytes([i + 1, 0x11, 0]) for i in range(4)))
+    dht = _seg(0xC4, b"\x00" + bytes([1] + [0] * 15) + b"\x07" + b"\x10" + bytes([1] + [0] * 15) + b"\x00")
+    adobe = _seg(0xEE, b"Adobe" + struct.pack(">HHHB", 100, 0, 0, 0))
+    sos = _seg(0xDA, bytes([4]) + b"".join(bytes([i + 1, 0x00]) for i in range(4)) + b"\x00\x3f\x00")
+    bits = "".join("0" + format(v - 128 if v > 128 else v - 128 + 127, "07b") + "0" for v in values)
+    bits += "1" * (-len(bits) % 8)
+    scan = bytes(int(bits[i : i + 8], 2) for i in range(0, len(bits), 8)).replace(b"\xff", b"\xff\x00")
+    return b"\xff\xd8" + adobe + dqt + sof + dht + sos + scan + b"\xff\xd9"
+
+
+def exif_jpeg(img, orientation=6):
+    """``img`` as JPEG with an EXIF orientation tag (6: the viewer must rotate 90 degrees clockwise)."""
+    raw = cv2.imencode(".jpg", img)[1].tobytes()
+    ifd = struct.pack(">H", 1) + struct.pack(">HHIHH", 0x0112, 3, 1, orientation, 0) + struct.pack(">I", 0)
+    return raw[:2] + _seg(0xE1, b"Exif\x00\x00" + b"MM\x00\x2a" + struct.pack(">I", 8) + ifd) + raw[2:]
+
+
+def animated_gif(values=(0, 128, 255), shape=(10, 12)):
+    an = cv2.Animation()
+    an.frames = [np.full(shape + (3,), v, np.uint8) for v in values]
+    an.durations = [100] * len(values)
+    ok, buf = cv2.imencodeanimation(".gif", an)
+    assert ok
+    return buf.tobytes()
+
+
+def _enc(ext, img):
+    ok, buf = cv2.imencode(ext, img)
+    assert ok
+    return buf.tobytes()
+
+
+def _small():
+    rng = np.random.default_rng(7)
+    return rng.integers(0, 256, (24, 40, 3), dtype=np.uint8)
+
+
+def bomb(fmt, w=100_000, h=100_000):
+    """A small file of format ``fmt`` whose header claims ``w`` x ``h`` pixels."""
+    if fmt == "PNG":
+        return png_bytes(w, h, 0, 8, b"\x00" * 64)
+    if fmt == "JPEG":
+        raw = bytearray(_enc(".jpg", _small()))
+        i = raw.find(b"\xff\xc0")
+        raw[i + 5 : i + 9] = struct.pack(">HH", min(h, 65535), min(w, 65535))
+        return bytes(raw)
+    if fmt == "GIF":  # small screen, huge frame
+        raw = bytearray(_enc(".gif", _small()))
+        i = raw.find(b"\x2c", 13)
+        raw[i + 5 : i + 9] = struct.pack("<HH", min(w, 65535), min(h, 65535))
+        return bytes(raw)
+    if fmt == "BMP":
+        raw = bytearray(_enc(".bmp", _small()))
+        raw[18:26] = struct.pack("<ii", w, h)
+        return bytes(raw)
+    if fmt == "TIFF":
+        raw = bytearray(_enc(".tiff", _small()))
+        e = "<" if raw[:2] == b"II" else ">"
+        (ifd,) = struct.unpack_from(e + "I", raw, 4)
+        (n,) = struct.unpack_from(e + "H", raw, ifd)
+        for k in range(n):
+            off = ifd + 2 + 12 * k
+            tag, typ = struct.unpack_from(e + "HH", raw, off)
+            if tag in (256, 257):
+                struct.pack_into(e + "HII", raw, off + 2, 4, 1, w if tag == 256 else h)
+        return bytes(raw)
+    if fmt == "WebP":
+        raw = bytearray(_enc(".webp", _small()))
+        assert raw[12:16] in (b"VP8 ", b"VP8L")
+        return bytes(raw[:12] + b"VP8X" + struct.pack("<I", 10) + bytes(4) + (w - 1).to_bytes(3, "little")
+                     + (h - 1).to_bytes(3, "little"))
+    if fmt == "PNM":
+        return f"P5\n# a comment\n{w} {h}\n255\n".encode() + bytes(1000)
+    raise AssertionError(fmt)
+
+
+def _png_grey_alpha():
+    w, h = 5, 3
+    grey = np.arange(15, dtype=np.uint8).reshape(3, 5) * 10
+    alpha = 255 - np.arange(15, dtype=np.uint8).reshape(3, 5)
+    rows = b"".join(b"\x00" + np.stack([grey[y], alpha[y]], axis=1).tobytes() for y in range(h))
+    return png_bytes(w, h, 4, 8, rows), grey, alpha
+
+
+def _png16():
+    v = (np.arange(12, dtype=np.uint16).reshape(3, 4) * 5461 + 7)
+    return _enc(".png", v), v
+
+
+# ------------------------------------------------------------------ file corpus
+def _truncated_jpeg():
+    raw = _enc(".jpg", _small())
+    return raw[: len(raw) * 2 // 3]
+
+
+def _truncated_png():
+    raw = _enc(".png", _small())
+    return raw[: len(raw) // 2]
+
+
+# name -> (file name, bytes or None for special cases, expected exception or None, message pattern)
+FILE_CASES = {
+    "zero-byte": ("empty.png", b"", ImageFileError, r"empty"),
+    "text-named-jpg": ("notes.jpg", b"this is a text file, not a JPEG\n", ImageFileError,
+                       r"unsupported or unrecognised image format"),
+    "truncated-jpeg": ("cut.jpg", None, ImageFileError, r"cannot decode JPEG data"),
+    "truncated-jpeg-header": ("cut2.jpg", None, ImageFileError, r"truncated or corrupt JPEG header"),
+    "truncated-png": ("cut.png", None, ImageFileError, r"cannot decode PNG data"),
+    "png-bomb-100000x100000": ("bomb.png", None, ImageTooLargeError,
+                               r"PNG header says 100000 x 100000 = 10000000000 pixels, more than max_pixels"),
+    "directory": ("adir.png", None, ImageFileError, r"it is a directory"),
+    "missing": ("missing.png", None, ImageFileError, r"No such file"),
+}
+
+
+def _make(tmp_path, case):
+    name, data, _, _ = FILE_CASES[case]
+    p = tmp_path / name
+    if case == "truncated-jpeg":
+        data = _truncated_jpeg()
+    elif case == "truncated-jpeg-header":
+        data = _enc(".jpg", _small())[:40]
+    elif case == "truncated-png":
+        data = _truncated_png()
+    elif case == "png-bomb-100000x100000":
+        data = bomb("PNG")
+    if case == "directory":
+        p.mkdir()
+    elif case != "missing":
+        p.write_bytes(data)
+    return p
+
+
+@pytest.mark.parametrize("case", list(FILE_CASES))
+def test_bad_files_raise_the_documented_error(tmp_path, case):
+    p = _make(tmp_path, case)
+    _, _, exc, match = FILE_CASES[case]
+    with pytest.raises(exc, match=match) as info:
+        read_image(p)
+    assert str(p) in str(info.value)  # the message names the file
+    assert isinstance(info.value, TextlocError) and isinstance(info.value, ValueError)
+
+
+@pytest.mark.parametrize("fmt", ["PNG", "JPEG", "GIF", "BMP", "TIFF", "WebP", "PNM"])
+def test_decompression_bombs_are_refused_before_decoding(monkeypatch, fmt):
+    data = bomb(fmt)
+    name, w, h = image_size(data)
+    assert name == fmt and w * h > MAX_FILE_PIXELS
+
+    def no_decoding(*a, **k):
+        raise AssertionError("the decoder was called")
+
+    monkeypatch.setattr(cv2, "imdecode", no_decoding)
+    with pytest.raises(ImageTooLargeError, match=rf"{fmt} header says {w} x {h} = {w * h} pixels"):
+        decode_image(data)
+
+
+def test_pixel_limit_is_configurable_and_below_opencvs(tmp_path):
+    # 30000 x 30000 is below OpenCV's own limit (2**30 pixels) yet 900 MB: our limit refuses it
+    data = bomb("PNG", 30_000, 30_000)
+    assert 30_000 * 30_000 < 2**30
+    with pytest.raises(ImageTooLargeError):
+        decode_image(data)
+    img = np.zeros((40, 50), np.uint8)
+    p = tmp_path / "ok.png"
+    cv2.imwrite(str(p), img)
+    assert read_image(p, max_pixels=2000).shape == (40, 50)
+    with pytest.raises(ImageTooLargeError, match=r"50 x 40 = 2000 pixels, more than max_pixels = 1999"):
+        read_image(p, max_pixels=1999)
+    for bad in (0, -5, 1.5, True, "10"):
+        with pytest.raises(ValueError, match=r"max_pixels must be an int >= 1"):
+            read_image(p, max_pixels=bad)
+
+
+def test_valid_formats_decode_like_opencv():
+    img = _small()
+    for ext in (".png", ".jpg", ".bmp", ".tiff", ".webp", ".ppm"):
+        data = _enc(ext, img)
+        ref = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
+        np.testing.assert_array_equal(decode_image(data), ref, err_msg=ext)
+    grey = img[:, :, 1].copy()
+    np.testing.assert_array_equal(decode_image(_enc(".pgm", grey)), grey)
+    np.testing.assert_array_equal(decode_image(_enc(".png", grey)), grey)
+
+
+def test_16_bit_png_keeps_the_top_byte(tmp_path):
+    data, v = _png16()
+    p = tmp_path / "deep.png"
+    p.write_bytes(data)
+    out = read_image(p)
+    assert out.dtype == np.uint8
+    np.testing.assert_array_equal(out, (v >> 8).astype(np.uint8))
+
+
+def test_grey_alpha_png_is_bgra(tmp_path):
+    data, grey, alpha = _png_grey_alpha()
+    p = tmp_path / "ga.png"
+    p.write_bytes(data)
+    out = read_image(p)
+    assert out.shape == (3, 5, 4)
+    for c in range(3):
+        np.testing.assert_array_equal(out[:, :, c], grey)
+    np.testing.assert_array_equal(out[:, :, 3], alpha)
+    assert TextLocalizer().detect(out) == []
+
+
+def test_cmyk_jpeg_is_bgr(tmp_path):
+    p = tmp_path / "cmyk.jpg"
+    c, m, y, k = 200, 40, 20, 230
+    p.write_bytes(cmyk_jpeg((c, m, y, k)))
+    out = read_image(p)
+    assert out.shape == (8, 8, 3) and out.dtype == np.uint8
+    # Adobe (inverted) CMYK: R = C K / 255, G = M K / 255, B = Y K / 255
+    expected = np.array([y * k, m * k, c * k]) / 255
+    assert np.abs(out.reshape(-1, 3) - expected).max() <= 1.5
+    assert TextLocalizer().detect(out) == []
+
+
+def test_exif_orientation_is_ignored(tmp_path):
+    img = np.zeros((20, 40, 3), np.uint8)
+    img[:, :10] = 255
+    p = tmp_path / "rotated.jpg"
+    p.write_bytes(exif_jpeg(img, orientation=6))
+    assert cv2.imread(str(p), cv2.IMREAD_COLOR).shape == (40, 20, 3)  # the tag is there: OpenCV would rotate
+    out = read_image(p)
+    assert out.shape == (20, 40, 3)  # the stored grid, as the ground truth and `textloc eval` use
+    np.testing.assert_array_equal(out, cv2.imread(str(p), cv2.IMREAD_COLOR | cv2.IMREAD_IGNORE_ORIENTATION))
+
+
+def test_animated_gif_gives_its_first_frame(tmp_path):
+    p = tmp_path / "anim.gif"
+    p.write_bytes(animated_gif((0, 128, 255)))
+    ok, anim = cv2.imdecodeanimation(np.fromfile(p, np.uint8))
+    assert ok and len(anim.frames) == 3
+    out = read_image(p)
+    assert out.shape[:2] == (10, 12) and out.dtype == np.uint8
+    assert int(out.max()) <= 2  # frame 0 is black; frames 1 and 2 are not
+
+
+def test_unreadable_file_cannot_be_read(tmp_path):
+    """chmod 000 stops a non-root reader; as root (our CI) the check runs as user ``nobody`` in a subprocess."""
+    p = tmp_path / "secret.png"
+    cv2.imwrite(str(p), np.zeros((8, 8), np.uint8))
+    os.chmod(p, 0)
+    if os.geteuid() != 0:
+        with pytest.raises(ImageFileError, match=r"cannot read: Permission denied"):
+            read_image(p)
+        return
+    os.chmod(tmp_path, 0o755)
+    code = ("import sys, textloc\ntry:\n    textloc.read_image(sys.argv[1])\nexcept textloc.ImageFileError as e:\n"
+            "    print(type(e).__name__, isinstance(e, OSError), e)\n")
+
+    def become_nobody():
+        os.setgid(65534)
+        os.setuid(65534)
+
+    env = dict(os.environ, PYTHONPATH=str(REPO), HOME=str(tmp_path))
+    try:
+        r = subprocess.run([sys.executable, "-c", code, str(p)], capture_output=True, text=True, timeout=120,
+                           preexec_fn=become_nobody, env=env, cwd=str(tmp_path))
+    except (OSError, subprocess.SubprocessError) as exc:
+        pytest.skip(f"cannot run a subprocess as user nobody: {exc}")
+    if "ModuleNotFoundError" in r.stderr or "Permission denied" in r.stderr and not r.stdout:
+        pytest.skip(f"user nobody cannot run this Python/textloc: {r.stderr.strip().splitlines()[-1:]}")
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.startswith("ImageFileError True ") and "cannot read: Permission denied" in r.stdout
+
+
+def test_unreadable_file_simulated(tmp_path, monkeypatch):
+    """The same refusal when ``open`` fails with EACCES (simulated: root reads any file, and user nobody
+    may not be able to run this interpreter)."""
+    import textloc._image as image_module
+
+    p = tmp_path / "secret.png"
+    cv2.imwrite(str(p), np.zeros((8, 8), np.uint8))
+
+    def denied(*args, **kwargs):
+        raise PermissionError(13, "Permission denied", str(p))
+
+    monkeypatch.setattr(image_module, "open", denied, raising=False)
+    with pytest.raises(ImageFileError, match=r"secret\.png': cannot read: Permission denied") as info:
+        read_image(p)
+    assert isinstance(info.value, OSError)
+
+
+# ------------------------------------------------------------------ the command on the corpus
+def test_cli_reports_each_bad_file_on_one_line(tmp_path):
+    bad = {case: _make(tmp_path, case) for case in FILE_CASES}
+    good = tmp_path / "good.png"
+    cv2.imwrite(str(good), text_scene(3, dark_text=True)[0])
+    extra = {}
+    for name, data in [("deep.png", _png16()[0]), ("ga.png", _png_grey_alpha()[0]), ("cmyk.jpg", cmyk_jpeg()),
+                       ("anim.gif", animated_gif()),
+                       ("rotated.jpg", exif_jpeg(np.zeros((20, 40, 3), np.uint8)))]:
+        extra[name] = tmp_path / name
+        extra[name].write_bytes(data)
+    paths = [str(p) for p in bad.values()] + [str(good)] + [str(p) for p in extra.values()]
+    out = tmp_path / "out.jsonl"
+    env = dict(os.environ, PYTHONPATH=str(REPO))
+    r = subprocess.run([sys.executable, "-m", "textloc", "detect", *paths, "--json", str(out)], capture_output=True,
+                       text=True, env=env, timeout=300)
+    assert r.returncode == 1, r.stderr  # some inputs failed, the others were processed
+    assert "Traceback" not in r.stderr
+    errors = [ln for ln in r.stderr.splitlines() if ln.startswith("textloc: error: ")]
+    assert len(errors) == len(bad), r.stderr
+    for case, p in bad.items():
+        line = [ln for ln in errors if ln.startswith(f"textloc: error: {p}: ")]
+        assert len(line) == 1, (case, r.stderr)
+        pattern = r"a folder with no image files" if case == "directory" else FILE_CASES[case][3]
+        assert re.search(pattern, line[0]), (case, line[0])
+        assert line[0].count(str(p)) == 1  # named once
+    recs = {rec["image"]: rec for rec in map(json.loads, out.read_text().splitlines())}
+    assert list(recs) == paths
+    for p in bad.values():
+        assert set(recs[str(p)]) == {"image", "error"}
+    for p in [good, *extra.values()]:
+        assert "error" not in recs[str(p)], recs[str(p)]
+    assert recs[str(good)]["regions"]
+    assert (recs[str(extra["rotated.jpg"])]["width"], recs[str(extra["rotated.jpg"])]["height"]) == (40, 20)
+    assert (recs[str(extra["cmyk.jpg"])]["width"], recs[str(extra["anim.gif"])]["height"]) == (8, 10)
+
+
+def test_cli_debug_shows_the_traceback(tmp_path):
+    p = tmp_path / "empty.jpg"
+    p.write_bytes(b"")
+    env = dict(os.environ, PYTHONPATH=str(REPO))
+    r = subprocess.run([sys.executable, "-m", "textloc", "detect", str(p), "--debug"], capture_output=True,
+                       text=True, env=env, timeout=300)
+    assert r.returncode == 1
+    assert "Traceback" in r.stderr and "ImageFileError" in r.stderr
+    assert f"textloc: error: {p}: " in r.stderr
+
+
+# ------------------------------------------------------------------ arrays through the API
+@pytest.fixture(scope="module")
+def loc():
+    return TextLocalizer()
+
+
+BAD_ARRAYS = {
+    "empty-0x0": (np.zeros((0, 0), np.uint8), ImageError, r"must not be empty, got shape \(0, 0\)"),
+    "empty-0xN": (np.zeros((0, 7), np.uint8), ImageError, r"must not be empty, got shape \(0, 7\)"),
+    "empty-Nx0": (np.zeros((7, 0), np.uint8), ImageError, r"must not be empty"),
+    "empty-0xNx3": (np.zeros((0, 7, 3), np.uint8), ImageError, r"must not be empty"),
+    "0-d": (np.array(3, np.uint8), ImageError, r"got uint8 array of shape \(\)"),
+    "1-d": (np.zeros(10, np.uint8), ImageError, r"got uint8 array of shape \(10,\)"),
+    "2-channels": (np.zeros((5, 5, 2), np.uint8), ImageError, r"shape \(5, 5, 2\)"),
+    "5-channels": (np.zeros((5, 5, 5), np.uint8), ImageError, r"shape \(5, 5, 5\)"),
+    "4-d": (np.zeros((1, 5, 5, 3), np.uint8), ImageError, r"shape \(1, 5, 5, 3\)"),
+    "float32": (np.zeros((9, 9), np.float32), ImageTypeError, r"got float32 array of shape \(9, 9\)"),
+    "float64-nan": (np.full((9, 9), np.nan), ImageTypeError, r"got float64 array"),
+    "bool": (np.ones((9, 9), bool), ImageTypeError, r"got bool array"),
+    "int64": (np.zeros((9, 9), np.int64), ImageTypeError, r"got int64 array"),
+    "uint16": (np.zeros((9, 9), np.uint16), ImageTypeError, r"got uint16 array"),
+    "int8": (np.zeros((9, 9), np.int8), ImageTypeError, r"got int8 array"),
+    "complex": (np.zeros((9, 9), np.complex64), ImageTypeError, r"got complex64 array"),
+    "object": (np.zeros((9, 9), object), ImageTypeError, r"got object array"),
+    "list": ([[0, 1], [2, 3]], ImageTypeError, r"got list"),
+    "None": (None, ImageTypeError, r"got NoneType"),
+    "bytes": (b"\x89PNG", ImageTypeError, r"got bytes"),
+    "str-path": ("image.png", ImageTypeError, r"got str"),
+    "huge-broadcast": (np.broadcast_to(np.uint8(0), (20_000, 20_000)), ImageTooLargeError,
+                       rf"too large, got shape \(20000, 20000\) \(400000000 pixels\); accepted: sides <= {MAX_SIDE} "
+                       rf"and at most {MAX_ARRAY_PIXELS} pixels"),
+    "too-wide": (np.zeros((1, MAX_SIDE + 1), np.uint8), ImageTooLargeError, r"too large"),
+}
+
+
+@pytest.mark.parametrize("case", list(BAD_ARRAYS))
+def test_bad_arrays_raise_the_documented_error(loc, case):
+    image, exc, match = BAD_ARRAYS[case]
+    with pytest.raises(exc, match=match) as info:
+        loc.detect(image)
+    assert isinstance(info.value, ImageError) and isinstance(info.value, ValueError)
+    if exc is ImageTypeError:
+        assert isinstance(info.value, TypeError)
+    with pytest.raises(exc, match=match):
+        loc.contains_text(image)
+    with pytest.raises(exc, match=match):
+        textloc.contains_text(image)
+
+
+@pytest.mark.parametrize("shape", [(1, 1), (1, 1, 3), (1, 1, 4), (1, 1, 1), (2, 2), (1, 300), (300, 1), (3, 5000),
+                                   (1, 100_000)])
+def test_tiny_and_thin_images_work(loc, shape):
+    img = np.random.default_rng(0).integers(0, 256, shape, dtype=np.uint8)
+    regions = loc.detect(img)
+    assert isinstance(regions, list)
+    h, w = shape[:2]
+    assert all(0 <= r.x and 0 <= r.y and r.x + r.w <= w and r.y + r.h <= h for r in regions)
+    assert loc.contains_text(img) is bool(regions)
+
+
+def test_large_image_works(loc):
+    img, boxes = text_scene(4, dark_text=True, h=1500, w=2000)
+    regions = loc.detect(img)
+    assert regions and all(r.x + r.w <= 2000 and r.y + r.h <= 1500 for r in regions)
+
+
+def _views(img):
+    bgr = np.ascontiguousarray(np.repeat(img[:, :, None], 3, axis=2))
+    ro = img.copy()
+    ro.flags.writeable = False
+    wide = np.zeros((img.shape[0] * 2, img.shape[1] * 2), np.uint8)
+    wide[::2, ::2] = img
+    return {
+        "every-other-pixel": (wide[::2, ::2], img),
+        "negative-strides": (img[::-1, ::-1], np.ascontiguousarray(img[::-1, ::-1])),
+        "fortran-order": (np.asfortranarray(img), img),
+        "transposed": (img.T, np.ascontiguousarray(img.T)),
+        "read-only": (ro, img),
+        "bgr-channel-view": (bgr[:, :, ::-1], bgr),  # a BGR image viewed with reversed channels (grey: same)
+        "broadcast-grey": (np.broadcast_to(img[:1], img.shape), np.ascontiguousarray(np.broadcast_to(img[:1], img.shape))),
+    }
+
+
+@pytest.mark.parametrize("case", ["every-other-pixel", "negative-strides", "fortran-order", "transposed", "read-only",
+                                  "bgr-channel-view", "broadcast-grey"])
+def test_views_give_the_results_of_a_contiguous_copy(loc, case):
+    img, _ = text_scene(9, dark_text=False)
+    view, same = _views(img)[case]
+    before = view.copy()
+    expected = loc.detect(same)
+    if case not in ("broadcast-grey",):
+        assert expected, "the scene has text: the comparison must not be vacuous"
+    assert loc.detect(view) == expected
+    np.testing.assert_array_equal(view, before)  # inputs are never written
+
+
+def test_errors_leave_the_localizer_usable(loc):
+    img, _ = text_scene(1, dark_text=True)
+    before = loc.detect(img)
+    for image, exc, _ in BAD_ARRAYS.values():
+        with pytest.raises(exc):
+            loc.detect(image)
+    assert loc.detect(img) == before
+
+
+def test_kernels_refuse_rows_wider_than_their_20_bit_width_field():
+    import tikernels
+    from tikernels import reference
+    from tikernels._validate import MAX_WIDTH
+
+    rng = np.random.default_rng(2)
+    img = rng.integers(0, 256, (2, MAX_WIDTH), dtype=np.uint8)  # the widest accepted: still exact
+    np.testing.assert_array_equal(tikernels.erode(img, (1, 3)), reference.erode(img, (1, 3)))
+    np.testing.assert_array_equal(tikernels.candidate_map(img)[0], reference.candidate_map(img)[0])
+    wide = np.zeros((2, MAX_WIDTH + 64), np.uint8)  # (this width used to give wrong results silently)
+    for call in (lambda: tikernels.erode(wide, (1, 3)), lambda: tikernels.box_filter(wide, (3, 3)),
+                 lambda: tikernels.candidate_map(wide), lambda: tikernels.threshold(wide, 3),
+                 lambda: tikernels.absdiff(wide, wide), lambda: tikernels.label(wide)):
+        with pytest.raises(ValueError, match=rf"is too wide, got shape \(2, {MAX_WIDTH + 64}\); the width must be <= "
+                                             rf"{MAX_WIDTH}"):
+            call()

@@ -1,0 +1,455 @@
+"""Property-based fuzzing of the public API, of every tikernels entry point, and of the image-file reader.
+
+Each target gets random shapes, dtypes, contents and options (valid and not).
+The property is the same everywhere: a call either returns the right result
+(checked against the reference: OpenCV / NumPy / PyWavelets, or the
+``"reference"`` backend) or raises the documented error class; anything else
+(another exception, a crash, a hang) fails.  Sized to run in ~20 s here
+(``derandomize=True``: CI sees the same cases each run); ``bench/fuzz.py``
+runs the same targets with >= 10,000 random cases.
+"""
+
+import collections
+import dataclasses
+import math
+
+import cv2
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from hypothesis.extra import numpy as hnp
+
+import tikernels
+from textloc import Config, TextLocalizer
+from textloc._image import decode_image, to_gray
+from textloc.errors import ConfigError, ImageError
+from textloc.model import load_default_model
+from tikernels import reference
+
+#: Cases run per target (``bench/fuzz.py`` reads it).
+CASES = collections.Counter()
+
+FUZZ = settings(max_examples=40, deadline=None, derandomize=True, database=None, print_blob=True,
+                suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large,
+                                       HealthCheck.filter_too_much])
+
+#: name -> (strategies, body) of every fuzz target, for ``bench/fuzz.py``.
+TARGETS = {}
+
+
+def target(*strategies, max_examples=40):
+    """Register ``fn`` as a fuzz target and make it a hypothesis test with the CI settings."""
+
+    def wrap(fn):
+        TARGETS[fn.__name__] = (strategies, fn)
+        return settings(FUZZ, max_examples=max_examples)(given(*strategies)(fn))
+
+    return wrap
+
+
+# ------------------------------------------------------------------ strategies
+DTYPES = [np.uint8, np.uint8, np.uint8, np.bool_, np.int8, np.int16, np.uint16, np.int64, np.float32,
+          np.float64, np.complex64]
+
+
+@st.composite
+def arrays(draw, *, min_dims=0, max_dims=4, max_side=48, dtypes=DTYPES):
+    """Arrays of any dtype/shape; integer and float arrays often hold whole values in 0..255 (convertible)."""
+    dt = np.dtype(draw(st.sampled_from(dtypes)))
+    if draw(st.integers(0, 4)) == 0:
+        shape = draw(hnp.array_shapes(min_dims=min_dims, max_dims=max_dims, min_side=0, max_side=5))
+    else:
+        shape = (draw(st.integers(1, max_side)), draw(st.integers(1, max_side)))
+        if max_dims >= 3 and draw(st.booleans()):
+            shape += (draw(st.sampled_from([1, 2, 3, 4])),)
+    if dt.kind in "iuf" and dt != np.uint8 and draw(st.booleans()):
+        elements = st.integers(0, 127 if dt == np.int8 else 255)
+    elif dt.kind == "f":
+        elements = st.floats(allow_nan=True, allow_infinity=True, width=dt.itemsize * 8)
+    else:
+        elements = None
+    fill = st.nothing() if draw(st.booleans()) else None
+    a = draw(hnp.arrays(dt, shape, elements=elements, fill=fill))
+    view = draw(st.sampled_from(["plain", "plain", "reversed", "fortran", "readonly", "strided"]))
+    if view == "reversed" and a.ndim >= 1:
+        a = a[::-1]
+    elif view == "fortran":
+        a = np.asfortranarray(a)
+    elif view == "readonly":
+        a.flags.writeable = False
+    elif view == "strided" and a.ndim >= 2:
+        big = np.zeros((a.shape[0] * 2,) + a.shape[1:], a.dtype)
+        big[::2] = a
+        a = big[::2]
+    return a
+
+
+def lossless_u8(a):
+    """``a`` as uint8 when it is a non-empty 2-D array whose values convert exactly (else None), independently
+    of ``tikernels._validate``."""
+    a = np.asarray(a)
+    if a.ndim != 2 or a.size == 0 or a.dtype.kind not in "buif":
+        return None
+    if a.dtype.kind == "b":
+        return a.astype(np.uint8)
+    with np.errstate(invalid="ignore"):
+        ok = np.all((a >= 0) & (a <= 255) & (a == np.floor(a))) if a.dtype.kind == "f" else np.all((a >= 0) & (a <= 255))
+    return a.astype(np.uint8) if ok else None
+
+
+JUNK = [None, "3", b"3", 3.5, float("nan"), -1, 0, True, (), (3,), (3, 3, 3), [3, 3], (1.5, 2), (True, 2), (0, 3),
+        (3, 0), (256, 1), (2**40, 1), {"a": 1}, object()]
+ksizes = st.one_of(st.tuples(st.integers(1, 9), st.integers(1, 13)), st.tuples(st.integers(1, 255), st.integers(1, 3)),
+                   st.sampled_from(JUNK))
+
+
+def _valid_ksize(k, limit=255):
+    """A pair (tuple, list...) of two ints (not bools) in [1, limit]."""
+    return (isinstance(k, (tuple, list)) and len(k) == 2
+            and all(isinstance(v, int) and not isinstance(v, bool) and 1 <= v <= limit for v in k))
+
+
+def _refuses(exc, *allowed):
+    assert isinstance(exc, allowed), f"undocumented {type(exc).__name__}: {exc}"
+    assert str(exc), "an error must say what is wrong"
+
+
+# ------------------------------------------------------------------ tikernels entry points
+MORPH = ["erode", "dilate", "opening", "closing"]
+
+
+@target(st.sampled_from(MORPH + ["box_filter"]), arrays(max_dims=3), ksizes)
+def test_fuzz_morphology(name, image, ksize):
+    CASES["tikernels." + name] += 1
+    u8 = lossless_u8(image)
+    try:
+        got = getattr(tikernels, name)(image, ksize)
+    except Exception as exc:
+        _refuses(exc, TypeError, ValueError)
+        valid = u8 is not None and _valid_ksize(ksize) and (name != "box_filter" or ksize[0] * ksize[1] <= 256)
+        assert not valid, f"valid input refused: {exc}"
+        return
+    assert u8 is not None and _valid_ksize(ksize)
+    np.testing.assert_array_equal(got, getattr(reference, name)(u8, ksize))
+
+
+@target(arrays(max_dims=3), st.one_of(st.integers(-300, 600), st.sampled_from(JUNK)),
+       st.one_of(st.integers(-2, 300), st.sampled_from([None, 1.0, True])))
+def test_fuzz_threshold(image, thresh, maxval):
+    CASES["tikernels.threshold"] += 1
+    u8 = lossless_u8(image)
+    try:
+        got = tikernels.threshold(image, thresh, maxval=maxval)
+    except Exception as exc:
+        _refuses(exc, TypeError, ValueError)
+        ints = all(isinstance(v, int) and not isinstance(v, bool) for v in (thresh, maxval))
+        assert not (u8 is not None and ints and 0 <= maxval <= 255), f"valid input refused: {exc}"
+        return
+    np.testing.assert_array_equal(got, np.where(u8 > thresh, maxval, 0).astype(np.uint8))
+
+
+@target(arrays(max_dims=3, max_side=20), arrays(max_dims=3, max_side=20), st.booleans())
+def test_fuzz_absdiff(a, b, same_shape):
+    CASES["tikernels.absdiff"] += 1
+    if same_shape and a.ndim == 2 and a.size:
+        b = np.asarray(b).ravel()[: a.size]
+        b = np.resize(b, a.shape) if b.size else np.zeros(a.shape, a.dtype)
+    ua, ub = lossless_u8(a), lossless_u8(b)
+    try:
+        got = tikernels.absdiff(a, b)
+    except Exception as exc:
+        _refuses(exc, TypeError, ValueError)
+        assert not (ua is not None and ub is not None and ua.shape == ub.shape), f"valid input refused: {exc}"
+        return
+    np.testing.assert_array_equal(got, cv2.absdiff(ua, ub))
+
+
+@target(st.sampled_from(["erode", "threshold", "absdiff"]), st.data())
+def test_fuzz_out_argument(name, data):
+    CASES["tikernels.out="] += 1
+    img = data.draw(hnp.arrays(np.uint8, (data.draw(st.integers(1, 20)), data.draw(st.integers(1, 70)))))
+    kind = data.draw(st.sampled_from(["good", "fortran", "strided", "readonly", "wrong-dtype", "wrong-shape",
+                                      "the-input", "list"]))
+    h, w = img.shape
+    out = {"good": lambda: np.empty((h, w), np.uint8), "fortran": lambda: np.asfortranarray(np.empty((h, w), np.uint8)),
+           "strided": lambda: np.empty((h, 2 * w), np.uint8)[:, ::2], "readonly": lambda: np.zeros((h, w), np.uint8),
+           "wrong-dtype": lambda: np.empty((h, w), np.int16), "wrong-shape": lambda: np.empty((h + 1, w), np.uint8),
+           "the-input": lambda: img, "list": lambda: [[0] * w] * h}[kind]()
+    if kind == "readonly":
+        out.flags.writeable = False
+    src = img.copy()
+    expected = {"erode": lambda: reference.erode(src, (3, 3)), "threshold": lambda: reference.threshold(src, 100),
+                "absdiff": lambda: cv2.absdiff(src, src[::-1].copy())}[name]()
+    try:
+        got = {"erode": lambda: tikernels.erode(img, (3, 3), out=out),
+               "threshold": lambda: tikernels.threshold(img, 100, out=out),
+               "absdiff": lambda: tikernels.absdiff(img, src[::-1].copy(), out=out)}[name]()
+    except Exception as exc:
+        _refuses(exc, TypeError, ValueError)
+        assert kind in ("readonly", "wrong-dtype", "wrong-shape", "list"), f"valid out refused: {exc}"
+        np.testing.assert_array_equal(img, src)  # nothing written on a refusal
+        return
+    assert kind in ("good", "fortran", "strided", "the-input")
+    assert got is out
+    np.testing.assert_array_equal(got, expected)
+
+
+@target(arrays(max_dims=3), st.data())
+def test_fuzz_candidate_map(image, data):
+    CASES["tikernels.candidate_map"] += 1
+    kw = {}
+    for key, strat in [
+        ("smooth", st.sampled_from(["morph", "box", "none", "MORPH", "", None, 1])),
+        ("smooth_size", ksizes), ("se_size", ksizes), ("close_size", ksizes),
+        ("threshold_mode", st.sampled_from(["mean", "otsu", "fixed", "Otsu", None])),
+        ("threshold_factor", st.one_of(st.floats(-1, 3), st.sampled_from([float("nan"), float("inf"), True, "1", None, 0, 64]))),
+        ("threshold_value", st.one_of(st.none(), st.integers(-2, 300), st.sampled_from([1.0, True, "5"]))),
+    ]:
+        if data.draw(st.booleans()):
+            kw[key] = data.draw(strat)
+    u8 = lossless_u8(image)
+    try:
+        mask, t = tikernels.candidate_map(image, **kw)
+    except Exception as exc:
+        _refuses(exc, TypeError, ValueError)
+        return
+    assert u8 is not None
+    ref_mask, ref_t = reference.candidate_map(u8, **kw)
+    assert t == ref_t
+    np.testing.assert_array_equal(mask, ref_mask)
+
+
+def _same_partition(a, b):
+    pairs = set(zip(a.ravel().tolist(), b.ravel().tolist()))
+    fwd, bwd = {}, {}
+    for x, y in pairs:
+        assert fwd.setdefault(x, y) == y and bwd.setdefault(y, x) == x, "labelings differ"
+    assert fwd.get(0, 0) == 0
+
+
+@target(arrays(max_dims=3, max_side=64), st.sampled_from([8, 4, 8, 6, 0, True, "8", 8.0, None]),
+       st.sampled_from([False, True, True, 1, None, "yes"]))
+def test_fuzz_label(mask, connectivity, return_labels):
+    CASES["tikernels.label"] += 1
+    u8 = lossless_u8(mask)
+    try:
+        stats, labels = tikernels.label(mask, connectivity=connectivity, return_labels=return_labels)
+    except Exception as exc:
+        _refuses(exc, TypeError, ValueError)
+        valid = (u8 is not None and connectivity in (4, 8) and type(connectivity) is int
+                 and type(return_labels) is bool)
+        assert not valid, f"valid input refused: {exc}"
+        return
+    ref_stats, ref_labels = reference.label(u8, connectivity=connectivity, return_labels=True)
+    assert sorted(map(tuple, stats.tolist())) == sorted(map(tuple, ref_stats.tolist()))
+    if return_labels:
+        _same_partition(labels, ref_labels)
+    else:
+        assert labels is None
+
+
+@target(arrays(max_dims=3, max_side=40), st.data())
+def test_fuzz_wavelet(image, data):
+    CASES["tikernels.haar_dwt+dwt_moments"] += 1
+    u8 = lossless_u8(image)
+    try:
+        got = tikernels.haar_dwt(image)
+    except Exception as exc:
+        _refuses(exc, TypeError, ValueError)
+        assert u8 is None, f"valid input refused: {exc}"
+        return
+    for g, r in zip(got, reference.haar_dwt(u8)):
+        np.testing.assert_allclose(g, r, rtol=0, atol=1e-9)
+    h, w = u8.shape
+    kind = data.draw(st.sampled_from(["inside", "inside", "any", "float", "empty", "junk"]))
+    if kind == "inside":
+        n = data.draw(st.integers(1, 6))
+        rects = []
+        for _ in range(n):
+            x, y = data.draw(st.integers(0, w - 1)), data.draw(st.integers(0, h - 1))
+            rects.append((x, y, data.draw(st.integers(1, w - x)), data.draw(st.integers(1, h - y))))
+    elif kind == "any":
+        rects = data.draw(hnp.arrays(np.int64, (data.draw(st.integers(0, 4)), 4), elements=st.integers(-3, 60)))
+    elif kind == "float":
+        rects = data.draw(hnp.arrays(np.float64, (2, 4), elements=st.floats(-2, 50)))
+    elif kind == "empty":
+        rects = np.zeros((0, 4), np.int64)
+    else:
+        rects = data.draw(st.sampled_from(JUNK + [[(0, 0, 1)], np.zeros((2, 5)), [[0, 0, 1, 1]] * 2]))
+    try:
+        moments = tikernels.dwt_moments(image, rects)
+    except Exception as exc:
+        _refuses(exc, TypeError, ValueError)
+        assert kind not in ("inside", "empty"), f"valid rects refused: {exc}"
+        return
+    ref = reference.dwt_moments(u8, np.asarray(rects, np.int64).reshape(-1, 4))
+    scale = np.maximum(np.abs(ref), 1.0)
+    assert np.all(np.abs(moments - ref) <= 1e-9 * scale)
+
+
+# ------------------------------------------------------------------ the public API
+_LOC = {}
+
+
+def _loc(backend="taichi"):
+    if backend not in _LOC:
+        _LOC[backend] = TextLocalizer(backend=backend)
+    return _LOC[backend]
+
+
+@target(arrays(max_dims=4, max_side=96), max_examples=60)
+def test_fuzz_detect(image):
+    CASES["TextLocalizer.detect"] += 1
+    try:
+        regions = _loc().detect(image)
+    except Exception as exc:
+        _refuses(exc, ImageError)
+        assert not (isinstance(image, np.ndarray) and image.dtype == np.uint8 and image.size
+                    and (image.ndim == 2 or (image.ndim == 3 and image.shape[2] in (1, 3, 4)))), f"refused: {exc}"
+        return
+    h, w = image.shape[:2]
+    assert all(0 <= r.x and 0 <= r.y and 1 <= r.w and 1 <= r.h and r.x + r.w <= w and r.y + r.h <= h
+               for r in regions)
+    ref = _loc("reference").detect(image)
+    assert [(r.x, r.y, r.w, r.h) for r in regions] == [(r.x, r.y, r.w, r.h) for r in ref]
+    assert [r.score for r in regions] == pytest.approx([r.score for r in ref], rel=1e-7, abs=1e-9)
+    assert _loc().contains_text(image) is bool(regions)
+
+
+_JUNK_VALUES = [None, "x", "", -1, 0, 1, 2, 3, 0.0, 0.5, 1.5, 16, 255, 256, 10**9, float("nan"), float("inf"),
+                True, False, (), (1,), (3, 3), (1, 5), (0, 3), (3, 9), (1.0, 0.5), (0.5,), [3, 3], "otsu", "mean",
+                "fixed", "box", "morph", "none", 4, 8, 640]
+
+
+def _plausible(default):
+    """Values of the default's kind (mostly valid) for a Config field."""
+    if isinstance(default, bool):
+        return st.booleans()
+    if isinstance(default, tuple) and all(isinstance(v, int) for v in default):
+        return st.tuples(st.integers(1, 15), st.integers(1, 15))
+    if isinstance(default, tuple):
+        return st.lists(st.sampled_from([1.0, 0.5, 0.25, 0.75, 0.3]), min_size=1, max_size=3).map(tuple)
+    if isinstance(default, int):
+        return st.integers(1, 40)
+    if isinstance(default, float):
+        return st.floats(0.0, 2.0)
+    if default is None:
+        return st.one_of(st.none(), st.integers(16, 1000))
+    return st.sampled_from(_JUNK_VALUES)
+
+
+@st.composite
+def config_kwargs(draw):
+    fields = dataclasses.fields(Config)
+    chosen = draw(st.lists(st.sampled_from([f.name for f in fields]), min_size=0, max_size=4, unique=True))
+    kw = {}
+    for f in fields:
+        if f.name in chosen:
+            junk = draw(st.integers(0, 5)) == 0
+            kw[f.name] = draw(st.sampled_from(_JUNK_VALUES) if junk else _plausible(f.default))
+    return kw
+
+
+_SCENE = None
+
+
+def _scene():
+    global _SCENE
+    if _SCENE is None:
+        from _synth import text_scene
+
+        _SCENE = text_scene(3, dark_text=True, h=96, w=160)[0]
+    return _SCENE
+
+
+@target(config_kwargs(), max_examples=60)
+def test_fuzz_config(kw):
+    CASES["Config"] += 1
+    try:
+        cfg = Config(**kw)
+    except Exception as exc:
+        _refuses(exc, ConfigError)
+        return
+    assert Config.from_dict(cfg.to_dict()) == cfg
+    model = load_default_model()
+    try:
+        loc = TextLocalizer(dataclasses.replace(cfg, features=model.feature_set), model=model)
+    except ConfigError:  # this config's other values do not allow the model's feature set
+        return
+    regions = loc.detect(_scene())
+    assert isinstance(regions, list)
+
+
+# ------------------------------------------------------------------ image bytes
+def _bases():
+    rng = np.random.default_rng(1)
+    bgr = rng.integers(0, 256, (12, 16, 3), dtype=np.uint8)
+    grey = bgr[:, :, 0].copy()
+    out = []
+    for ext, img in [(".png", bgr), (".png", grey), (".png", (grey.astype(np.uint16) * 257)), (".jpg", bgr),
+                     (".jpg", grey), (".bmp", bgr), (".tiff", bgr), (".webp", bgr), (".pgm", grey), (".ppm", bgr),
+                     (".gif", bgr)]:
+        ok, buf = cv2.imencode(ext, img)
+        if ok:
+            out.append(buf.tobytes())
+    return out
+
+
+BASES = _bases()
+
+
+@st.composite
+def mutated_images(draw):
+    data = bytearray(draw(st.sampled_from(BASES)))
+    for _ in range(draw(st.integers(1, 4))):
+        op = draw(st.sampled_from(["flip", "set", "truncate", "insert", "delete", "dims", "header"]))
+        n = len(data)
+        if n == 0:
+            break
+        i = draw(st.integers(0, n - 1))
+        if op == "flip":
+            data[i] ^= 1 << draw(st.integers(0, 7))
+        elif op == "set":
+            data[i] = draw(st.integers(0, 255))
+        elif op == "truncate":
+            del data[i:]
+        elif op == "insert":
+            data[i:i] = draw(st.binary(min_size=1, max_size=16))
+        elif op == "delete":
+            del data[i : i + draw(st.integers(1, 16))]
+        elif op == "dims":  # overwrite 4 bytes of the first 40 with a random size
+            j = draw(st.integers(0, min(36, n)))
+            data[j : j + 4] = draw(st.integers(0, 2**32 - 1)).to_bytes(4, draw(st.sampled_from(["little", "big"])))
+        else:
+            data[min(i, 30)] = draw(st.integers(0, 255))
+    return bytes(data)
+
+
+MAX_PIXELS = 1 << 20
+
+
+@target(st.one_of(mutated_images(), st.binary(max_size=64)), max_examples=80)
+def test_fuzz_image_bytes(data):
+    CASES["decode_image"] += 1
+    try:
+        img = decode_image(data, max_pixels=MAX_PIXELS)
+    except Exception as exc:
+        _refuses(exc, ImageError)
+        return
+    assert img.dtype == np.uint8 and img.flags.c_contiguous
+    assert img.ndim == 2 or (img.ndim == 3 and img.shape[2] in (3, 4))
+    assert 1 <= img.shape[0] * img.shape[1] <= MAX_PIXELS
+    gray = to_gray(img)
+    assert gray.shape == img.shape[:2]
+
+
+def test_every_tikernels_entry_point_is_fuzzed():
+    fuzzed = set(MORPH) | {"box_filter", "threshold", "absdiff", "candidate_map", "label", "haar_dwt", "dwt_moments"}
+    runtime = {"RuntimeInfo", "init", "is_initialized", "runtime_info"}  # no array arguments: checked below
+    assert set(tikernels.__all__) - runtime <= fuzzed, set(tikernels.__all__) - runtime - fuzzed
+    assert isinstance(tikernels.is_initialized(), bool)
+    for bad in ({"num_threads": 0}, {"num_threads": "2"}, {"num_threads": True}, {"cache_dir": 5}):
+        with pytest.raises((TypeError, ValueError, RuntimeError)):
+            tikernels.init(**bad)
+    assert isinstance(tikernels.runtime_info(), tikernels.RuntimeInfo)

@@ -1,0 +1,182 @@
+"""Model files are data, never code: malicious and malformed files are refused with no side effects."""
+
+import json
+import os
+import pickle
+import subprocess
+import sys
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from textloc import ModelError, SVMModel, TextLocalizer
+from textloc.model import MAX_MODEL_BYTES, default_model_path
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+class _Payload:
+    """Unpickling this creates the directory ``marker``: proof that code in the file ran."""
+
+    def __init__(self, marker):
+        self.marker = str(marker)
+
+    def __reduce__(self):
+        return (os.mkdir, (self.marker,))
+
+
+def _shipped_arrays():
+    with np.load(default_model_path(), allow_pickle=False) as z:
+        return {k: z[k] for k in z.files}
+
+
+def _save(path, arrays):
+    with open(path, "wb") as f:
+        np.savez(f, **arrays)
+    return path
+
+
+def test_the_payload_is_live(tmp_path):
+    """Without the protections the crafted files below would run code (else the tests prove nothing)."""
+    marker = tmp_path / "ran"
+    p = _save(tmp_path / "evil.npz", dict(_shipped_arrays(), support_vectors=np.array([_Payload(marker)], object)))
+    with np.load(p, allow_pickle=True) as z:
+        z["support_vectors"]
+    assert marker.exists()
+    marker.rmdir()
+    pickle.loads(pickle.dumps(_Payload(marker)))
+    assert marker.exists()
+
+
+@pytest.mark.parametrize("where", ["support_vectors", "metadata", "extra"])
+def test_npz_with_an_object_array_is_refused_without_running_it(tmp_path, where):
+    marker = tmp_path / "ran"
+    arrays = _shipped_arrays()
+    arrays[where] = np.array([_Payload(marker)], dtype=object)
+    p = _save(tmp_path / "evil.npz", arrays)
+    with pytest.raises(ModelError, match=r"evil\.npz"):
+        SVMModel.load(p)
+    assert not marker.exists()
+
+
+def test_pickle_disguised_as_npz_is_refused_without_running_it(tmp_path):
+    marker = tmp_path / "ran"
+    p = tmp_path / "model.npz"
+    p.write_bytes(pickle.dumps({"support_vectors": _Payload(marker)}))
+    with pytest.raises(ModelError, match=r"cannot read model file '.*model\.npz' \(ValueError: not an \.npz archive"):
+        SVMModel.load(p)
+    assert not marker.exists()
+    # a .npy holding a pickled object array, renamed
+    q = tmp_path / "model2.npz"
+    with open(q, "wb") as f:
+        np.save(f, np.array([_Payload(marker)], object), allow_pickle=True)
+    with pytest.raises(ModelError, match=r"model2\.npz"):
+        SVMModel.load(q)
+    assert not marker.exists()
+
+
+def test_cli_refuses_the_malicious_model(tmp_path):
+    marker = tmp_path / "ran"
+    p = _save(tmp_path / "evil.npz", dict(_shipped_arrays(), support_vectors=np.array([_Payload(marker)], object)))
+    env = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + str(Path(__file__).parent))
+    r = subprocess.run([sys.executable, "-m", "textloc", "detect", str(REPO / "examples" / "doorplate.png"),
+                        "--model", str(p)], capture_output=True, text=True, env=env, timeout=300)
+    assert r.returncode == 3, r.stderr
+    assert "Object arrays cannot be loaded when allow_pickle=False" in r.stderr
+    assert not marker.exists()
+
+
+def test_zip_bomb_is_refused_before_decompression(tmp_path):
+    p = tmp_path / "bomb.npz"
+    big = np.zeros(MAX_MODEL_BYTES // 8 + 1024)  # compresses to ~70 kB
+    with open(p, "wb") as f:
+        np.savez_compressed(f, **dict(_shipped_arrays(), support_vectors=big))
+    assert p.stat().st_size < 1 << 20
+    with pytest.raises(ModelError, match=rf"uncompressed, more than {MAX_MODEL_BYTES}"):
+        SVMModel.load(p)
+
+
+def _with_valid_digest(arrays):
+    """``arrays`` with its metadata's SHA-256 recomputed, so that only the content check can refuse it."""
+    try:
+        meta = json.loads(str(arrays["metadata"]))
+        meta["sha256"] = SVMModel._digest({k: v for k, v in arrays.items() if k != "metadata"})
+    except Exception:  # metadata or arrays that are themselves the defect: leave them
+        return arrays
+    return dict(arrays, metadata=np.array(json.dumps(meta)))
+
+
+def _meta_edit(**changes):
+    def edit(arrays):
+        meta = json.loads(str(arrays["metadata"]))
+        meta.update(changes)
+        return dict(arrays, metadata=np.array(json.dumps(meta)))
+
+    return edit
+
+
+def _nan(key, index):
+    def edit(arrays):
+        a = arrays[key].copy()
+        a[index] = np.nan
+        return dict(arrays, **{key: a})
+
+    return edit
+
+
+def _replace(**repl):
+    return lambda arrays: dict(arrays, **repl)
+
+
+def _drop(key):
+    return lambda arrays: {k: v for k, v in arrays.items() if k != key}
+
+
+@pytest.mark.parametrize(
+    "edit, match",
+    [
+        (_nan("support_vectors", (0, 0)), r"non-finite values"),
+        (_nan("dual_coef", 3), r"non-finite values"),
+        (_nan("intercept", 0), r"non-finite values"),
+        (_nan("intercept", 1), r"gamma must be > 0, got nan"),
+        (lambda a: dict(a, scaler_scale=np.zeros_like(a["scaler_scale"])), r"scaler_scale must be > 0"),
+        (lambda a: dict(a, support_vectors=a["support_vectors"].astype(np.float32)),
+         r"array support_vectors has dtype float32, expected float64"),
+        (lambda a: dict(a, dual_coef=a["dual_coef"].astype(np.int64)), r"dtype int64, expected float64"),
+        (lambda a: dict(a, support_vectors=a["support_vectors"][:, :3].copy()), r"support_vectors must have shape"),
+        (lambda a: dict(a, dual_coef=a["dual_coef"].reshape(-1)[:-1].copy()), r"dual_coef must have shape"),
+        (lambda a: dict(a, scaler_mean=a["scaler_mean"][:2].copy()), r"scaler arrays must have shape"),
+        (lambda a: dict(a, intercept=np.array([0.5])), r"intercept array must hold \[intercept, gamma\]"),
+        (lambda a: dict(a, extra=np.zeros(3)), r"unexpected arrays \['extra'\]"),
+        (_drop("dual_coef"), r"lacks arrays \['dual_coef'\]"),
+        (_meta_edit(feature_version=999), r"feature_version 999 does not match"),
+        (_meta_edit(format="pickle"), r"is not a textloc-svm v1 model"),
+        (_meta_edit(format_version=2), r"is not a textloc-svm v1 model"),
+        (lambda a: dict(a, metadata=np.array([1.0, 2.0])), r"metadata must be a JSON string"),
+        (lambda a: dict(a, metadata=np.array("[1, 2]")), r"unreadable metadata"),
+        (lambda a: dict(a, metadata=np.array("{not json")), r"unreadable metadata"),
+    ],
+)
+def test_malformed_models_are_refused_naming_the_file(tmp_path, edit, match):
+    arrays = _with_valid_digest(edit(_shipped_arrays()))
+    p = _save(tmp_path / "crafted.npz", arrays)
+    with pytest.raises(ModelError, match=match) as info:
+        SVMModel.load(p)
+    assert "crafted.npz" in str(info.value)
+    with pytest.raises(ModelError):
+        TextLocalizer(model=p)
+
+
+def test_the_shipped_model_and_a_resave_load(tmp_path):
+    m = SVMModel.load(default_model_path())
+    p = tmp_path / "copy.npz"
+    m.save(p)
+    m2 = SVMModel.load(p)
+    X = np.random.default_rng(0).normal(size=(5, m.n_features)) * 10
+    np.testing.assert_array_equal(m.decision_function(X), m2.decision_function(X))
+    with zipfile.ZipFile(p) as z:  # saved as plain numeric arrays + a JSON string
+        for name in z.namelist():
+            header = z.read(name)[:128]
+            assert b"'descr': '<f8'" in header or b"'descr': '<U" in header, (name, header)
