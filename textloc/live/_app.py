@@ -1,0 +1,195 @@
+"""Command line of the live demo (``textloc demo`` and ``examples/live_demo.py``)."""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import dataclasses
+import signal
+import sys
+import threading
+
+__all__ = ["build_parser", "main", "make_localizer"]
+
+USAGE = """\
+Live text localization on a camera, a video file, a folder of images or a synthetic scene.
+
+Usage:
+    textloc demo [--input 0 | video.mp4 | folder/ | synth:[WxH][@FPS]]
+                 [--preset default|paper] [--max-side 640] [--score-threshold X]
+                 [--output annotated.mp4] [--jsonl FILE|-] [--serve [HOST:]PORT]
+                 [--frames N] [--no-tracking] [--quiet]
+
+    textloc demo --input synth: --serve 8000     # then open http://127.0.0.1:8000/
+    textloc demo --input 0 --output run.mp4 --jsonl run.jsonl
+    textloc demo --input video.mp4 --jsonl - > regions.jsonl
+
+Keys:
+    Ctrl-C    stop: every output is flushed and closed (the video stays playable)
+              (there is no window: opencv-python-headless has none; the live
+              view is the web page of --serve)
+"""
+
+
+def make_localizer(preset: str = "default", *, max_side=None, score_threshold=None):
+    """The ``TextLocalizer`` of ``--preset`` with ``--max-side`` / ``--score-threshold`` applied.
+
+    Uses :mod:`textloc.presets` (configuration and its trained model) when the
+    package has it, else ``Config()`` / ``Config.paper()`` with the default model.
+
+    Examples
+    --------
+    >>> make_localizer("paper", max_side=320).config.scales
+    (1.0,)
+    """
+    from ..config import Config
+    from ..localizer import TextLocalizer
+
+    if preset not in ("default", "paper"):
+        raise ValueError(f"unsupported preset, got {preset!r} (accepted: 'default', 'paper')")
+    try:
+        from ..presets import get_preset, load_preset_model
+    except ImportError:  # a textloc without presets
+        config, model = (Config() if preset == "default" else Config.paper()), None
+    else:
+        config, model = get_preset(preset)[0], load_preset_model(preset)
+    changes = {}
+    if max_side is not None:
+        changes["max_side"] = max_side
+    if score_threshold is not None:
+        changes["score_threshold"] = score_threshold
+    config = dataclasses.replace(config, **changes) if changes else config
+    return TextLocalizer(config, model=model)
+
+
+def _max_side(text):
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 16 or 0, got {text!r}") from None
+    if v != 0 and v < 16:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 16 or 0 (no limit), got {v}")
+    return v
+
+
+def _nonneg_float(text):
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not v >= 0:
+        raise argparse.ArgumentTypeError(f"expected a number >= 0, got {text!r}")
+    return v
+
+
+def _kn(text):
+    k, sep, n = text.partition("/")
+    if not (sep and k.isdigit() and n.isdigit() and 1 <= int(k) <= int(n)):
+        raise argparse.ArgumentTypeError(f"expected K/N with 1 <= K <= N, got {text!r}")
+    return int(k), int(n)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="textloc demo", description=USAGE.split("\n\n")[0],
+                                 epilog=USAGE.split("\n\n", 1)[1], formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--input", default="synth:", metavar="SRC",
+                    help="camera index, video file, folder of images, or synth:[WxH][@FPS] (default synth:)")
+    ap.add_argument("--preset", default="default", choices=("default", "paper"), help="detector settings")
+    ap.add_argument("--max-side", type=_max_side, default=640, metavar="N",
+                    help="detect at this longest side (default 640; 0 = full size)")
+    ap.add_argument("--score-threshold", type=float, metavar="X", help="SVM decision threshold (default: preset's)")
+    ap.add_argument("--output", metavar="FILE.mp4", help="write the annotated video (.mp4/.mov/.mkv mp4v, .avi MJPG)")
+    ap.add_argument("--output-fps", type=_nonneg_float, default=0.0, metavar="F",
+                    help="frame rate stored in --output (default: the input's, else 30)")
+    ap.add_argument("--jsonl", metavar="FILE|-", help="one JSON object per frame; '-' = stdout (nothing else there)")
+    ap.add_argument("--serve", metavar="[HOST:]PORT", help="live view on http://HOST:PORT/ (HOST default 127.0.0.1)")
+    ap.add_argument("--stream-fps", type=_nonneg_float, default=30.0, metavar="F",
+                    help="at most F MJPEG frames/s to the browser (default 30; 0 = every frame)")
+    ap.add_argument("--jpeg-quality", type=int, default=75, choices=range(10, 101), metavar="Q",
+                    help="MJPEG quality 10..100 (default 75)")
+    ap.add_argument("--frames", type=int, default=0, metavar="N", help="stop after N processed frames (0 = never)")
+    ap.add_argument("--confirm", type=_kn, default=(3, 5), metavar="K/N",
+                    help="a track is shown once seen in K of the last N frames (default 3/5)")
+    ap.add_argument("--no-tracking", action="store_true", help="show raw detections, no track ids")
+    ap.add_argument("--quiet", action="store_true", help="no per-second numbers")
+    return ap
+
+
+def _report(stats):
+    print(f"{stats['fps']:6.1f} fps  latency {stats['latency_ms']:5.1f} ms  detect {stats['detect_ms']:5.1f} ms  "
+          f"{stats['regions']} regions  {stats['tracks']} tracks  frames {stats['frames']}  "
+          f"dropped {stats['dropped']}", flush=True)
+
+
+def main(argv=None) -> int:
+    """Run the demo; returns the exit status (0; 1 when the input failed; 2 on a usage or I/O error)."""
+    args = build_parser().parse_args(argv)
+    try:
+        return _main(args)
+    except BrokenPipeError:  # `textloc demo --jsonl - | head`: the reader went away; the outputs are closed
+        print("textloc demo: stopped: the JSON Lines reader closed the pipe", file=sys.stderr)
+        return 0
+    except (ValueError, OSError) as exc:
+        print(f"textloc demo: error: {exc}", file=sys.stderr)
+        return 2
+
+
+def _main(args) -> int:
+    if args.frames < 0:
+        raise ValueError(f"--frames must be >= 0, got {args.frames}")
+    from ..cli import _stdout_reserved
+    from ..tracking import Tracker
+    from ._loop import VideoOutput, run
+    from ._server import LiveServer, parse_serve
+    from ._sources import SynthSource, open_source
+
+    serve = parse_serve(args.serve) if args.serve else None
+    stop = threading.Event()
+    signals = []
+    with contextlib.ExitStack() as stack:
+
+        def on_signal(signum, _frame):
+            if stop.is_set():  # a second Ctrl-C: stop waiting for a clean end
+                raise KeyboardInterrupt
+            signals.append(signal.Signals(signum).name)
+            stop.set()
+
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                stack.callback(signal.signal, sig, signal.signal(sig, on_signal))
+        jsonl = None
+        if args.jsonl == "-":
+            jsonl = stack.enter_context(_stdout_reserved())
+        elif args.jsonl:
+            jsonl = stack.enter_context(open(args.jsonl, "w", encoding="utf-8"))
+        source = open_source(args.input)
+        stack.callback(source.release)
+        tracker = None if args.no_tracking else Tracker(confirm_hits=args.confirm[0], confirm_window=args.confirm[1])
+        video = None
+        if args.output:
+            video = VideoOutput(args.output, args.output_fps or getattr(source, "fps", None) or 30.0)
+            stack.callback(video.close)
+        server = None
+        if serve:
+            server = LiveServer(*serve).start()
+            stack.callback(server.close)
+            print(f"live view: {server.url}", file=sys.stderr, flush=True)
+            if not server.loopback_only:
+                print("textloc demo: warning: the live view is open to the network (no authentication)",
+                      file=sys.stderr, flush=True)
+        print(f"input: {source.name}", file=sys.stderr, flush=True)
+        localizer = make_localizer(args.preset, max_side=args.max_side or None,
+                                   score_threshold=args.score_threshold).warmup()
+        localizer.detect(SynthSource(320, 240).read()[1])  # also compiles what only frames with text reach
+        summary = run(source, localizer, tracker=tracker, video=video, jsonl=jsonl, server=server,
+                      max_frames=args.frames, stop=stop, stream_fps=args.stream_fps, jpeg_quality=args.jpeg_quality,
+                      report=None if args.quiet else _report)
+    names = {"SIGINT": "Ctrl-C", "SIGTERM": "SIGTERM"}
+    reason = summary.end_reason
+    if reason == "stopped" and signals:
+        reason = f"stopped ({names.get(signals[0], signals[0])})"
+    print(f"textloc demo: {reason}: {summary.frames} frames in {summary.seconds:.1f} s ({summary.fps:.1f} fps), "
+          f"median latency {summary.latency_ms:.1f} ms, detect {summary.detect_ms:.1f} ms, "
+          f"dropped {summary.dropped} of {summary.captured} captured"
+          + (f"; wrote {args.output}" if args.output else ""), file=sys.stderr)
+    return 1 if summary.end_reason.startswith("input failed") else 0
