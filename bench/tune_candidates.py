@@ -34,7 +34,8 @@ from textloc.datasets import read_dataset  # noqa: E402
 from textloc.evaluate import ImageDetections, evaluate  # noqa: E402
 
 DATA = REPO.parent / "shared" / "data"
-BASE = Config(scales=(1.0,))
+# spelled out: the variants below are relative to the defaults these measurements were made with
+BASE = Config(scales=(1.0,), close_size=(3, 9), features="paper")
 VARIANTS = [
     ("base: box, otsu x0.8, close 3x9, 1 scale", {}),
     ("smooth none", {"smooth": "none"}),
@@ -48,7 +49,7 @@ VARIANTS = [
     ("close 5x15", {"close_size": (5, 15)}),
     ("close 3x21", {"close_size": (3, 21)}),
     ("scales 1, 1/2", {"scales": (1.0, 0.5)}),
-    ("scales 1, 1/2, 1/4 (default)", {"scales": (1.0, 0.5, 0.25)}),
+    ("scales 1, 1/2, 1/4", {"scales": (1.0, 0.5, 0.25)}),
     ("scales 1, 1/2, 1/4, levels not packed", {"scales": (1.0, 0.5, 0.25), "pack_levels": False}),
     ("scales 1, 1/2, 1/4 with close 3x15", {"scales": (1.0, 0.5, 0.25), "close_size": (3, 15)}),
 ]

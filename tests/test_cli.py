@@ -61,25 +61,32 @@ def test_bad_file_is_reported_and_the_others_processed(tmp_path):
 
 
 def test_max_side_keeps_original_coordinates(tmp_path):
-    img = cv2.imread(str(EXAMPLE))
-    big = cv2.resize(img, None, fx=3, fy=3, interpolation=cv2.INTER_CUBIC)
-    path = tmp_path / "big.png"
-    cv2.imwrite(str(path), big)
-    p = run("detect", path, "--max-side", "640", "--json", "-")
+    # The 3x image detected with --max-side 640 sees exactly the pixels of `small` (the same grey
+    # conversion and resize, done here by hand): its boxes must be small's boxes scaled by 3.
+    from textloc._image import fit_max_side, to_gray
+
+    big = cv2.resize(cv2.imread(str(EXAMPLE)), None, fx=3, fy=3, interpolation=cv2.INTER_CUBIC)
+    cv2.imwrite(str(tmp_path / "big.png"), big)
+    small = fit_max_side(to_gray(big), 640)
+    assert small.shape == (480, 640)
+    cv2.imwrite(str(tmp_path / "small.png"), small)
+    p = run("detect", tmp_path / "big.png", "--max-side", "640", "--json", "-")
     assert p.returncode == 0, p.stderr
     rec = json.loads(p.stdout)
     assert (rec["width"], rec["height"]) == (1920, 1440)
-    p0 = run("detect", EXAMPLE, "--json", "-")
-    small = json.loads(p0.stdout)["regions"]
-    for r in rec["regions"]:
-        assert any(abs(r["x"] - 3 * s["x"]) <= 6 and abs(r["w"] - 3 * s["w"]) <= 12 for s in small)
+    ref = json.loads(run("detect", tmp_path / "small.png", "--json", "-").stdout)["regions"]
+    assert len(rec["regions"]) == len(ref) > 0
+    for r, s in zip(rec["regions"], ref):
+        # boxes are fractional at the coarse scales: floor/ceil after scaling moves an edge by < 3 px
+        assert all(abs(r[k] - 3 * s[k]) <= 3 for k in ("x", "y")) and all(abs(r[k] - 3 * s[k]) <= 6 for k in "wh")
+        assert r["score"] == pytest.approx(s["score"])
 
 
 def test_usage_errors_exit_2():
     p = run("detect", EXAMPLE, "--max-side", "abc")
     assert p.returncode == 2 and "expected a positive integer, got 'abc'" in p.stderr
     p = run("detect", EXAMPLE, "--model", "/nonexistent.npz")
-    assert p.returncode == 2 and "model file not found" in p.stderr
+    assert p.returncode == 3 and "model file not found" in p.stderr  # exit 3: model error (textloc.cli)
 
 
 def _icdar_dataset(root: Path, n: int, seed0: int):

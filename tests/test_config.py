@@ -18,7 +18,17 @@ def test_defaults_are_the_papers_values():
 def test_paper_variant_is_single_scale():
     p = Config.paper()
     assert p.scales == (1.0,) and p.min_height == 1 and p.min_width == 1
+    assert p.features == "paper" and not p.nms and not p.group_lines
     assert Config.paper(threshold_factor=1.2).threshold_factor == 1.2
+
+
+def test_default_is_the_default_preset():
+    from textloc.presets import get_preset
+
+    c = Config()
+    assert c == get_preset("default")[0]
+    assert c.scales == (1.0, 0.5, 0.25) and c.close_size == (5, 15) and c.features == "extended"
+    assert c.nms and c.nms_contain == "off"
 
 
 def test_frozen_and_keyword_only():
@@ -54,6 +64,11 @@ def test_round_trip_json():
         ({"connectivity": 6}, r"connectivity must be 4 or 8, got 6"),
         ({"max_side": 8}, r"max_side must be None or an int >= 16, got 8"),
         ({"nms_iou": 0}, r"nms_iou must be in \(0.0, 1.0\]"),
+        ({"features": "hog"}, r"unsupported features, got 'hog'"),
+        ({"nms": 1}, r"nms must be a bool, got 1"),
+        ({"nms_contain": "all"}, r"unsupported nms_contain, got 'all'"),
+        ({"group_lines": "yes"}, r"group_lines must be a bool, got 'yes'"),
+        ({"group_gap": -1.0}, r"group_gap must be in \[0.0, 100.0\], got -1.0"),
     ],
 )
 def test_bad_values_are_named(kwargs, match):

@@ -192,3 +192,52 @@ def test_smoke_on_real_training_images(data_dir, taichi_loc):
     # door plates and shop signs: a working localizer finds a fair share of the words (on these
     # images: DetEval recall ~0.3-0.4, precision ~0.2-0.35); broken geometry would give ~0
     assert res.deteval.recall > 0.2 and res.deteval.precision > 0.12, res.to_dict()
+
+
+def test_extended_features_equal_a_direct_computation(rng):
+    import pywt
+
+    from tikernels.reference import band_rect, dwt_moments
+    from textloc.features import extra_features
+
+    img = rng.integers(0, 256, (37, 52), dtype=np.uint8)
+    _, (lh, hl, hh) = pywt.dwt2(img.astype(np.float64), "haar", mode="symmetric")
+    rects = np.array([[0, 0, 52, 37], [3, 5, 10, 4], [51, 36, 1, 1], [10, 2, 21, 9]])
+    stats = np.array([[0, 0, 40, 10, 123], [1, 2, 8, 3, 11], [0, 0, 1, 1, 1], [4, 4, 30, 6, 100]])
+    heights = np.array([37.0, 20.0, 10.0, 37.0])
+    got = extra_features((lh, hl, hh), rects, stats, heights, dwt_moments(img, rects))
+    for i, rect in enumerate(rects):
+        r0, r1, c0, c1 = band_rect(rect, lh.shape)
+        want = []
+        for band in (lh, hl, hh):
+            a = np.abs(band[r0:r1, c0:c1]).ravel()
+            want += [a.mean(), a.std(), np.cbrt(np.mean((a - a.mean()) ** 3))]
+        x, y, w, h, area = stats[i]
+        want += [np.log(w / h), area / (w * h), h / heights[i]]
+        np.testing.assert_allclose(got[i], want, rtol=1e-9, atol=1e-6)
+
+
+def test_group_lines_links_neighbours_of_one_line_only():
+    from textloc.localizer import group_lines
+
+    boxes = np.array([
+        [0, 0, 30, 10], [34, 1, 60, 11], [64, 0, 90, 10],  # one line, gaps < 1 height
+        [0, 40, 30, 50],  # the line below
+        [140, 0, 170, 10],  # too far right (gap 50 > 10)
+        [92, -20, 110, 30],  # beside the line but 5x taller
+    ], float)
+    groups = [g.tolist() for g in group_lines(boxes, gap=1.0)]
+    assert groups == [[0, 1, 2], [3], [4], [5]]
+    assert [g.tolist() for g in group_lines(boxes, gap=6.0)] == [[0, 1, 2, 4], [3], [5]]
+    assert [g.tolist() for g in group_lines(boxes[:1])] == [[0]]
+
+
+def test_nms_containment_modes():
+    from textloc.localizer import nms
+
+    b = np.array([[0, 0, 100, 20], [10, 2, 40, 18], [0, 0, 100, 21]], float)
+    s = np.array([0.5, 0.9, 0.4])
+    assert nms(b, s, 0.5).tolist() == [0]  # the word inside the line goes, the near-copy of the line too
+    assert nms(b, s, 0.5, contain="score").tolist() == [1, 0]  # the word scores higher than its line
+    assert nms(b, s, 0.5, contain="off").tolist() == [1, 0]
+    assert nms(b, np.array([0.9, 0.5, 0.4]), 0.5, contain="score").tolist() == [0]

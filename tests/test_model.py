@@ -10,6 +10,7 @@ from sklearn.base import clone
 from sklearn.exceptions import NotFittedError
 
 from textloc import ModelError, SVMModel, TextClassifier
+from textloc.features import FEATURE_VERSION, feature_names
 from textloc.model import default_model_path, load_default_model, signed_log1p
 
 HERE = Path(__file__).resolve().parent
@@ -53,19 +54,27 @@ def test_signed_log1p_is_odd_and_monotone():
     np.testing.assert_array_equal(signed_log1p(-x), -y)
 
 
-def test_shipped_model_loads_without_warnings_and_says_what_it_was_trained_on(train_features):
+@pytest.mark.parametrize("preset", ["default", "paper"])
+def test_shipped_model_loads_without_warnings_and_says_what_it_was_trained_on(train_features, preset):
+    from textloc.presets import get_preset
+
+    config, path = get_preset(preset)
+    if preset == "default":
+        assert Path(path) == Path(default_model_path())
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        m = SVMModel.load(default_model_path())
+        m = SVMModel.load(path)
     meta = m.metadata
-    assert meta["feature_version"] == 1
+    assert meta["feature_version"] == FEATURE_VERSION == 2
+    assert meta["feature_set"] == config.features and meta["feature_names"] == list(feature_names(config.features))
     expected = ["msra-td500/train", "au-mstr-latin/train", "icdar2013-born-digital"]
     assert len(meta["trained_on"]) == 3
     assert all(any(t.replace("\\", "/").endswith(e) for t in meta["trained_on"]) for e in expected)
     assert not any("test" in t for t in meta["trained_on"])
-    X, y = train_features
-    acc = np.mean((m.decision_function(X) > 0) == (y == 1))
-    assert acc > 0.7  # these rows are training candidates: the model must separate them well
+    if config.features == "paper":
+        X, y = train_features
+        acc = np.mean((m.decision_function(X) > 0) == (y == 1))
+        assert acc > 0.7  # these rows are training candidates: the model must separate them well
     assert load_default_model() is load_default_model()
 
 
@@ -128,6 +137,16 @@ def test_incompatible_feature_version(train_features):
 
 def test_decision_function_input_shape():
     m = load_default_model()
-    with pytest.raises(ValueError, match=r"X must have shape \(n, 9\), got \(2, 3\)"):
+    d = m.n_features
+    with pytest.raises(ValueError, match=rf"X must have shape \(n, {d}\), got \(2, 3\)"):
         m.decision_function(np.zeros((2, 3)))
-    assert m.decision_function(np.zeros((0, 9))).shape == (0,)
+    assert m.decision_function(np.zeros((0, d))).shape == (0,)
+
+
+def test_feature_set_must_be_known_and_match_the_support_vectors(train_features):
+    X, y = train_features
+    clf = TextClassifier().fit(X, y)
+    with pytest.raises(ModelError, match=r"unknown feature_set 'hog'"):
+        clf.to_model({"feature_set": "hog"})
+    with pytest.raises(ModelError, match=r"support_vectors must have shape \(n, 21\)"):
+        clf.to_model({"feature_set": "extended"})

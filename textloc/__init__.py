@@ -13,11 +13,17 @@ pixel work done by Taichi kernels (:mod:`tikernels`).
 from .config import Config
 from .localizer import TextLocalizer, TextRegion, contains_text
 from .model import ModelError, SVMModel
+from .errors import ConfigError, ImageError, ImageFileError, ImageTooLargeError, ImageTypeError, TextlocError
+from ._image import read_image
+from .presets import PRESETS, get_preset
 
 __version__ = "0.1.0"
 
 __all__ = ["Config", "TextLocalizer", "TextRegion", "contains_text", "SVMModel", "TextClassifier", "ModelError",
            "__version__"]
+__all__ += ["TextlocError", "ImageError", "ImageTypeError", "ImageTooLargeError", "ImageFileError", "ConfigError",
+            "read_image"]
+__all__ += ["PRESETS", "get_preset"]
 
 
 def __getattr__(name):

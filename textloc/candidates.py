@@ -22,6 +22,7 @@ import numpy as np
 
 from ._image import resize_to
 from .config import Config
+from .features import extra_features, feature_names
 
 __all__ = ["Candidates", "Level", "extract_candidates", "pixel_rects", "region_rules", "oriented_box"]
 
@@ -49,8 +50,8 @@ class Candidates:
     boxes : (n, 4) float64
         ``x0, y0, x1, y1`` in input-image pixel coordinates (continuous:
         pixel ``i`` covers ``[i, i + 1)``).
-    features : (n, 9) float64
-        DWT moment features (see :mod:`textloc.features`).
+    features : (n, k) float64
+        Features of ``Config.features`` (see :mod:`textloc.features`).
     level : (n,) int
         Index into ``levels`` / ``Config.scales``.
     stats : (n, 5) int32
@@ -197,11 +198,19 @@ def extract_candidates(gray: np.ndarray, config: Config, ops, *, keep_masks: boo
             lev.append(np.full(len(sl), li, np.int64))
             stats_all.append(sl)
     if not boxes:
-        return Candidates(np.zeros((0, 4)), np.zeros((0, 9)), np.zeros(0, np.int64), np.zeros((0, 5), np.int32),
-                          tuple(levels))
+        return Candidates(np.zeros((0, 4)), np.zeros((0, len(feature_names(config.features)))),
+                          np.zeros(0, np.int64), np.zeros((0, 5), np.int32), tuple(levels))
     boxes = np.concatenate(boxes)
-    features = ops.dwt_moments(gray, pixel_rects(boxes, W, H))
-    return Candidates(boxes, features, np.concatenate(lev), np.concatenate(stats_all), tuple(levels))
+    lev = np.concatenate(lev)
+    stats_all = np.concatenate(stats_all)
+    rects = pixel_rects(boxes, W, H)
+    features = ops.dwt_moments(gray, rects)
+    if config.features == "extended":
+        heights = np.array([made[i][0].shape[0] for i in range(len(made))], np.float64)[lev]
+        _, lh, hl, hh = ops.haar_dwt(gray)
+        features = np.concatenate([features, extra_features((lh, hl, hh), rects, stats_all, heights, features)],
+                                  axis=1)
+    return Candidates(boxes, features, lev, stats_all, tuple(levels))
 
 
 def pixel_rects(boxes: np.ndarray, width: int, height: int) -> np.ndarray:

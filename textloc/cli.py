@@ -4,12 +4,28 @@ Stdout carries only results.  With ``--json -`` it carries exactly one JSON
 object per image and nothing else: file descriptor 1 is pointed at stderr for
 the whole run (Taichi and any library that prints go there), and the JSON is
 written to the original stdout.
+
+Errors are reported as one line on stderr, ``textloc: error: <what>``, with
+no traceback unless ``--debug`` is given (before or after the command).  With
+``detect``, each image that cannot be used gets that line and, with
+``--json``, a record ``{"image": ..., "error": ...}``; the other images are
+still processed.  Images are read with :func:`textloc.read_image` (format
+sniffed from the bytes, pixel limit checked in the header before decoding,
+EXIF orientation ignored).  ``--draw DIR`` writes ``DIR/<file name of the
+input>`` (``_1``, ``_2``... appended on a clash) and nothing else: no input
+name (``../x.png``, an absolute path) can make it write outside ``DIR``, and
+a symbolic link already in ``DIR`` is replaced, not followed.
+
+Exit status (also in ``textloc --help``)::
+
+{EXIT_CODES}
 """
 
 from __future__ import annotations
 
 import argparse
 import contextlib
+import dataclasses
 import glob
 import json
 import os
@@ -17,8 +33,30 @@ import sys
 import time
 from pathlib import Path
 
-__all__ = ["main", "expand_paths"]
+from .errors import ImageFileError, TextlocError
 
+__all__ = ["main", "expand_paths", "EXIT_OK", "EXIT_INPUTS_FAILED", "EXIT_USAGE", "EXIT_MODEL", "EXIT_DATA",
+           "EXIT_INTERNAL", "EXIT_INTERRUPTED"]
+
+EXIT_OK = 0  #: every input was processed
+EXIT_INPUTS_FAILED = 1  #: detect: some inputs could not be read, decoded or drawn (the others were processed)
+EXIT_USAGE = 2  #: bad command line or option value (also argparse's own errors)
+EXIT_MODEL = 3  #: the model file is missing, not a textloc model, corrupt, tampered or incompatible
+EXIT_DATA = 4  #: a dataset, ground-truth, detections or output path cannot be read or written
+EXIT_INTERNAL = 70  #: an unexpected error (a bug: please report it with the --debug traceback)
+EXIT_INTERRUPTED = 130  #: interrupted (Ctrl-C)
+
+EXIT_CODES = """\
+  0    success: every input was processed
+  1    some inputs failed (unreadable, corrupt, too large...); the others were processed
+  2    usage error: bad command line or option value
+  3    model error: the model file is missing, invalid or incompatible
+  4    data error: a dataset, ground-truth, detections or output path cannot be read or written
+  70   internal error (a bug: rerun with --debug and report the traceback)
+  130  interrupted"""
+__doc__ = __doc__.replace("{EXIT_CODES}", EXIT_CODES)
+
+PRESET_NAMES = ("default", "paper")  # textloc.presets.PRESETS (not imported here: start-up time)
 IMAGE_EXTENSIONS = (".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff", ".webp", ".pgm", ".ppm", ".gif")
 
 
@@ -34,7 +72,7 @@ def expand_paths(paths):
             found = sorted(
                 str(f) for f in Path(p).rglob("*") if f.is_file() and f.suffix.lower() in IMAGE_EXTENSIONS
             )
-            out.extend((f, f) for f in found)
+            out.extend((f, f) for f in found) if found else out.append((p, p))  # an empty folder is reported
         elif os.path.exists(p):
             out.append((p, p))
         elif glob.has_magic(p):
@@ -63,20 +101,39 @@ def _stdout_reserved():
         real.close()
 
 
-def _read_image(path):
-    """Decode as stored (EXIF orientation ignored: coordinates refer to the stored pixel grid, as ground truth does)."""
-    import cv2
-    import numpy as np
+@contextlib.contextmanager
+def _stderr_captured(enabled=True):
+    """Send fd 2 to a temporary file (decoders such as libpng print there); yield a function returning it."""
+    if not enabled:
+        yield lambda: ""
+        return
+    import tempfile
 
-    data = np.fromfile(path, np.uint8) if os.path.isfile(path) else None
-    if data is None:
-        raise OSError("no such file" if not os.path.exists(path) else "not a regular file")
-    img = cv2.imdecode(data, cv2.IMREAD_UNCHANGED)
-    if img is None:
-        raise OSError("cannot decode image (unsupported or corrupt file)")
-    if img.dtype != np.uint8:  # 16-bit PNG/TIFF: keep the top byte
-        img = (img >> 8).astype(np.uint8) if img.dtype == np.uint16 else cv2.convertScaleAbs(img)
-    return img
+    sys.stderr.flush()
+    with tempfile.TemporaryFile(mode="w+b") as tmp:
+        saved = os.dup(2)
+        os.dup2(tmp.fileno(), 2)
+        try:
+            yield lambda: (tmp.seek(0), tmp.read().decode("utf-8", "replace"))[1]
+        finally:
+            sys.stderr.flush()
+            os.dup2(saved, 2)
+            os.close(saved)
+
+
+def _read_image(path, *, quiet=True):
+    """:func:`textloc.read_image`, with a decoder's own complaint (if any) added to the error message."""
+    from ._image import read_image
+    from .errors import ImageFileError
+
+    with _stderr_captured(quiet) as captured:
+        try:
+            return read_image(path)
+        except ImageFileError as exc:
+            said = [ln.strip() for ln in captured().splitlines() if ln.strip()]
+            if said and said[-1] not in str(exc):
+                raise ImageFileError(f"{exc} [decoder: {said[-1][:200]}]") from None
+            raise
 
 
 def _draw(img, regions, path_out):
@@ -91,16 +148,62 @@ def _draw(img, regions, path_out):
     for r in regions:
         cv2.rectangle(vis, (r.x, r.y), (r.x + r.w - 1, r.y + r.h - 1), (0, 0, 255), t)
         cv2.polylines(vis, [np.round(np.array(r.polygon)).astype(np.int32)], True, (0, 255, 0), t)
-    if not cv2.imwrite(str(path_out), vis):
-        raise OSError(f"cannot write {path_out}")
+    ext = os.path.splitext(path_out)[1].lower()
+    try:
+        ok, buf = cv2.imencode(ext, vis)
+    except cv2.error:
+        ok = False
+    if not ok:
+        raise OSError(f"cannot encode the drawing as {ext or 'an image'}")
+    _write_inside(path_out, buf.tobytes())
+
+
+_DRAW_EXTENSIONS = (".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff", ".webp")
+
+
+def _draw_name(path, used: set) -> str:
+    """A file name for ``--draw``: the input's base name, never a path, ``.`` or ``..``, unique among ``used``."""
+    name = os.path.basename(os.path.normpath(str(path)).replace("\\", "/").rstrip("/")) or "image"
+    name = "".join(c if c.isprintable() and c not in "/\\" else "_" for c in name)
+    if name in (".", ".."):
+        name = "image"
+    stem, suf = os.path.splitext(name)
+    if suf.lower() not in _DRAW_EXTENSIONS:  # a format we cannot write a colour drawing in: PNG
+        stem, suf = name, ".png"
+    out, k = stem + suf, 1
+    while out.lower() in used:
+        out = f"{stem}_{k}{suf}"
+        k += 1
+    used.add(out.lower())
+    return out
+
+
+def _write_inside(path_out, data: bytes) -> None:
+    """Write ``data`` to ``path_out`` through a temporary file in the same folder, then rename.
+
+    The rename replaces whatever ``path_out`` was (a symbolic link too) instead
+    of writing through it, so nothing outside the folder is touched.
+    """
+    import tempfile
+
+    folder = os.path.dirname(os.path.abspath(path_out))
+    fd, tmp = tempfile.mkstemp(dir=folder, prefix=".textloc-", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+        os.replace(tmp, path_out)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise
 
 
 def _cmd_detect(args) -> int:
-    from .config import Config
     from .localizer import TextLocalizer
+    from .presets import get_preset
 
-    config = Config(max_side=args.max_side)
-    loc = TextLocalizer(config, model=args.model)
+    config = dataclasses.replace(get_preset(args.preset)[0], max_side=args.max_side)
+    loc = TextLocalizer(config, model=args.model, preset=args.preset)
     items = expand_paths(args.paths)
     if args.draw:
         os.makedirs(args.draw, exist_ok=True)
@@ -114,13 +217,22 @@ def _cmd_detect(args) -> int:
             json_file = stack.enter_context(open(args.json, "w", encoding="utf-8"))
         for shown, path in items:
             try:
-                img = _read_image(path)
+                if os.path.isdir(path):  # a folder in which expand_paths found no image
+                    raise ImageFileError(f"a folder with no image files ({', '.join(IMAGE_EXTENSIONS)})")
+                img = _read_image(path, quiet=not args.debug)
                 t0 = time.perf_counter()
                 regions = loc.detect(img)
                 ms = (time.perf_counter() - t0) * 1e3
             except Exception as exc:  # one bad file must not stop the others
                 status = 1
-                msg = str(exc) or type(exc).__name__
+                msg = _one_line(exc)
+                msg = msg[len(repr(path)) + 2 :] if msg.startswith(f"{path!r}: ") else msg  # named by `shown`
+                if not isinstance(exc, TextlocError):  # not a documented refusal: say so
+                    msg = f"{type(exc).__name__}: {msg}"
+                if args.debug:
+                    import traceback
+
+                    traceback.print_exc()
                 print(f"textloc: error: {shown}: {msg}", file=sys.stderr)
                 if json_file is not None:
                     json_file.write(json.dumps({"image": shown, "error": msg}) + "\n")
@@ -132,31 +244,25 @@ def _cmd_detect(args) -> int:
             if args.json != "-":
                 print(f"{shown}: {len(regions)} region(s) in {ms:.1f} ms")
             if args.draw:
-                name = Path(path).name
-                stem, suf = os.path.splitext(name)
-                k = 1
-                while name in used_names:
-                    name = f"{stem}_{k}{suf}"
-                    k += 1
-                used_names.add(name)
+                name = _draw_name(path, used_names)
                 try:
-                    _draw(img, regions, Path(args.draw) / name)
+                    _draw(img, regions, os.path.join(args.draw, name))
                 except Exception as exc:
                     status = 1
-                    print(f"textloc: error: {shown}: drawing failed: {exc}", file=sys.stderr)
+                    print(f"textloc: error: {shown}: drawing failed: {_one_line(exc)}", file=sys.stderr)
     return status
 
 
 def _cmd_train(args) -> int:
-    from .config import Config
     from .datasets import read_dataset
+    from .presets import get_preset
     from .training import collect, collect_synthetic, train
 
     samples = []
     for d in args.data:
         samples.extend(read_dataset(d))
     print(f"training images: {len(samples)} from {', '.join(args.data)}", file=sys.stderr)
-    config = Config()
+    config = get_preset(args.preset)[0]
     t0 = time.monotonic()
     ts = collect(samples, config, max_side=args.max_side, show_progress=not args.quiet)
     syn = collect_synthetic(args.synthetic, config, seed=args.seed + 1)
@@ -164,6 +270,7 @@ def _cmd_train(args) -> int:
         "trained_on": [os.path.normpath(d) for d in args.data],
         "n_images": len(samples),
         "max_side": args.max_side,
+        "preset": args.preset,
         "config": config.to_dict(),
         "synthetic_negative_images": args.synthetic,
     }
@@ -190,6 +297,12 @@ def _cmd_eval(args) -> int:
     return run_eval(args)
 
 
+def _cmd_demo(args) -> int:
+    from .live import main as demo_main  # lazy: the live demo's machinery
+
+    return demo_main(args.demo_args)
+
+
 def _positive_int(text):
     try:
         v = int(text)
@@ -201,7 +314,9 @@ def _positive_int(text):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="textloc", description="Real-time scene-text localization (arXiv 1709.09634).")
+    ap = argparse.ArgumentParser(prog="textloc", description="Real-time scene-text localization (arXiv 1709.09634).",
+                                 epilog="exit status:\n" + EXIT_CODES, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--debug", action="store_true", help="show Python tracebacks and decoder messages on errors")
     sub = ap.add_subparsers(dest="command", required=True)
 
     d = sub.add_parser("detect", help="find text regions in images")
@@ -209,7 +324,9 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--json", metavar="OUT.jsonl", help="write JSON Lines (one object per image); '-' = stdout")
     d.add_argument("--draw", metavar="DIR", help="write each image with its boxes into DIR")
     d.add_argument("--max-side", type=_positive_int, metavar="N", help="downscale so the longest side is <= N")
-    d.add_argument("--model", metavar="MODEL.npz", help="SVM model file (default: the shipped model)")
+    d.add_argument("--model", metavar="MODEL.npz", help="SVM model file (default: the preset's shipped model)")
+    d.add_argument("--preset", default="default", choices=PRESET_NAMES,
+                   help="configuration and model: 'default' (best measured) or 'paper' (the paper's method)")
     d.set_defaults(func=_cmd_detect)
 
     t = sub.add_parser("train", help="train the verification SVM on annotated datasets")
@@ -222,6 +339,8 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--max-per-class", type=int, default=1000, metavar="N")
     t.add_argument("--synthetic", type=int, default=400, metavar="N",
                    help="text-free synthetic images (grilles, stripes...) whose candidates are hard negatives")
+    t.add_argument("--preset", default="default", choices=PRESET_NAMES,
+                   help="train the SVM for this preset's configuration (default: 'default')")
     t.add_argument("--quiet", action="store_true", help="no progress bars")
     t.set_defaults(func=_cmd_train)
 
@@ -231,17 +350,66 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--report", metavar="DIR", help="write summary.md/.html, pr_curve.png and a gallery here")
     e.add_argument("--detections", metavar="FILE.jsonl",
                    help="score this JSON Lines file (textloc detect --json format) instead of running textloc")
-    e.add_argument("--model", metavar="MODEL.npz", help="SVM model file (default: the shipped model)")
+    e.add_argument("--model", metavar="MODEL.npz", help="SVM model file (default: the preset's shipped model)")
+    e.add_argument("--preset", default="default", choices=PRESET_NAMES,
+                   help="configuration and model: 'default' (best measured) or 'paper' (the paper's method)")
     e.add_argument("--json", metavar="OUT.json", help="also write the totals and per-image results as JSON")
     e.add_argument("--quiet", action="store_true", help="no progress bar")
     e.set_defaults(func=_cmd_eval)
+
+    # the demo parses its own options (textloc.live): everything after "demo" is passed on as is
+    m = sub.add_parser("demo", help="live demo: camera, video, folder or synth: (textloc demo --help)",
+                       prefix_chars="+", add_help=False)
+    m.add_argument("demo_args", nargs=argparse.REMAINDER)
+    m.set_defaults(func=_cmd_demo)
     return ap
 
 
+def _one_line(exc) -> str:
+    msg = " ".join(str(exc).split()) or type(exc).__name__
+    return msg if len(msg) <= 1000 else msg[:997] + "..."
+
+
+def _add_debug_to_commands(ap) -> None:
+    """Accept ``--debug`` after the command name as well (``textloc detect x.png --debug``)."""
+    for action in ap._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for p in action.choices.values():
+                if "-" not in p.prefix_chars or any("--debug" in a.option_strings for a in p._actions):
+                    continue  # a command that parses its own options (demo), or has --debug already
+                p.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
+                               help="show Python tracebacks and decoder messages on errors")
+
+
 def main(argv=None) -> int:
-    args = build_parser().parse_args(argv)
+    """Run the ``textloc`` command; returns the exit status (see the module docstring)."""
+    ap = build_parser()
+    _add_debug_to_commands(ap)
+    args = ap.parse_args(argv)
+    debug = bool(getattr(args, "debug", False))
+    args.debug = debug
     try:
         return args.func(args)
-    except (ValueError, TypeError, OSError) as exc:
-        print(f"textloc: error: {exc}", file=sys.stderr)
-        return 2
+    except KeyboardInterrupt:
+        print("textloc: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except Exception as exc:
+        from .errors import ConfigError, ModelError
+
+        if isinstance(exc, ModelError):
+            code = EXIT_MODEL
+        elif isinstance(exc, ConfigError):
+            code = EXIT_USAGE
+        elif isinstance(exc, (ValueError, TypeError, OSError)):  # TextlocError included
+            code = EXIT_DATA
+        else:
+            code = EXIT_INTERNAL
+        if debug:
+            import traceback
+
+            traceback.print_exc()
+        msg = _one_line(exc)
+        if code == EXIT_INTERNAL:
+            msg = f"internal error ({type(exc).__name__}: {msg}); rerun with --debug for the traceback"
+        print(f"textloc: error: {msg}", file=sys.stderr)
+        return code

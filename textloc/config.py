@@ -6,8 +6,14 @@ chose, and each choice below quotes the measurement behind it: candidate
 recall (every candidate passing the region rules counted as a detection, no
 SVM) at IoU >= 0.5 and DetEval recall, on the training splits (MSRA-TD500
 train + AU-MSTR latin train, 421 images at longest side 640), never on a test
-split; ``bench/tune_candidates.py`` prints them.  ``Config.paper()`` gives the single-scale variant with
-nothing added to the paper.
+split; ``bench/tune_candidates.py`` prints them.  Choices about the whole detector (SVM included)
+quote DetEval F / IoU F on the validation split of the training data
+(``textloc.training.validation_split``: 60 MSRA-TD500 + 25 AU-MSTR training
+images held out, the rest + ICDAR 2013 born-digital train the SVM), from
+``bench/ablation.py`` (table: ``bench/out/ablation.md``; 85 images, so
+differences below ~0.02 are noise).  ``Config()`` is the ``"default"``
+preset; ``Config.paper()`` the ``"paper"`` preset: one scale, the 9
+features, nothing added to the paper.
 """
 
 from __future__ import annotations
@@ -16,10 +22,14 @@ import dataclasses
 import math
 import numbers
 
+from .errors import ConfigError
+
 __all__ = ["Config"]
 
 _SMOOTH = ("box", "morph", "none")
 _MODES = ("otsu", "mean", "fixed")
+_FEATURES = ("paper", "extended")
+_CONTAIN = ("larger", "score", "off")
 
 
 def _pair(value, name):
@@ -29,15 +39,15 @@ def _pair(value, name):
         and all(isinstance(v, numbers.Integral) and not isinstance(v, bool) and 1 <= v <= 255 for v in value)
     )
     if not ok:
-        raise ValueError(f"{name} must be a tuple (rows, cols) of ints in [1, 255], got {value!r}")
+        raise ConfigError(f"{name} must be a tuple (rows, cols) of ints in [1, 255], got {value!r}")
 
 
 def _number(value, name, lo, hi=math.inf, *, lo_open=False):
     if isinstance(value, bool) or not isinstance(value, numbers.Real) or not math.isfinite(value):
-        raise ValueError(f"{name} must be a finite number, got {value!r}")
+        raise ConfigError(f"{name} must be a finite number, got {value!r}")
     if value < lo or (lo_open and value == lo) or value > hi:
         bound = f"({lo}, {hi}]" if lo_open else f"[{lo}, {hi}]"
-        raise ValueError(f"{name} must be in {bound}, got {value!r}")
+        raise ConfigError(f"{name} must be in {bound}, got {value!r}")
 
 
 @dataclasses.dataclass(frozen=True, kw_only=True)
@@ -59,8 +69,13 @@ class Config:
         The closing of D "to fill gaps between characters"; size not given in
         the paper.  3x9: 0.242 / 0.303 with 12.5 candidates per image; 1x15
         0.255 / 0.331 (16.3); 3x15 0.247 / 0.337 (11.2); with the three
-        scales 3x9 gives 0.378 / 0.414 (19.2) and 3x15 0.368 / 0.414 (17.3):
-        3x9 for the better IoU recall.
+        scales 3x9 gives 0.378 / 0.414 (19.2) and 3x15 0.368 / 0.414 (17.3).
+        With the SVM (validation DetEval F / IoU F) the larger closing pays
+        (regions become words and lines rather than characters): one scale,
+        9 features: 3x9 0.144 / 0.151, 5x15 0.220 / 0.198; three scales, 21
+        features: 3x9 0.354 / 0.244, 5x15 0.390 / 0.242, 5x11 0.371 / 0.244,
+        5x21 0.325 / 0.217, 3x15 0.316 / 0.255, 7x15 0.373 / 0.224.  Default
+        5x15; the paper preset keeps 3x9 (chosen before the SVM existed).
     threshold_mode, threshold_factor : str, float
         The paper thresholds the closed D at "a value between 0.8 and 1.2"
         without saying of what.  We read it as a factor on Otsu's level of D
@@ -78,7 +93,9 @@ class Config:
         narrower than 5 px, so larger text is missed.  Adding 1/2 and 1/4
         raised candidate recall from 0.242 / 0.303 to 0.344 / 0.372 and
         0.378 / 0.414 (candidates per image 12.5 -> 17.5 -> 19.2) for 1/3
-        more pixels.
+        more pixels; validation DetEval F / IoU F 0.144 / 0.151 -> 0.295 /
+        0.222 (9 features, 3x9).  With 21 features and 5x15: 1, 1/2 gives
+        0.324 / 0.270, 1, 1/2, 1/4 0.390 / 0.242, adding 1/8 0.359 / 0.249.
     pack_levels : bool
         Pack the levels after the first side by side into one image that
         gets one candidate map (one threshold) and one labelling: two kernel
@@ -95,11 +112,39 @@ class Config:
         Drop regions taller than this fraction of the image height.
     connectivity : {4, 8}
         Connected-component connectivity for labelling.
+    features : {"paper", "extended"}
+        The verification features (:mod:`textloc.features`): the paper's 9
+        DWT moments, or those plus moments of the coefficient magnitudes and
+        the component's shape (21).  Validation DetEval F / IoU F, three
+        scales: 0.295 / 0.222 -> 0.354 / 0.244 (CV F1 of the SVM 0.800 ->
+        0.847); one scale 0.144 / 0.151 -> 0.150 / 0.151.  Every added
+        feature has a positive permutation importance (``bench/out/importance.md``).
+        Costs ~1-2 ms per image (one more DWT launch, 6 integral images).
     score_threshold : float
         A verified region needs SVM decision value > ``score_threshold``.
+    nms : bool
+        Apply :func:`textloc.localizer.nms` to the verified regions.
     nms_iou : float
         Regions found at several scales that overlap at IoU >= ``nms_iou``
         keep only the highest-scoring one.
+    nms_contain : {"larger", "score", "off"}
+        The containment rule of :func:`textloc.localizer.nms`.  ``"larger"``
+        keeps a line found at a coarse scale and drops the words inside it,
+        which costs IoU F on word-level ground truth (AU-MSTR).  Validation
+        DetEval F / IoU F (three scales, 21 features, 5x15): larger 0.390 /
+        0.242, score 0.388 / 0.274, off 0.382 / 0.286; duplicate rate 0 for
+        all three (NMS at IoU 0.5 alone removes them; without any NMS it is
+        0.074).  Default ``"off"``.
+    group_lines : bool
+        Merge verified regions into text lines (:func:`textloc.localizer.group_lines`):
+        regions that overlap vertically by half the smaller height, with
+        heights within a factor 2 and a horizontal gap of at most
+        ``group_gap`` times the taller height, become one region.  Did not
+        pay on validation (three scales, 21 features, 5x15, no containment:
+        0.382 / 0.286 without, 0.381 / 0.259 with; gap 0.5, 1, 2 within
+        0.01 of each other): off by default.
+    group_gap : float
+        See ``group_lines``.
     max_side : int or None
         If set, images whose longest side exceeds it are downscaled before
         detection (boxes are returned in input pixels).
@@ -111,13 +156,13 @@ class Config:
     >>> Config(threshold_mode="x")
     Traceback (most recent call last):
     ...
-    ValueError: unsupported threshold_mode, got 'x' (accepted: 'otsu', 'mean', 'fixed')
+    textloc.errors.ConfigError: unsupported threshold_mode, got 'x' (accepted: 'otsu', 'mean', 'fixed')
     """
 
     smooth: str = "box"
     smooth_size: tuple = (3, 4)
     se_size: tuple = (1, 5)
-    close_size: tuple = (3, 9)
+    close_size: tuple = (5, 15)
     threshold_mode: str = "otsu"
     threshold_factor: float = 0.8
     threshold_value: "int | None" = None
@@ -129,54 +174,81 @@ class Config:
     min_width: int = 12
     max_height_fraction: float = 0.8
     connectivity: int = 8
+    features: str = "extended"
     score_threshold: float = 0.0
+    nms: bool = True
     nms_iou: float = 0.5
+    nms_contain: str = "off"
+    group_lines: bool = False
+    group_gap: float = 1.0
     max_side: "int | None" = None
 
     def __post_init__(self):
         if self.smooth not in _SMOOTH:
-            raise ValueError(f"unsupported smooth, got {self.smooth!r} (accepted: {', '.join(map(repr, _SMOOTH))})")
+            raise ConfigError(f"unsupported smooth, got {self.smooth!r} (accepted: {', '.join(map(repr, _SMOOTH))})")
         for name in ("smooth_size", "se_size", "close_size"):
             _pair(getattr(self, name), name)
         if self.threshold_mode not in _MODES:
-            raise ValueError(
+            raise ConfigError(
                 f"unsupported threshold_mode, got {self.threshold_mode!r} (accepted: {', '.join(map(repr, _MODES))})"
             )
         _number(self.threshold_factor, "threshold_factor", 0.0, 64.0)
         if self.threshold_mode == "fixed":
             tv = self.threshold_value
             if isinstance(tv, bool) or not isinstance(tv, numbers.Integral) or not 0 <= tv <= 255:
-                raise ValueError(f"threshold_value must be an int in [0, 255] when threshold_mode='fixed', got {tv!r}")
+                raise ConfigError(f"threshold_value must be an int in [0, 255] when threshold_mode='fixed', got {tv!r}")
         elif self.threshold_value is not None:
-            raise ValueError(
+            raise ConfigError(
                 f"threshold_value is only used with threshold_mode='fixed', got {self.threshold_value!r} "
                 f"with threshold_mode={self.threshold_mode!r}"
             )
         if not isinstance(self.scales, tuple) or not self.scales:
-            raise ValueError(f"scales must be a non-empty tuple of numbers in (0, 1], got {self.scales!r}")
+            raise ConfigError(f"scales must be a non-empty tuple of numbers in (0, 1], got {self.scales!r}")
         for s in self.scales:
             _number(s, "scales", 0.0, 1.0, lo_open=True)
         if not isinstance(self.pack_levels, bool):
-            raise ValueError(f"pack_levels must be a bool, got {self.pack_levels!r}")
+            raise ConfigError(f"pack_levels must be a bool, got {self.pack_levels!r}")
         _number(self.min_aspect, "min_aspect", 0.0)
         _number(self.min_density, "min_density", 0.0, 1.0)
         for name in ("min_height", "min_width"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, numbers.Integral) or v < 1:
-                raise ValueError(f"{name} must be an int >= 1, got {v!r}")
+                raise ConfigError(f"{name} must be an int >= 1, got {v!r}")
         _number(self.max_height_fraction, "max_height_fraction", 0.0, 1.0, lo_open=True)
         if self.connectivity not in (4, 8) or isinstance(self.connectivity, bool):
-            raise ValueError(f"connectivity must be 4 or 8, got {self.connectivity!r}")
+            raise ConfigError(f"connectivity must be 4 or 8, got {self.connectivity!r}")
+        if self.features not in _FEATURES:
+            raise ConfigError(
+                f"unsupported features, got {self.features!r} (accepted: {', '.join(map(repr, _FEATURES))})"
+            )
         _number(self.score_threshold, "score_threshold", -math.inf)
+        if not isinstance(self.nms, bool):
+            raise ConfigError(f"nms must be a bool, got {self.nms!r}")
         _number(self.nms_iou, "nms_iou", 0.0, 1.0, lo_open=True)
+        if self.nms_contain not in _CONTAIN:
+            raise ConfigError(
+                f"unsupported nms_contain, got {self.nms_contain!r} (accepted: {', '.join(map(repr, _CONTAIN))})"
+            )
+        if not isinstance(self.group_lines, bool):
+            raise ConfigError(f"group_lines must be a bool, got {self.group_lines!r}")
+        _number(self.group_gap, "group_gap", 0.0, 100.0)
         if self.max_side is not None:
             if isinstance(self.max_side, bool) or not isinstance(self.max_side, numbers.Integral) or self.max_side < 16:
-                raise ValueError(f"max_side must be None or an int >= 16, got {self.max_side!r}")
+                raise ConfigError(f"max_side must be None or an int >= 16, got {self.max_side!r}")
 
     @classmethod
     def paper(cls, **overrides) -> "Config":
-        """The paper's method with nothing added: one scale, no size rules beyond 1 px."""
-        base = dict(scales=(1.0,), min_height=1, min_width=1, max_height_fraction=1.0)
+        """The paper's method with nothing added (the ``"paper"`` preset).
+
+        One scale, the 9 DWT moment features, no size rule beyond 1 px, no
+        NMS (one scale gives disjoint components), the closing 3x9 chosen
+        by candidate recall before the SVM (see ``close_size``).  Where the
+        paper is silent it keeps our reading: a 3x4 box mean for "smoothing
+        with S(3,4)" and ``T = floor(0.8 * Otsu(D))`` for "a value between
+        0.8 and 1.2" (see ``smooth`` and ``threshold_mode``).
+        """
+        base = dict(scales=(1.0,), min_height=1, min_width=1, max_height_fraction=1.0, close_size=(3, 9),
+                    features="paper", nms=False)
         base.update(overrides)
         return cls(**base)
 
@@ -190,5 +262,5 @@ class Config:
         names = {f.name for f in dataclasses.fields(cls)}
         unknown = sorted(set(d) - names)
         if unknown:
-            raise ValueError(f"unknown Config keys {unknown}; accepted: {sorted(names)}")
+            raise ConfigError(f"unknown Config keys {unknown}; accepted: {sorted(names)}")
         return cls(**{k: (tuple(v) if isinstance(v, list) else v) for k, v in d.items()})

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import sys
 import time
@@ -64,7 +65,11 @@ def run_eval(args) -> int:
     else:
         from .localizer import TextLocalizer
 
-        loc = TextLocalizer(Config(max_side=args.max_side), model=args.model)
+        from .presets import get_preset
+
+        preset = getattr(args, "preset", "default")
+        config = dataclasses.replace(get_preset(preset)[0], max_side=args.max_side)
+        loc = TextLocalizer(config, model=args.model, preset=preset)
         loc.warmup()
         dets = detect_dataset(samples, loc, show_progress=not args.quiet)
         name = "textloc"

@@ -4,15 +4,16 @@ from __future__ import annotations
 
 import dataclasses
 
+import cv2
 import numpy as np
 
 from ._image import fit_max_side, to_gray
 from ._ops import get_ops
 from .candidates import extract_candidates, oriented_box
 from .config import Config
-from .model import SVMModel, load_default_model
+from .model import ModelError, SVMModel
 
-__all__ = ["TextRegion", "TextLocalizer", "contains_text", "nms"]
+__all__ = ["TextRegion", "TextLocalizer", "contains_text", "nms", "group_lines"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -52,14 +53,17 @@ class TextRegion:
         }
 
 
-def nms(boxes: np.ndarray, scores: np.ndarray, iou: float, *, inside: float = 0.8) -> np.ndarray:
+def nms(boxes: np.ndarray, scores: np.ndarray, iou: float, *, inside: float = 0.8,
+        contain: str = "larger") -> np.ndarray:
     """Indices kept (best score first) after removing duplicates found at several scales.
 
     1. Greedy non-maximum suppression: a box whose IoU with a better-scoring
        kept box is >= ``iou`` is dropped.
-    2. Containment: a kept box lying for >= ``inside`` of its area inside a
-       larger kept box is dropped (a word found alone at a fine scale and
-       within its whole line at a coarser one: the line is kept).
+    2. Containment (``contain="larger"``): a kept box lying for >= ``inside``
+       of its area inside a larger kept box is dropped (a word found alone at
+       a fine scale and within its whole line at a coarser one: the line is
+       kept).  ``contain="score"``: dropped only when that larger box scores
+       higher; ``"off"``: no containment rule.
 
     Examples
     --------
@@ -80,8 +84,62 @@ def nms(boxes: np.ndarray, scores: np.ndarray, iou: float, *, inside: float = 0.
     for i in order.tolist():
         if not any(overlap[i][k] for k in keep):
             keep.append(i)
-    final = [i for i in keep if not any(contained[i][k] for k in keep if k != i)]
+    if contain == "off":
+        return np.asarray(keep, np.int64).reshape(-1)
+    if contain == "score":
+        final = [i for i in keep if not any(contained[i][k] for k in keep if scores[k] > scores[i])]
+    else:
+        final = [i for i in keep if not any(contained[i][k] for k in keep if k != i)]
     return np.asarray(final, np.int64).reshape(-1)
+
+
+def group_lines(boxes: np.ndarray, *, gap: float = 1.0, min_overlap: float = 0.5,
+                max_height_ratio: float = 2.0) -> "list[np.ndarray]":
+    """Group boxes ``x0, y0, x1, y1`` into text lines; a list of index arrays (input order within each).
+
+    Two boxes are linked when their vertical overlap is at least
+    ``min_overlap`` of the lower one's height, their heights differ by at
+    most ``max_height_ratio`` and the horizontal gap between them is at most
+    ``gap`` times the taller one's height; a line is a connected set of links.
+
+    Examples
+    --------
+    >>> b = np.array([[0, 0, 20, 10], [25, 1, 45, 11], [0, 30, 20, 40], [200, 0, 220, 10]], float)
+    >>> [g.tolist() for g in group_lines(b)]
+    [[0, 1], [2], [3]]
+    """
+    n = len(boxes)
+    h = boxes[:, 3] - boxes[:, 1]
+    ov = np.minimum(boxes[:, None, 3], boxes[None, :, 3]) - np.maximum(boxes[:, None, 1], boxes[None, :, 1])
+    hmin = np.minimum(h[:, None], h[None, :])
+    hmax = np.maximum(h[:, None], h[None, :])
+    dx = np.maximum(boxes[:, None, 0], boxes[None, :, 0]) - np.minimum(boxes[:, None, 2], boxes[None, :, 2])
+    link = (ov >= min_overlap * hmin) & (hmax <= max_height_ratio * hmin) & (dx <= gap * hmax)
+    parent = list(range(n))
+
+    def find(i):
+        while parent[i] != i:
+            parent[i] = parent[parent[i]]
+            i = parent[i]
+        return i
+
+    for i, j in zip(*np.nonzero(np.triu(link, 1))):
+        ri, rj = find(int(i)), find(int(j))
+        if ri != rj:
+            parent[max(ri, rj)] = min(ri, rj)
+    roots = [find(i) for i in range(n)]
+    order = {}
+    for i, r in enumerate(roots):
+        order.setdefault(r, []).append(i)
+    return [np.asarray(v, np.int64) for v in order.values()]
+
+
+def _enclosing_rect(points: np.ndarray) -> np.ndarray:
+    """Minimum-area rectangle of ``points`` as 4 corners clockwise from the top-left one."""
+    corners = cv2.boxPoints(cv2.minAreaRect(points.astype(np.float32))).astype(np.float64)
+    c = corners.mean(axis=0)
+    corners = corners[np.argsort(np.arctan2(corners[:, 1] - c[1], corners[:, 0] - c[0]))]
+    return np.roll(corners, -int(np.argmin(corners.sum(axis=1))), axis=0)
 
 
 class TextLocalizer:
@@ -90,16 +148,36 @@ class TextLocalizer:
     Parameters
     ----------
     config : Config, optional
-        Parameters (default ``Config()``).
+        Parameters (default: the configuration of ``preset``).
     model : SVMModel or path-like, optional
-        The verification SVM (default: the model shipped in the package).
+        The verification SVM (default: the model shipped for ``preset``).
+    preset : {"default", "paper"}
+        Supplies ``config`` and/or ``model`` when they are not given
+        (:mod:`textloc.presets`).
     backend : {"taichi", "reference"}
         ``"taichi"`` runs the tikernels kernels; ``"reference"`` the same
         pipeline as OpenCV / NumPy / PyWavelets calls (for comparison).
 
     Notes
     -----
-    Safe to call from several threads: kernel launches are serialised.
+    Threading model: one instance may be shared by any number of threads
+    and gives each call exactly the serial result.  ``detect`` keeps no
+    per-call state on the instance (``config`` and ``model`` are read-only
+    after construction); every Taichi kernel launch holds one process-wide
+    lock (``tikernels._runtime.LOCK``: Taichi's runtime is not thread-safe),
+    and each launch is itself parallel on Taichi's thread pool
+    (``TEXTLOC_NUM_THREADS``).  Kernels from several threads therefore run
+    one at a time; only the NumPy / OpenCV / SVM work between launches
+    overlaps, so threads add little throughput.  For more throughput run
+    processes (``multiprocessing`` with the ``"spawn"`` or ``"forkserver"``
+    start method; each process starts its own runtime: do not fork a process
+    that has already run a kernel).  Errors are raised per call and leave the
+    instance usable.  Known limitation (tikernels, Taichi 1.7.4): Taichi
+    fields can only be created on the thread that started the runtime, and
+    the candidate kernels create larger scratch fields when a frame larger
+    than any before arrives; so, before sharing an instance, call
+    ``detect`` once on that thread with the largest frame size you will use
+    (e.g. ``loc.detect(np.zeros((1080, 1920), np.uint8))``).
 
     Examples
     --------
@@ -108,15 +186,23 @@ class TextLocalizer:
     []
     """
 
-    def __init__(self, config: "Config | None" = None, model=None, *, backend: str = "taichi"):
-        if config is None:
-            config = Config()
+    def __init__(self, config: "Config | None" = None, model=None, *, preset: str = "default",
+                 backend: str = "taichi"):
+        from .presets import get_preset, load_preset_model
+
+        if config is None or model is None:
+            preset_config, _ = get_preset(preset)
+            if config is None:
+                config = preset_config
+            if model is None:
+                model = load_preset_model(preset)
         if not isinstance(config, Config):
             raise TypeError(f"config must be a textloc.Config, got {type(config).__name__}")
-        if model is None:
-            model = load_default_model()
-        elif not isinstance(model, SVMModel):
+        if not isinstance(model, SVMModel):
             model = SVMModel.load(model)
+        if model.feature_set != config.features:
+            raise ModelError(f"the model was trained on features {model.feature_set!r} but config.features is "
+                             f"{config.features!r}; use a model trained with this config")
         self.config = config
         self.model = model
         self.backend = backend
@@ -132,25 +218,49 @@ class TextLocalizer:
         gray0 = to_gray(image)
         H0, W0 = gray0.shape
         gray = fit_max_side(gray0, self.config.max_side)
-        cands = extract_candidates(gray, self.config, self._ops)
-        if len(cands) == 0:
-            return []
-        scores = self.model.decision_function(cands.features)
-        ok = np.flatnonzero(scores > self.config.score_threshold)
-        if ok.size == 0:
-            return []
-        keep = ok[nms(cands.boxes[ok], scores[ok], self.config.nms_iou)]
+        cands, scores, groups = self.verified(gray)
         fx, fy = W0 / gray.shape[1], H0 / gray.shape[0]
         out = []
-        for i in keep:
-            x0, y0, x1, y1 = cands.boxes[i]
+        for members in groups:
+            x0, y0 = cands.boxes[members, :2].min(axis=0)
+            x1, y1 = cands.boxes[members, 2:].max(axis=0)
             x = max(0, int(np.floor(x0 * fx + 1e-9)))
             y = max(0, int(np.floor(y0 * fy + 1e-9)))
             x2 = min(W0, int(np.ceil(x1 * fx - 1e-9)))
             y2 = min(H0, int(np.ceil(y1 * fy - 1e-9)))
-            poly = np.round(oriented_box(cands, i) * (fx, fy), 2)
-            out.append(TextRegion(x, y, x2 - x, y2 - y, float(scores[i]), tuple(map(tuple, poly.tolist()))))
+            if len(members) == 1:
+                corners = oriented_box(cands, int(members[0]))
+            else:
+                corners = _enclosing_rect(np.concatenate([oriented_box(cands, int(i)) for i in members]))
+            poly = np.round(corners * (fx, fy), 2)
+            score = float(scores[members].max())
+            out.append(TextRegion(x, y, x2 - x, y2 - y, score, tuple(map(tuple, poly.tolist()))))
         return out
+
+    def verified(self, gray: np.ndarray):
+        """Steps 1 and 2 on a grey image already at its working size: ``(candidates, scores, groups)``.
+
+        ``scores`` holds the SVM decision value of every candidate; ``groups``
+        the candidate indices (an int array) of each region ``detect``
+        returns, best first: one candidate each, or a text line's candidates
+        with ``Config.group_lines``.
+        """
+        cands = extract_candidates(gray, self.config, self._ops)
+        if len(cands) == 0:
+            return cands, np.zeros(0), []
+        scores = self.model.decision_function(cands.features)
+        ok = np.flatnonzero(scores > self.config.score_threshold)
+        if ok.size == 0:
+            return cands, scores, []
+        if self.config.nms:
+            keep = ok[nms(cands.boxes[ok], scores[ok], self.config.nms_iou, contain=self.config.nms_contain)]
+        else:
+            keep = ok[np.argsort(-scores[ok], kind="stable")]
+        if not self.config.group_lines or keep.size < 2:
+            return cands, scores, [keep[i : i + 1] for i in range(keep.size)]
+        groups = [keep[g] for g in group_lines(cands.boxes[keep], gap=self.config.group_gap)]
+        groups.sort(key=lambda g: -scores[g].max())
+        return cands, scores, groups
 
     def contains_text(self, image) -> bool:
         """Whether any text region is found (the paper's detection step, Fig. 5)."""
@@ -159,7 +269,12 @@ class TextLocalizer:
     def warmup(self) -> "TextLocalizer":
         """Compile (or load from the offline cache) every kernel once."""
         rng = np.random.default_rng(0)
-        self.detect(rng.integers(0, 256, (64, 96), dtype=np.uint8))
+        img = rng.integers(0, 256, (64, 96), dtype=np.uint8)
+        self.detect(img)
+        # a random image may give no candidate: run the feature kernels anyway
+        self._ops.dwt_moments(img, np.array([[0, 0, 8, 4]], np.int32))
+        if self.config.features == "extended":
+            self._ops.haar_dwt(img)
         return self
 
 

@@ -9,6 +9,13 @@
   arrays plus a JSON metadata string (``np.load(allow_pickle=False)``; no
   pickle, no scikit-learn version coupling), with a SHA-256 of the arrays so
   a truncated or tampered file is refused with an error naming it.
+
+Model files are data, never code: :meth:`SVMModel.load` opens them with
+``allow_pickle=False`` (a pickle, or an ``.npz`` holding object arrays, is
+refused before anything is unpickled), reads at most ``MAX_MODEL_BYTES``
+uncompressed, accepts exactly the expected arrays (float64, finite, of the
+right shapes), checks the format, feature version and SHA-256, and raises
+:class:`~textloc.errors.ModelError` naming the file for anything else.
 """
 
 from __future__ import annotations
@@ -18,18 +25,20 @@ import json
 import os
 from importlib import resources
 
+import zipfile
+
 import numpy as np
-from .features import FEATURE_VERSION, N_FEATURES
+
+from .errors import ModelError
+from .features import FEATURE_SETS, FEATURE_VERSION, N_FEATURES
 
 __all__ = ["SVMModel", "ModelError", "signed_log1p", "default_model_path", "load_default_model"]
 
 FORMAT = "textloc-svm"
 FORMAT_VERSION = 1
 _ARRAYS = ("scaler_mean", "scaler_scale", "support_vectors", "dual_coef", "intercept")
-
-
-class ModelError(ValueError):
-    """A model file is missing, unreadable, truncated, tampered or incompatible."""
+#: Largest total uncompressed size of a model file's arrays (the shipped model: ~90 kB).
+MAX_MODEL_BYTES = 64 << 20
 
 
 def signed_log1p(X):
@@ -68,9 +77,19 @@ class SVMModel:
         self._check(source="<in memory>")
         # Precomputed for the expansion |s - z|^2 = |s|^2 - 2 s.z + |z|^2.
         self._sv_sq = np.einsum("ij,ij->i", self.support_vectors, self.support_vectors)
+        self._sv_t = np.ascontiguousarray(self.support_vectors.T)
+
+    @property
+    def feature_set(self) -> str:
+        """The feature set (:data:`textloc.features.FEATURE_SETS`) the model was trained on."""
+        return self.metadata.get("feature_set", "paper")
+
+    @property
+    def n_features(self) -> int:
+        return len(FEATURE_SETS.get(self.feature_set, ())) or N_FEATURES
 
     def _check(self, source):
-        d = N_FEATURES
+        d = self.n_features
         sv = self.support_vectors
         problems = []
         if self.scaler_mean.shape != (d,) or self.scaler_scale.shape != (d,):
@@ -90,6 +109,8 @@ class SVMModel:
             problems.append(
                 f"feature_version {self.metadata.get('feature_version')!r} does not match this textloc ({FEATURE_VERSION})"
             )
+        if self.feature_set not in FEATURE_SETS:
+            problems.append(f"unknown feature_set {self.feature_set!r} (accepted: {sorted(FEATURE_SETS)})")
         if problems:
             raise ModelError(f"invalid model {source}: " + "; ".join(problems))
 
@@ -99,12 +120,19 @@ class SVMModel:
 
     def decision_function(self, X) -> np.ndarray:
         X = np.asarray(X, np.float64)
-        if X.ndim != 2 or X.shape[1] != N_FEATURES:
-            raise ValueError(f"X must have shape (n, {N_FEATURES}), got {X.shape}")
+        d = self.n_features
+        if X.ndim != 2 or X.shape[1] != d:
+            raise ValueError(f"X must have shape (n, {d}), got {X.shape}")
         if X.shape[0] == 0:
             return np.zeros(0)
         z = (signed_log1p(X) - self.scaler_mean) / self.scaler_scale
-        sq = self._sv_sq[None, :] - 2.0 * (z @ self.support_vectors.T) + np.einsum("ij,ij->i", z, z)[:, None]
+        # z @ sv.T in blocks of 16 rows: from ~32 rows up OpenBLAS goes multi-threaded and, with
+        # the Taichi threads busy on 2 cores, took 13 ms for 60 x 21 x 967 where 16-row blocks
+        # (each below its threading threshold) take 0.2 ms.
+        zs = np.empty((z.shape[0], self._sv_t.shape[1]))
+        for i in range(0, z.shape[0], 16):
+            np.matmul(z[i : i + 16], self._sv_t, out=zs[i : i + 16])
+        sq = self._sv_sq[None, :] - 2.0 * zs + np.einsum("ij,ij->i", z, z)[:, None]
         np.maximum(sq, 0.0, out=sq)
         return np.exp(-self.gamma * sq) @ self.dual_coef + self.intercept
 
@@ -142,13 +170,28 @@ class SVMModel:
         if not os.path.isfile(path):
             raise ModelError(f"model file not found: {path!r}")
         try:
-            with open(path, "rb") as f, np.load(f, allow_pickle=False) as z:
-                data = {k: z[k] for k in z.files}
+            with open(path, "rb") as f:
+                if not zipfile.is_zipfile(f):
+                    raise ValueError("not an .npz archive (a pickle or other data is never loaded)")
+                f.seek(0)
+                with zipfile.ZipFile(f) as zf:  # a zip bomb is refused before decompression
+                    total = sum(i.file_size for i in zf.infolist())
+                if total > MAX_MODEL_BYTES:
+                    raise ValueError(f"arrays of {total} bytes uncompressed, more than {MAX_MODEL_BYTES}")
+                f.seek(0)
+                with np.load(f, allow_pickle=False) as z:
+                    data = {k: z[k] for k in z.files}
         except Exception as exc:  # zipfile.BadZipFile, ValueError (pickled), OSError, EOFError...
             raise ModelError(f"cannot read model file {path!r} ({type(exc).__name__}: {exc})") from None
         missing = [k for k in ("metadata",) + _ARRAYS if k not in data]
         if missing:
             raise ModelError(f"model file {path!r} lacks arrays {missing}")
+        extra = sorted(set(data) - {"metadata", *_ARRAYS})
+        if extra:
+            raise ModelError(f"model file {path!r} has unexpected arrays {extra}; accepted: {['metadata', *_ARRAYS]}")
+        if data["metadata"].shape != () or data["metadata"].dtype.kind != "U":
+            raise ModelError(f"model file {path!r}: metadata must be a JSON string, got {data['metadata'].dtype} "
+                             f"array of shape {data['metadata'].shape}")
         try:
             meta = json.loads(str(data["metadata"]))
             assert isinstance(meta, dict)

@@ -26,6 +26,16 @@
 4. ``C`` and ``gamma`` are chosen by grouped, stratified k-fold
    cross-validation (folds never split an image's candidates) on F1, and the
    best setting is refitted on all balanced samples.
+
+Measured on the fixed validation split (:func:`validation_split`,
+``bench/ablation.py``, DetEval F / IoU F; paper preset unless said): the
+labelling rule 0.5 / 0.25 gives 0.144 / 0.151, a positive cover of 0.3
+0.112 / 0.120, a negative cover of 0.1 0.130 / 0.143; 2000 samples per class
+instead of 1000 0.146 / 0.152 (and twice the support vectors); fixed C=1,
+gamma=0.1 instead of the CV grid 0.157 / 0.165 (CV picks by candidate F1, not
+by detection F: within noise); hard-negative mining (half the non-text
+samples replaced by the highest-scoring unused ones, default preset) 0.382 /
+0.286 -> 0.342 / 0.263, so ``hard_negative_share`` stays 0.
 """
 
 from __future__ import annotations
@@ -41,14 +51,17 @@ from ._ops import get_ops
 from ._progress import progress
 from .candidates import extract_candidates
 from .config import Config
-from .features import FEATURE_NAMES, FEATURE_VERSION
+from .features import FEATURE_SETS, FEATURE_VERSION, feature_names
 from .classifier import TextClassifier
 
-__all__ = ["POSITIVE_COVER", "NEGATIVE_COVER", "TrainingSet", "TrainingSummary", "label_candidates",
-           "collect", "synthetic_negatives", "collect_synthetic", "train"]
+__all__ = ["POSITIVE_COVER", "NEGATIVE_COVER", "VALIDATION_EVERY", "TrainingSet", "TrainingSummary",
+           "label_candidates", "validation_split", "collect", "collect_images", "synthetic_negatives", "collect_synthetic", "train"]
 
 POSITIVE_COVER = 0.5
 NEGATIVE_COVER = 0.25
+
+#: Every ``VALIDATION_EVERY``-th image of a training split is held out by :func:`validation_split`.
+VALIDATION_EVERY = 5
 
 C_GRID = (0.3, 1.0, 3.0, 10.0)
 GAMMA_GRID = (0.03, 0.1, 0.3, 1.0)
@@ -88,6 +101,35 @@ class TrainingSummary:
         return d
 
 
+def validation_split(samples, *, every: int = VALIDATION_EVERY):
+    """The fixed validation split of one dataset's training samples: ``(train, validation)``.
+
+    The samples are put in natural order of their image names (the order
+    :func:`textloc.datasets.read_dataset` returns) and every image whose index
+    ``% every == 0`` is held out for validation; the rest is for training.
+    ``bench/ablation.py`` applies it to MSRA-TD500 ``train`` (300 images ->
+    240 train / 60 validation) and AU-MSTR latin ``train`` (121 -> 96 / 25);
+    ICDAR 2013 born-digital (caption text, not the robot's case) is used for
+    training only.  No test split is ever used for tuning.
+
+    Examples
+    --------
+    >>> from textloc.datasets import Sample
+    >>> s = [Sample(image=f"img_{i}.jpg", boxes=[]) for i in (10, 2, 1, 3, 4, 5)]
+    >>> tr, va = validation_split(s)
+    >>> [x.name for x in va], len(tr)
+    (['img_1.jpg', 'img_10.jpg'], 4)
+    """
+    if isinstance(every, bool) or not isinstance(every, int) or every < 2:
+        raise ValueError(f"every must be an int >= 2, got {every!r}")
+    from .datasets import _natural_key
+
+    ordered = sorted(samples, key=lambda s: _natural_key(s.name))
+    val = [s for i, s in enumerate(ordered) if i % every == 0]
+    train = [s for i, s in enumerate(ordered) if i % every != 0]
+    return train, val
+
+
 def _masks(sample, shape, scale):
     """Rasterised text and don't-care masks of one sample at ``scale``."""
     text = np.zeros(shape, np.uint8)
@@ -98,11 +140,12 @@ def _masks(sample, shape, scale):
     return text, dc
 
 
-def label_candidates(boxes: np.ndarray, text: np.ndarray, dont_care: np.ndarray) -> np.ndarray:
+def label_candidates(boxes: np.ndarray, text: np.ndarray, dont_care: np.ndarray, *,
+                     positive: float = POSITIVE_COVER, negative: float = NEGATIVE_COVER) -> np.ndarray:
     """1 (text), 0 (non-text) or -1 (ambiguous) per candidate box ``x0, y0, x1, y1``.
 
-    Text if >= ``POSITIVE_COVER`` of the box's pixels are annotated text;
-    non-text if < ``NEGATIVE_COVER`` are text or don't care.
+    Text if >= ``positive`` of the box's pixels are annotated text;
+    non-text if < ``negative`` are text or don't care.
 
     Examples
     --------
@@ -126,8 +169,8 @@ def label_candidates(boxes: np.ndarray, text: np.ndarray, dont_care: np.ndarray)
     cover = box_sum(it) / area
     any_cover = box_sum(idc) / area
     out = np.full(len(boxes), -1, np.int64)
-    out[cover >= POSITIVE_COVER] = 1
-    out[any_cover < NEGATIVE_COVER] = 0
+    out[cover >= positive] = 1
+    out[any_cover < negative] = 0
     return out
 
 
@@ -135,19 +178,33 @@ def collect(samples, config: Config, *, max_side: int = 640, backend: str = "tai
             show_progress: bool = True) -> TrainingSet:
     """Candidates, features and labels of every sample (see module docstring)."""
     ops = get_ops(backend)
+
+    def grays():
+        for s in samples:
+            img = cv2.imread(str(s.image), cv2.IMREAD_GRAYSCALE | cv2.IMREAD_IGNORE_ORIENTATION)
+            if img is None:
+                raise OSError(f"cannot read image {str(s.image)!r}")
+            gray = fit_max_side(img, max_side)
+            yield gray, gray.shape[1] / img.shape[1]
+
+    return collect_images(samples, grays(), config, ops, show_progress=show_progress)
+
+
+def collect_images(samples, grays, config: Config, ops, *, positive: float = POSITIVE_COVER,
+                   negative: float = NEGATIVE_COVER, show_progress: bool = False) -> TrainingSet:
+    """:func:`collect` on images already read: ``grays`` yields ``(gray, scale)`` per sample.
+
+    ``scale`` maps the sample's ground-truth coordinates to ``gray``'s pixels.
+    """
     X, y, groups = [], [], []
     n_amb = 0
-    for gi, s in enumerate(progress(samples, desc="candidates", enabled=show_progress)):
-        img = cv2.imread(str(s.image), cv2.IMREAD_GRAYSCALE | cv2.IMREAD_IGNORE_ORIENTATION)
-        if img is None:
-            raise OSError(f"cannot read image {str(s.image)!r}")
-        gray = fit_max_side(img, max_side)
-        scale = gray.shape[1] / img.shape[1]
+    for gi, (s, (gray, scale)) in enumerate(progress(zip(samples, grays), desc="candidates",
+                                                     enabled=show_progress, total=len(samples))):
         cands = extract_candidates(gray, config, ops, keep_masks=False)
         if len(cands) == 0:
             continue
         text, dc = _masks(s, gray.shape, scale)
-        lab = label_candidates(cands.boxes, text, dc)
+        lab = label_candidates(cands.boxes, text, dc, positive=positive, negative=negative)
         n_amb += int(np.sum(lab < 0))
         use = lab >= 0
         X.append(cands.features[use])
@@ -202,7 +259,7 @@ def collect_synthetic(n: int, config: Config, *, seed: int = 0, backend: str = "
     """Features of every candidate found in ``n`` :func:`synthetic_negatives` images."""
     ops = get_ops(backend)
     feats = [extract_candidates(g, config, ops, keep_masks=False).features for g in synthetic_negatives(n, seed=seed)]
-    return np.concatenate(feats) if feats else np.zeros((0, 9))
+    return np.concatenate(feats) if feats else np.zeros((0, len(feature_names(config.features))))
 
 
 def _balance(ts: TrainingSet, max_per_class: int, rng, synthetic_share: float):
@@ -225,11 +282,15 @@ def _balance(ts: TrainingSet, max_per_class: int, rng, synthetic_share: float):
 
 def train(ts: TrainingSet, *, synthetic: "np.ndarray | None" = None, seed: int = 0, folds: int = 5,
           max_per_class: int = 1000, synthetic_share: float = 0.2, c_grid=C_GRID, gamma_grid=GAMMA_GRID,
-          metadata: "dict | None" = None, show_progress: bool = True, n_jobs: int = 1):
+          metadata: "dict | None" = None, show_progress: bool = True, n_jobs: int = 1,
+          hard_negative_share: float = 0.0):
     """Balance, cross-validate C and gamma, refit; returns ``(SVMModel, TrainingSummary)``.
 
     ``synthetic`` holds features of synthetic negatives (:func:`collect_synthetic`);
     they get group ids < 0 (so each synthetic image's candidates form one fold group).
+    With ``hard_negative_share`` > 0 (hard-negative mining), that share of
+    the non-text samples is then replaced by the highest-scoring non-text
+    candidates not yet used, and the SVM refitted with the same C and gamma.
     """
     if synthetic is not None and len(synthetic):
         syn_groups = -1 - (np.arange(len(synthetic)) % 97)
@@ -253,10 +314,28 @@ def train(ts: TrainingSet, *, synthetic: "np.ndarray | None" = None, seed: int =
         results.append({"C": c, "gamma": gm, "f1_mean": float(s.mean()), "f1_std": float(s.std())})
     best = max(results, key=lambda r: (r["f1_mean"], -r["C"]))
     clf = TextClassifier(C=best["C"], gamma=best["gamma"]).fit(X, y)
+    if hard_negative_share > 0:
+        negs = np.flatnonzero(ts.y == 0)
+        unused = np.setdiff1d(negs, idx)
+        n_hard = min(len(unused), int(round(hard_negative_share * n)))
+        if n_hard:
+            hard = unused[np.argsort(-clf.decision_function(ts.X[unused]), kind="stable")[:n_hard]]
+            used_neg = idx[ts.y[idx] == 0]
+            drop = rng.choice(used_neg, n_hard, replace=False)
+            idx = np.sort(np.concatenate([np.setdiff1d(idx, drop), hard]))
+            X, y = ts.X[idx], ts.y[idx]
+            clf = TextClassifier(C=best["C"], gamma=best["gamma"]).fit(X, y)
     meta = dict(metadata or {})
+    feature_set = (meta.get("config") or {}).get("features")
+    if feature_set is None:  # by the number of columns
+        feature_set = next(k for k, v in FEATURE_SETS.items() if len(v) == ts.X.shape[1])
+    if len(feature_names(feature_set)) != ts.X.shape[1]:
+        raise ValueError(f"features {feature_set!r} have {len(feature_names(feature_set))} columns, "
+                         f"got X with {ts.X.shape[1]}")
     meta.update(
         feature_version=FEATURE_VERSION,
-        feature_names=list(FEATURE_NAMES),
+        feature_set=feature_set,
+        feature_names=list(feature_names(feature_set)),
         seed=seed,
         C=best["C"],
         gamma_param=best["gamma"],

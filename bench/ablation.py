@@ -1,0 +1,401 @@
+"""Ablation of the localizer on the fixed validation split of the training data.
+
+Usage::
+
+    nice .venv/bin/python bench/ablation.py [--rows NAME ...] [--out bench/out/ablation.md]
+
+Split (``textloc.training.validation_split``): every 5th image (sorted index
+% 5 == 0) of MSRA-TD500 ``train`` (60 of 300) and AU-MSTR latin ``train`` (25
+of 121) is the validation set; the other 240 + 96 images and all 410 ICDAR
+2013 born-digital images train the SVM.  MSRA-TD500 ``test`` is never read.
+
+Each row is one change to the row it names as its base (``vs``): candidates
+are extracted with the row's :class:`textloc.Config` on the training part,
+labelled, balanced and an SVM is trained exactly as ``textloc train`` does
+(synthetic negatives, grouped CV over C x gamma, refit), then
+``TextLocalizer.detect`` runs on the validation images at longest side 640
+and is scored with :func:`textloc.evaluate.evaluate` (DetEval F with the
+union split rule, IoU >= 0.5 F, duplicate rate).  ms/image is the median
+time of ``detect`` on the 640-px grey validation image (decoding and the
+initial downscale excluded), one run each, on a shared 2-core machine: a
+rough figure, compare rows of the same run only.
+
+Candidates, features and labels are cached per candidate configuration in
+``/tmp/textloc_ablation`` (delete it after changing feature or candidate code).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import hashlib
+import json
+import sys
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+REPO = HERE.parent
+sys.path.insert(0, str(REPO))
+
+from textloc import Config, TextLocalizer  # noqa: E402
+from textloc._image import fit_max_side  # noqa: E402
+from textloc._ops import get_ops  # noqa: E402
+from textloc.datasets import read_dataset  # noqa: E402
+from textloc.evaluate import ImageDetections, evaluate  # noqa: E402
+from textloc.features import FEATURE_VERSION  # noqa: E402
+from textloc import training  # noqa: E402
+
+DATA = REPO.parent / "shared" / "data"
+CACHE = Path("/tmp/textloc_ablation")
+MAX_SIDE = 640
+
+# Spelled out (not Config() / Config.paper()) so that the rows keep meaning what was measured when the
+# defaults change.  PAPER is the paper preset with NMS on (row "NMS off" is the paper preset itself);
+# CURRENT is the default before this ablation.
+PAPER = Config(scales=(1.0,), min_height=1, min_width=1, max_height_fraction=1.0, close_size=(3, 9),
+               features="paper", nms=True, nms_contain="larger", group_lines=False)
+CURRENT = Config(scales=(1.0, 0.5, 0.25), close_size=(3, 9), features="paper", nms=True, nms_contain="larger",
+                 group_lines=False)
+
+
+@dataclasses.dataclass
+class Row:
+    name: str
+    config: Config
+    vs: str = ""
+    train: dict = dataclasses.field(default_factory=dict)
+    note: str = ""
+
+
+def rows():
+    p = PAPER
+    r = dataclasses.replace
+    out = [
+        Row("paper: box 3x4, T=0.8 Otsu(D), close 3x9, 1 scale, 9 features", p),
+        Row("smoothing: open-close S(3,4) (literal)", r(p, smooth="morph"), "paper"),
+        Row("smoothing: none", r(p, smooth="none"), "paper"),
+        Row("T = 1.2 mean(D) (literal)", r(p, threshold_mode="mean", threshold_factor=1.2), "paper"),
+        Row("T = 1.2 mean(D) + open-close (paper literally)", r(p, smooth="morph", threshold_mode="mean",
+                                                                 threshold_factor=1.2), "paper"),
+        Row("T = 1.0 Otsu(D)", r(p, threshold_factor=1.0), "paper"),
+        Row("T = 1.2 Otsu(D)", r(p, threshold_factor=1.2), "paper"),
+        Row("close 1x15", r(p, close_size=(1, 15)), "paper"),
+        Row("close 5x15", r(p, close_size=(5, 15)), "paper"),
+        Row("rules: no aspect rule (eq. 8 off)", r(p, min_aspect=0.0), "paper"),
+        Row("rules: no density rule (eq. 9 off)", r(p, min_density=0.0), "paper"),
+        Row("rules: + size rule h>=6, w>=12, h<=0.8 H", r(p, min_height=6, min_width=12, max_height_fraction=0.8),
+            "paper"),
+        Row("SVM: fixed C=1, gamma=0.1 (no CV)", p, "paper", {"c_grid": (1.0,), "gamma_grid": (0.1,)}),
+        Row("labels: positive cover 0.3", p, "paper", {"positive": 0.3}),
+        Row("labels: negative cover 0.1", p, "paper", {"negative": 0.1}),
+        Row("balance: 2000 per class", p, "paper", {"max_per_class": 2000}),
+        Row("balance: no synthetic negatives", p, "paper", {"synthetic": 0}),
+        Row("NMS off (= the paper preset)", r(p, nms=False), "paper"),
+        Row("pyramid 1, 1/2, 1/4 (packed) = current default", CURRENT, "paper"),
+        Row("pyramid, close 5x15", r(CURRENT, close_size=(5, 15)), "current default"),
+        Row("pyramid, NMS off", r(CURRENT, nms=False), "current default"),
+        Row("pyramid, NMS containment by score only", r(CURRENT, nms_contain="score"), "current default"),
+        Row("pyramid, NMS IoU only (no containment)", r(CURRENT, nms_contain="off"), "current default"),
+        # beyond the paper
+        Row("features: extended (21: + |c| moments, shape)", r(p, features="extended"), "paper"),
+        Row("pyramid + extended features", r(CURRENT, features="extended"), "current default"),
+        Row("pyramid + extended + close 5x15", r(CURRENT, features="extended", close_size=(5, 15)),
+            "pyramid + extended features"),
+        Row("pyramid + extended + group lines (gap 1.0 h)", r(CURRENT, features="extended", group_lines=True),
+            "pyramid + extended features"),
+        Row("pyramid + extended + group lines (gap 0.5 h)", r(CURRENT, features="extended", group_lines=True,
+                                                               group_gap=0.5), "pyramid + extended features"),
+        Row("pyramid + extended + group lines (gap 2.0 h)", r(CURRENT, features="extended", group_lines=True,
+                                                               group_gap=2.0), "pyramid + extended features"),
+        Row("pyramid + extended + hard negatives 50%", r(CURRENT, features="extended"),
+            "pyramid + extended features", {"hard_negative_share": 0.5}),
+    ]
+    B = r(CURRENT, features="extended", close_size=(5, 15))
+    vb = "pyramid + extended + close 5x15"
+    out += [
+        Row("B + NMS IoU only (no containment)", r(B, nms_contain="off"), vb),
+        Row("B + NMS containment by score only", r(B, nms_contain="score"), vb),
+        Row("B + no containment + group lines", r(B, nms_contain="off", group_lines=True), vb),
+        Row("B + close 5x21", r(B, close_size=(5, 21)), vb),
+        Row("B + close 7x15", r(B, close_size=(7, 15)), vb),
+        Row("B + close 3x15", r(B, close_size=(3, 15)), vb),
+        Row("B + close 5x11", r(B, close_size=(5, 11)), vb),
+        Row("B + T = 0.6 Otsu(D)", r(B, threshold_factor=0.6), vb),
+        Row("B + T = 1.0 Otsu(D)", r(B, threshold_factor=1.0), vb),
+        Row("B + scales 1, 1/2", r(B, scales=(1.0, 0.5)), vb),
+        Row("B + scales 1, 1/2, 1/4, 1/8", r(B, scales=(1.0, 0.5, 0.25, 0.125)), vb),
+        Row("B + SVM score > -0.3", r(B, score_threshold=-0.3), vb),
+        Row("B + SVM score > 0.3", r(B, score_threshold=0.3), vb),
+    ]
+    D = r(B, nms_contain="off")
+    vd = "default"
+    out += [
+        Row("default = pyramid + extended + close 5x15 + NMS IoU only", D, "paper"),
+        Row("default with the paper's 9 features", r(D, features="paper"), vd),
+        Row("default with one scale", r(D, scales=(1.0,)), vd),
+        Row("default with close 3x9", r(D, close_size=(3, 9)), vd),
+        Row("default + hard negatives 50%", D, vd, {"hard_negative_share": 0.5}),
+        Row("default + size rule h>=8, w>=16", r(D, min_height=8, min_width=16), vd),
+        Row("default + size rule h>=4, w>=8", r(D, min_height=4, min_width=8), vd),
+        Row("default + aspect W/H > 1.0", r(D, min_aspect=1.0), vd),
+        Row("default + density > 0.2", r(D, min_density=0.2), vd),
+        Row("default, no synthetic negatives", D, vd, {"synthetic": 0}),
+        Row("default, SVM grid widened (C to 100, gamma from 0.01)", D, vd,
+            {"c_grid": (0.3, 1.0, 3.0, 10.0, 30.0, 100.0), "gamma_grid": (0.01, 0.03, 0.1, 0.3, 1.0)}),
+        Row("default, labels: negative cover 0.1", D, vd, {"negative": 0.1}),
+    ]
+    return out
+
+
+# -- data ------------------------------------------------------------------------------------------
+
+def _load_grays(name, samples):
+    CACHE.mkdir(parents=True, exist_ok=True)
+    path = CACHE / f"grays_{name}_{MAX_SIDE}.npz"
+    if path.exists():
+        with np.load(path) as z:
+            return [(z[f"g{i}"], float(z[f"s{i}"][0])) for i in range(len(samples))]
+    out = []
+    for s in samples:
+        img = cv2.imread(str(s.image), cv2.IMREAD_GRAYSCALE | cv2.IMREAD_IGNORE_ORIENTATION)
+        g = fit_max_side(img, MAX_SIDE)
+        out.append((g, g.shape[1] / img.shape[1]))
+    np.savez(path, **{f"g{i}": g for i, (g, _) in enumerate(out)}, **{f"s{i}": np.array([s]) for i, (_, s) in enumerate(out)})
+    return out
+
+
+def load_data():
+    sets = {}
+    for name, rel in (("msra", "msra-td500/train"), ("au", "au-mstr-latin/train"), ("icdar", "icdar2013-born-digital")):
+        samples = read_dataset(DATA / rel)
+        grays = _load_grays(name, samples)
+        by_name = {s.name: g for s, g in zip(samples, grays)}
+        if name == "icdar":
+            tr, va = samples, []
+        else:
+            tr, va = training.validation_split(samples)
+        sets[name] = ([(s, by_name[s.name]) for s in tr], [(s, by_name[s.name]) for s in va])
+    return sets
+
+
+# -- one row ---------------------------------------------------------------------------------------
+
+def _key(config, extra):
+    d = dataclasses.replace(config, score_threshold=0.0, nms=True, nms_iou=0.5, max_side=None).to_dict()
+    blob = json.dumps([d, extra, FEATURE_VERSION], sort_keys=True).encode()
+    return hashlib.sha1(blob).hexdigest()[:16]
+
+
+def training_set(config, train_items, positive, negative, ops):
+    path = CACHE / f"ts_{_key(config, [positive, negative])}.npz"
+    if path.exists():
+        with np.load(path) as z:
+            return training.TrainingSet(z["X"], z["y"], z["groups"], int(z["n"][0]), int(z["n"][1]))
+    samples = [s for s, _ in train_items]
+    ts = training.collect_images(samples, (g for _, g in train_items), config, ops, positive=positive,
+                                 negative=negative)
+    np.savez(path, X=ts.X, y=ts.y, groups=ts.groups, n=np.array([ts.n_images, ts.n_ambiguous]))
+    return ts
+
+
+def synthetic_set(config, n, ops):
+    if n == 0:
+        return None
+    path = CACHE / f"syn_{_key(config, n)}.npy"
+    if path.exists():
+        return np.load(path)
+    X = training.collect_synthetic(n, config, seed=1, backend=ops.name)
+    np.save(path, X)
+    return X
+
+
+def validate(loc, val_items):
+    dets, samples = [], []
+    loc.warmup()
+    for s, (g, scale) in val_items:
+        t0 = time.perf_counter()
+        regions = loc.detect(g)
+        ms = (time.perf_counter() - t0) * 1e3
+        f = 1.0 / scale
+        dets.append(ImageDetections(image=str(s.image), boxes=[[r.x * f, r.y * f, r.w * f, r.h * f] for r in regions],
+                                    scores=[r.score for r in regions], ms=ms))
+        samples.append(s)
+    return samples, dets
+
+
+def run_row(row, sets, ops):
+    t = dict(positive=training.POSITIVE_COVER, negative=training.NEGATIVE_COVER, max_per_class=1000,
+             synthetic=400, synthetic_share=0.2, hard_negative_share=0.0, c_grid=training.C_GRID, gamma_grid=training.GAMMA_GRID)
+    t.update(row.train)
+    train_items = [it for name in ("msra", "au", "icdar") for it in sets[name][0]]
+    t0 = time.monotonic()
+    ts = training_set(row.config, train_items, t["positive"], t["negative"], ops)
+    syn = synthetic_set(row.config, t["synthetic"], ops)
+    model, summary = training.train(ts, synthetic=syn, max_per_class=t["max_per_class"],
+                                    synthetic_share=t["synthetic_share"], c_grid=t["c_grid"],
+                                    gamma_grid=t["gamma_grid"], show_progress=False,
+                                    hard_negative_share=t["hard_negative_share"])
+    t_train = time.monotonic() - t0
+    loc = TextLocalizer(row.config, model, backend=ops.name)
+    res = {}
+    all_s, all_d = [], []
+    for name in ("msra", "au"):
+        s, d = validate(loc, sets[name][1])
+        res[name] = evaluate(s, d)
+        all_s += s
+        all_d += d
+    res["all"] = evaluate(all_s, all_d)
+    return {
+        "name": row.name, "vs": row.vs, "note": row.note,
+        "msra_deteval_f": res["msra"].deteval.f, "msra_iou_f": res["msra"].iou.f,
+        "au_deteval_f": res["au"].deteval.f, "au_iou_f": res["au"].iou.f,
+        "deteval_f": res["all"].deteval.f, "iou_f": res["all"].iou.f,
+        "deteval_p": res["all"].deteval.precision, "deteval_r": res["all"].deteval.recall,
+        "duplicate_rate": res["all"].duplicate_rate, "ms_median": res["all"].ms_median,
+        "det_per_image": res["all"].n_det / res["all"].n_images,
+        "C": summary.best_C, "gamma": summary.best_gamma, "cv_f1": summary.cv_f1_mean,
+        "n_support": summary.n_support, "train_s": t_train,
+    }
+
+
+def importance(row, sets, ops, repeats=5):
+    """Permutation importance of each feature on the validation candidates (drop of F1 of text vs non-text)."""
+    from textloc.features import feature_names
+
+    t = dict(synthetic=400)
+    t.update(row.train)
+    train_items = [it for name in ("msra", "au", "icdar") for it in sets[name][0]]
+    ts = training_set(row.config, train_items, training.POSITIVE_COVER, training.NEGATIVE_COVER, ops)
+    model, _ = training.train(ts, synthetic=synthetic_set(row.config, t["synthetic"], ops), show_progress=False)
+    val_items = sets["msra"][1] + sets["au"][1]
+    vs = training.collect_images([s for s, _ in val_items], (g for _, g in val_items), row.config, ops)
+    X, y = vs.X, vs.y
+
+    def f1(Xp):
+        p = model.decision_function(Xp) > 0
+        tp = np.sum(p & (y == 1))
+        return 2 * tp / max(p.sum() + (y == 1).sum(), 1)
+
+    base = f1(X)
+    rng = np.random.default_rng(0)
+    out = []
+    for j, name in enumerate(feature_names(row.config.features)):
+        drops = []
+        for _ in range(repeats):
+            Xp = X.copy()
+            Xp[:, j] = X[rng.permutation(len(X)), j]
+            drops.append(base - f1(Xp))
+        out.append((name, float(np.mean(drops)), float(np.std(drops))))
+    lines = [f"Permutation importance, row '{row.name}': validation candidates {len(y)} "
+             f"({int(y.sum())} text), F1 {base:.3f}; drop of F1 when the feature is shuffled (mean +- std of "
+             f"{repeats})", "", "| feature | F1 drop |", "|---|---|"]
+    lines += [f"| {n} | {m:.3f} +- {sd:.3f} |" for n, m, sd in sorted(out, key=lambda r: -r[1])]
+    return "\n".join(lines)
+
+
+def timing(names, sets, ops, repeats=5):
+    """Median ms/image of ``detect`` for the rows ``names`` (shipped-style models trained on the train part),
+    alternating rows image by image, ``repeats`` runs each; an image's time is its median."""
+    locs = []
+    train_items = [it for name in ("msra", "au", "icdar") for it in sets[name][0]]
+    for n in names:
+        row = next(r for r in rows() if r.name == n)
+        ts = training_set(row.config, train_items, training.POSITIVE_COVER, training.NEGATIVE_COVER, ops)
+        model, _ = training.train(ts, synthetic=synthetic_set(row.config, 400, ops), show_progress=False)
+        locs.append(TextLocalizer(row.config, model, backend=ops.name).warmup())
+    val = [g for _, (g, _) in sets["msra"][1] + sets["au"][1]]
+    per = [[] for _ in locs]
+    for g in val:
+        t = [[] for _ in locs]
+        for _ in range(repeats):
+            for k, loc in enumerate(locs):
+                t0 = time.perf_counter()
+                loc.detect(g)
+                t[k].append((time.perf_counter() - t0) * 1e3)
+        for k in range(len(locs)):
+            per[k].append(float(np.median(t[k])))
+    lines = [f"ms/image of detect on the {len(val)} validation images at 640 px (median of {repeats} runs "
+             f"per image, rows alternated)", "", "| row | median | p25 | p75 | p95 |", "|---|---|---|---|---|"]
+    for n, p in zip(names, per):
+        q = np.percentile(p, [50, 25, 75, 95])
+        lines.append(f"| {n} | {q[0]:.2f} | {q[1]:.2f} | {q[2]:.2f} | {q[3]:.2f} |")
+    return "\n".join(lines)
+
+
+PREAMBLE = [
+    "# Ablation on the validation split of the training data (`bench/ablation.py`)",
+    "",
+    "Validation: every 5th image (sorted index % 5 == 0) of MSRA-TD500 train (60) and AU-MSTR latin train (25),",
+    "`textloc.training.validation_split`; the SVM of each row is trained as `textloc train` does on the other",
+    "240 + 96 images and all 410 ICDAR 2013 born-digital images. MSRA-TD500 test is never used. Longest side 640.",
+    "DetEval F: axis-aligned, union split rule; IoU F: IoU >= 0.5 one-to-one (both `textloc.evaluate`); dup rate:",
+    "detections with IoU >= 0.8 to an earlier one. `val` = MSRA + AU pooled. Each row changes the row named in `vs`",
+    "(`paper` = row 0; `current default` = the default before this study; `B` = pyramid + extended + close 5x15;",
+    "`default` = the shipped default). ms/img: median time of `detect` on the 640-px grey image, one run per image",
+    "on a shared 2-core machine while other jobs ran: rough (see timing.md for a careful measurement).",
+    "With 85 images, F differences below ~0.02 are noise.",
+    "",
+]
+
+
+HEADER = ("| # | change | vs | val DetEval F | val IoU F | MSRA DetEval F | MSRA IoU F | AU DetEval F | AU IoU F "
+          "| dup rate | det/img | ms/img | C, gamma (CV F1) |")
+
+
+def fmt(i, r):
+    name, vs = (r[k].replace("|", "\\|") for k in ("name", "vs"))
+    return (f"| {i} | {name} | {vs} | {r['deteval_f']:.3f} | {r['iou_f']:.3f} | {r['msra_deteval_f']:.3f} | "
+            f"{r['msra_iou_f']:.3f} | {r['au_deteval_f']:.3f} | {r['au_iou_f']:.3f} | {r['duplicate_rate']:.3f} | "
+            f"{r['det_per_image']:.1f} | {r['ms_median']:.1f} | {r['C']:g}, {r['gamma']:g} ({r['cv_f1']:.3f}) |")
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--rows", nargs="*", help="substrings of row names to run (default: all)")
+    ap.add_argument("--out", default=str(HERE / "out" / "ablation.md"))
+    ap.add_argument("--json", default=str(HERE / "out" / "ablation.json"))
+    ap.add_argument("--backend", default="taichi", choices=("taichi", "reference"))
+    ap.add_argument("--importance", metavar="ROW", help="permutation importance study for the row named ROW")
+    ap.add_argument("--timing", nargs="+", metavar="ROW", help="careful ms/image of the rows named ROW")
+    args = ap.parse_args(argv)
+    ops = get_ops(args.backend)
+    sets = load_data()
+    print(f"train: {sum(len(v[0]) for v in sets.values())} images; validation: MSRA {len(sets['msra'][1])}, "
+          f"AU {len(sets['au'][1])}", file=sys.stderr)
+    if args.timing:
+        text = timing(args.timing, sets, ops)
+        print(text)
+        (HERE / "out" / "timing.md").write_text(text + "\n")
+        return 0
+    if args.importance:
+        row = next(r for r in rows() if r.name == args.importance)
+        text = importance(row, sets, ops)
+        print(text)
+        (HERE / "out" / "importance.md").write_text(text + "\n")
+        return 0
+    chosen = [r for r in rows() if not args.rows or any(k in r.name for k in args.rows)]
+    prev = {}
+    jp = Path(args.json)
+    if jp.exists():
+        prev = {r["name"]: r for r in json.loads(jp.read_text())}
+    print(HEADER)
+    print("|" + "---|" * (HEADER.count("|") - 1))
+    for i, row in enumerate(chosen):
+        r = run_row(row, sets, ops)
+        prev[row.name] = r
+        print(fmt(i, r), flush=True)
+    order = [r.name for r in rows()]
+    results = [prev[n] for n in order if n in prev] + [v for n, v in prev.items() if n not in order]
+    jp.parent.mkdir(parents=True, exist_ok=True)
+    jp.write_text(json.dumps(results, indent=1))
+    lines = PREAMBLE + [HEADER, "|" + "---|" * (HEADER.count("|") - 1)] + [fmt(i, r) for i, r in enumerate(results)]
+    Path(args.out).write_text("\n".join(lines) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

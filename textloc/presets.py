@@ -1,0 +1,76 @@
+"""Named configurations, each with the SVM model trained for it.
+
+``"paper"``
+    The method as the paper describes it (Qazanfari & Shiri, arXiv
+    1709.09634): :meth:`textloc.Config.paper` — smoothing with S(3,4),
+    opening/closing with S(1,5), D = |A - B| (eq. 5), a closing of D, one
+    threshold, W/H > 1.5 (eq. 8), density > 0.1 (eq. 9), one scale, the 9
+    Haar-DWT moment features (eqs. 10-12) and an RBF SVM.  Where the paper is
+    silent the choices of :class:`~textloc.config.Config` apply (documented
+    there with their measurements): the smoothing operator (a 3x4 mean),
+    the threshold T = floor(0.8 * Otsu level of D) of the closed D, the
+    closing size.  Model: ``textloc/models/textloc_paper_svm.npz``, trained
+    with this configuration (``textloc train --preset paper``).
+``"default"``
+    The best configuration the validation measurements justify
+    (``bench/ablation.py``, table in ``bench/out/ablation.md``): ``Config()``
+    = the paper's chain at three scales (1, 1/2, 1/4, packed), a 5x15
+    closing of D, the size rule (h >= 6, w >= 12, h <= 0.8 H), 21 features
+    (the 9 + moments of |coefficients| + shape) and NMS at IoU 0.5 without
+    the containment rule.  Validation DetEval F / IoU F 0.382 / 0.286 vs
+    0.146 / 0.147 for ``"paper"`` (duplicate rate 0 for both).  Model:
+    ``textloc/models/textloc_svm.npz`` (``textloc train --preset default``).
+
+Examples
+--------
+>>> config, path = get_preset("paper")
+>>> config.scales, path.name
+((1.0,), 'textloc_paper_svm.npz')
+>>> get_preset("x")
+Traceback (most recent call last):
+...
+textloc.errors.ConfigError: unsupported preset, got 'x' (accepted: 'default', 'paper')
+"""
+
+from __future__ import annotations
+
+import functools
+from importlib import resources
+from pathlib import Path
+
+from .config import Config
+from .errors import ConfigError
+
+__all__ = ["PRESETS", "get_preset", "load_preset_model"]
+
+#: name -> (Config, model file name inside ``textloc/models``)
+PRESETS = {
+    "default": (Config(), "textloc_svm.npz"),
+    "paper": (Config.paper(), "textloc_paper_svm.npz"),
+}
+
+
+def _check(name) -> str:
+    if not isinstance(name, str) or name not in PRESETS:
+        raise ConfigError(f"unsupported preset, got {name!r} (accepted: {', '.join(map(repr, PRESETS))})")
+    return name
+
+
+def get_preset(name: str):
+    """``(Config, model path)`` of preset ``name`` (``"default"`` or ``"paper"``)."""
+    config, fname = PRESETS[_check(name)]
+    return config, Path(str(resources.files("textloc") / "models" / fname))
+
+
+def load_preset_model(name: str):
+    """The shipped :class:`~textloc.model.SVMModel` of preset ``name`` (loaded once per process)."""
+    return _load(_check(name))
+
+
+@functools.lru_cache(maxsize=None)
+def _load(name):
+    from .model import SVMModel, load_default_model
+
+    if name == "default":
+        return load_default_model()
+    return SVMModel.load(get_preset(name)[1])
