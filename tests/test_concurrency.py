@@ -103,9 +103,6 @@ def test_kernels_called_from_8_threads_match_the_references():
             ("dwt_moments", tikernels.dwt_moments(img, rects), reference.dwt_moments(img, rects)),
         ]
 
-    # Warm every kernel on this (the runtime's) thread first, with the largest image: see the xfail test below
-    calls(max(images, key=lambda im: im.size))
-
     def work(k):
         return [calls(images[j]) for j in (k, k + N_THREADS, k)]
 
@@ -149,11 +146,8 @@ _FIRST_USE_IN_A_THREAD = textwrap.dedent(
 )
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "tikernels bug (reported): _morphology/_candidates build Taichi fields (ti.FieldsBuilder) on the calling "
-    "thread; Taichi requires the thread that called ti.init, so the first erode/box_filter/... or a scratch "
-    "growth (a frame larger than any before) on another thread raises RuntimeError "
-    "'add_struct_module ... main_thread_id_' and the next call segfaults"))
+# Regression: Taichi builds field trees only on the thread that called ti.init; tikernels/_runtime.py
+# keeps the runtime on a thread of its own so that first use and scratch growth work from any thread.
 def test_first_use_and_scratch_growth_on_a_worker_thread(tmp_path):
     import os
     import subprocess

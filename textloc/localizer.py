@@ -172,12 +172,9 @@ class TextLocalizer:
     processes (``multiprocessing`` with the ``"spawn"`` or ``"forkserver"``
     start method; each process starts its own runtime: do not fork a process
     that has already run a kernel).  Errors are raised per call and leave the
-    instance usable.  Known limitation (tikernels, Taichi 1.7.4): Taichi
-    fields can only be created on the thread that started the runtime, and
-    the candidate kernels create larger scratch fields when a frame larger
-    than any before arrives; so, before sharing an instance, call
-    ``detect`` once on that thread with the largest frame size you will use
-    (e.g. ``loc.detect(np.zeros((1080, 1920), np.uint8))``).
+    instance usable.  Any thread may make the first call: the Taichi runtime
+    lives on a thread of its own (``tikernels._runtime``), which builds every
+    field Taichi allows only there.
 
     Examples
     --------

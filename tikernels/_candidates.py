@@ -44,7 +44,7 @@ import types
 import numpy as np
 
 from ._morphology import _as_pixels, _blur_simd_block, _elems, _nbands, _Output, _pad
-from ._runtime import LOCK, launch, runtime_info, ti_module
+from ._runtime import LOCK, launch, on_runtime_thread, runtime_info, ti_module
 from ._swar import LANES, _macro, funcs
 from ._validate import as_int, as_ksize, as_u8_image
 
@@ -169,6 +169,7 @@ def _layout(h, w, nb, smooth, sr, er, cr):
 
 
 @functools.lru_cache(maxsize=None)
+@on_runtime_thread  # builds fields: only on the runtime's thread
 def _kernels(vcap: int):
     """Scratch fields for ``vcap`` grey elements, and the fused kernels on them (each compiled on first use)."""
     runtime_info()

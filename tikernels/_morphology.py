@@ -30,7 +30,7 @@ import types
 
 import numpy as np
 
-from ._runtime import LOCK, launch, runtime_info, ti_module
+from ._runtime import LOCK, launch, on_runtime_thread, runtime_info, ti_module
 from ._swar import LANES, funcs
 from ._validate import as_int, as_ksize, as_u8_image
 
@@ -137,6 +137,7 @@ def _ksize(ksize):
 
 # ------------------------------------------------------------------ kernels
 @functools.lru_cache(maxsize=None)
+@on_runtime_thread  # builds fields: only on the runtime's thread
 def _kernels(capacity: int):
     """Compile-once kernels sharing scratch fields sized by ``capacity`` grey elements (see _MIN_CAPACITY)."""
     runtime_info()  # the runtime must be up before fields are created

@@ -11,25 +11,83 @@ Taichi keeps a single runtime per process; it is not thread-safe, and a second
   and with Taichi's network version check disabled.
 * :data:`LOCK` serialises every kernel launch: callers from many threads get
   the serial results.
+* Taichi builds a field tree (``ti.init``, ``FieldsBuilder.finalize``) only on
+  the thread that called ``ti.init``; on any other thread it raises and the
+  next call crashes the process.  So the runtime lives on one daemon thread of
+  its own (:func:`on_runtime_thread`), which starts it and builds every field
+  tree; kernels are launched from the calling thread (that is allowed).
 
 Importing ``tikernels`` does not import or start Taichi.
 """
 
 from __future__ import annotations
 
+import atexit
 import contextlib
 import dataclasses
+import functools
+import queue
 import os
 import sys
 import threading
 
-__all__ = ["RuntimeInfo", "init", "is_initialized", "runtime_info", "ti_module", "launch", "LOCK"]
+__all__ = ["RuntimeInfo", "init", "is_initialized", "runtime_info", "ti_module", "launch", "LOCK",
+           "on_runtime_thread"]
 
 #: Re-entrant lock held around every kernel launch (and around :func:`init`).
 LOCK = threading.RLock()
 
 _TI = None
 _INFO: "RuntimeInfo | None" = None
+
+
+_OWNER: "threading.Thread | None" = None
+_TASKS: "queue.SimpleQueue | None" = None
+
+
+def _serve(tasks):
+    while True:
+        fn, args, box, done = tasks.get()
+        try:
+            box.append((True, fn(*args)))
+        except BaseException as exc:  # handed back to the caller
+            box.append((False, exc))
+        done.set()
+
+
+def _call_on_owner(fn, *args):
+    """``fn(*args)`` on the runtime's own thread (call with :data:`LOCK` held; ``fn`` must not take it)."""
+    global _OWNER, _TASKS
+    if threading.current_thread() is _OWNER:
+        return fn(*args)
+    with LOCK:
+        if _OWNER is None:
+            _TASKS = queue.SimpleQueue()
+            _OWNER = threading.Thread(target=_serve, args=(_TASKS,), name="tikernels-taichi", daemon=True)
+            _OWNER.start()
+        box, done = [], threading.Event()
+        _TASKS.put((fn, args, box, done))
+        done.wait()
+    ok, value = box[0]
+    if ok:
+        return value
+    raise value
+
+
+def on_runtime_thread(fn):
+    """Decorator: run ``fn`` on the thread that owns the Taichi runtime, under :data:`LOCK`.
+
+    For code that creates Taichi fields (``ti.FieldsBuilder().finalize()``),
+    which Taichi allows only on the thread that called ``ti.init``.  ``fn``
+    must not take :data:`LOCK` itself (the caller holds it while it waits).
+    """
+
+    @functools.wraps(fn)
+    def wrapper(*args):
+        runtime_info()
+        return _call_on_owner(fn, *args)
+
+    return wrapper
 
 
 @dataclasses.dataclass(frozen=True)
@@ -140,15 +198,30 @@ def init(*, num_threads: int | None = None, cache_dir: str | os.PathLike | None 
         cache = os.path.abspath(os.fspath(cache_dir)) if cache_dir is not None else default_cache_dir()
         os.makedirs(cache, exist_ok=True)
         ti = ti_module()
-        with contextlib.redirect_stdout(sys.stderr):
-            ti.init(
-                arch=ti.cpu,
-                cpu_max_num_threads=num_threads,
-                offline_cache=True,
-                offline_cache_file_path=cache,
-                log_level=ti.WARN,
-                debug=False,
-            )
+
+        def start():
+            with contextlib.redirect_stdout(sys.stderr):
+                ti.init(
+                    arch=ti.cpu,
+                    cpu_max_num_threads=num_threads,
+                    offline_cache=True,
+                    offline_cache_file_path=cache,
+                    log_level=ti.WARN,
+                    debug=False,
+                )
+            # Taichi finalises its (empty) root field tree at the first kernel launch, on whatever
+            # thread launches it: do it here, on the runtime's thread.
+            from taichi.lang import impl
+
+            impl.get_runtime().materialize()
+
+        def finish():  # Taichi writes its offline kernel cache when the program is finalised
+            from taichi.lang import impl
+
+            impl.get_runtime().clear()
+
+        _call_on_owner(start)
+        atexit.register(_call_on_owner, finish)
         version = ".".join(map(str, ti.__version__))
         _INFO = RuntimeInfo(num_threads=num_threads, cache_dir=cache, taichi_version=version)
         return _INFO
