@@ -132,8 +132,49 @@ def ti_module():
                 with contextlib.redirect_stdout(sys.stderr):
                     import taichi
 
+                _faster_frontend()
                 _TI = taichi
     return _TI
+
+
+def _faster_frontend():
+    """Make Taichi's Python front end cheaper; it runs at a process's first launch of each kernel
+    even when the offline cache holds the kernel's compiled code.
+
+    Measured on the first ``detect()`` of a 640x480 photo with a warm cache: 1.75 s -> 1.32 s.
+    Taichi 1.7.4 is its final release, so these patches of its internals stay valid.
+
+    * The debug string Taichi attaches to every AST node, used only in error messages, was a
+      caret-underlined, text-wrapped source excerpt; now file, line and function.
+    * Taichi looks up a ``ti.func``'s source again at each call site through ``inspect`` (which
+      scans ``sys.modules`` every time); the source of a code object does not change: memoised.
+    """
+    from taichi.lang.ast import ast_transformer_utils as atu
+
+    def get_pos_info(self, node):
+        return f'File "{self.file}", line {node.lineno + self.lineno_offset}, in {self.func.func.__name__}:\n'
+
+    atu.ASTTransformerContext.get_pos_info = get_pos_info
+
+    from taichi.lang import kernel_impl
+
+    for name in ("getsourcelines", "getsourcefile"):
+        setattr(kernel_impl, name, _memo_by_code(getattr(kernel_impl, name)))
+
+
+def _memo_by_code(fn):
+    cache = {}
+
+    @functools.wraps(fn)
+    def wrapper(obj):
+        key = getattr(obj, "__code__", None)
+        if key is None:
+            return fn(obj)
+        if key not in cache:
+            cache[key] = fn(obj)
+        return cache[key]
+
+    return wrapper
 
 
 def is_initialized() -> bool:
