@@ -15,7 +15,7 @@ thread (one top-level loop of ``bands * 512`` iterations, because Taichi hands
 out chunks of at least 512 iterations); an opening/closing keeps its
 intermediate rows in per-band scratch, recomputing the few halo rows a band
 needs from its neighbours.  ``absdiff`` and ``threshold`` are byte-lane SWAR
-on ``u64`` words.  The box mean sums in 16-lane ``u16`` vectors and rounds
+on ``u64`` words.  The box mean sums in ``LANES``-lane ``u16`` vectors and rounds
 like OpenCV (see :func:`box_filter`).
 
 Every call costs ~0.2 ms of Taichi launch overhead (Python-side argument

@@ -20,9 +20,13 @@ code): Taichi's Python AST transform (per AST node visited, each
 source of every called ``ti.func``) and LLVM's instruction selection and
 register allocation.  So:
 
-* 16 lanes, not 64: Taichi scalarises vector ops, and a vector load from a
-  field becomes 16 scalar loads that the instruction selector fuses back into
-  one ``movdqu``; 64 lanes quadrupled that for no measurable speed-up here.
+* 32 lanes, not 64: Taichi scalarises vector ops, and a vector load from a
+  field becomes 32 scalar loads that the instruction selector fuses back into
+  two ``movdqu``; 64 lanes doubled that (first call 4.2 s with a warm cache)
+  for no measurable speed-up.  16 lanes compile faster still (7.5 s instead of
+  15 s cold) but the fused map at 640x480 ran 1.9-2.0x OpenCV's chain against
+  1.5-1.6x for 32 lanes (alternating runs, ``bench/kernels.py``); warm first
+  calls are alike (1.3 s).
 * Leaf helpers (:func:`funcs` ``.fwd1``, ``.to64``, ``.ge_mask``, ...) are
   plain Python functions called from kernel code: Taichi runs them at compile
   time on its expressions, with no AST transform and no source lookup.  Only
@@ -66,7 +70,7 @@ from ._runtime import ti_module
 __all__ = ["funcs", "LANES"]
 
 #: Pixels per grey vector element (see the module docstring).
-LANES = 16
+LANES = 32
 
 HI = 0x8080808080808080
 LO7 = 0x7F7F7F7F7F7F7F7F
