@@ -138,6 +138,8 @@ def extra_sections():
             continue
         when = datetime.datetime.fromtimestamp(f.stat().st_mtime, datetime.timezone.utc).isoformat(timespec="minutes")
         body = f.read_text().rstrip()
+        if body.startswith("# "):  # the script's own title: this file has its own heading
+            body = body.split("\n", 1)[-1].lstrip()
         if fname.endswith(".txt"):
             body = "```\n" + body + "\n```"
         md += [f"## {title}", "", f"`.venv/bin/python {command}`, output of {when} (`bench/out/{fname}`):", "",

@@ -205,6 +205,11 @@ def _cmd_detect(args) -> int:
     config = dataclasses.replace(get_preset(args.preset)[0], max_side=args.max_side)
     loc = TextLocalizer(config, model=args.model, preset=args.preset)
     items = expand_paths(args.paths)
+    # compile (or load from the offline cache) before the first image, so that "ms" is the
+    # detection time of every image, the first included
+    t0 = time.perf_counter()
+    loc.warmup()
+    print(f"textloc: kernels ready in {time.perf_counter() - t0:.1f} s", file=sys.stderr)
     if args.draw:
         os.makedirs(args.draw, exist_ok=True)
     status = 0
