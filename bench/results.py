@@ -176,8 +176,11 @@ def main(argv=None) -> int:
 
     peers_time = None
     if args.reuse_peers:
-        t = min((OUT / "peers" / f"{p}_{tag}.jsonl").stat().st_mtime for p, _ in PEERS for tag, _ in SIDES)
-        peers_time = datetime.datetime.fromtimestamp(t, datetime.timezone.utc).isoformat(timespec="minutes")
+        def made(tag):
+            t = min((OUT / "peers" / f"{p}_{tag}.jsonl").stat().st_mtime for p, _ in PEERS)
+            return datetime.datetime.fromtimestamp(t, datetime.timezone.utc).isoformat(timespec="minutes")
+
+        peers_time = ", ".join(f"{tag}: {made(tag)}" for tag, _ in SIDES)
     rows, scored = [], {}
     for tag, _ in SIDES:
         for preset in PRESET_NAMES:
@@ -207,7 +210,7 @@ def main(argv=None) -> int:
         f"NumPy {info['numpy']}, PyWavelets {info['pywt']}, scikit-learn {info['sklearn']}; "
         f"load average at the end {tuple(round(x, 2) for x in info.get('loadavg', ()))}.",
         "The machine is shared and noisy: compare numbers within this file, which come from one run"
-        + (f" (peer detections and their times reused from the run of {peers_time})." if peers_time else "."),
+        + (f" (peer detections and their times reused from earlier runs, {peers_time})." if peers_time else "."),
         "",
         f"## Accuracy and speed on MSRA-TD500 test ({len(samples)} images)",
         "",
