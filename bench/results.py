@@ -60,10 +60,10 @@ def textloc_jsonl(data: Path, preset: str, side, path: Path):
 def score_row(name, side, path, samples):
     from textloc.evaluate import evaluate, load_detections_jsonl
 
-    r = evaluate(samples, load_detections_jsonl(path))
+    r = evaluate(samples, load_detections_jsonl(path), rotated=True)
     d, i = r.deteval, r.iou
     row = (f"| {name} | {side} | {d.precision:.3f} | {d.recall:.3f} | **{d.f:.3f}** | {i.precision:.3f} | "
-            f"{i.recall:.3f} | **{i.f:.3f}** | {r.recall:.3f} | {r.false_alarm_rate:.3f} | "
+            f"{i.recall:.3f} | **{i.f:.3f}** | {r.rotated.f:.3f} | {r.recall:.3f} | {r.false_alarm_rate:.3f} | "
             f"{r.duplicate_rate:.3f} | {r.ms_median:.1f} | {r.ms_p95:.1f} | {r.images_per_second:.1f} |")
     return row, r
 
@@ -217,14 +217,15 @@ def main(argv=None) -> int:
         "Axis-aligned boxes (MSRA-TD500's lines are rotated: the box is the rotated line's bounding box), "
         "`difficult` lines are don't care. DetEval = ICDAR 2013 (Wolf & Jolion; area recall 0.8, "
         "precision 0.4) with a split's area recall taken as the **union** of its pieces; IoU = one-to-one "
-        "matching at IoU >= 0.5; recall / FAR = the paper's eqs. 13-14 on the IoU matching; dup = "
+        "matching at IoU >= 0.5; rotated IoU F = the same matching on the oriented shapes (MSRA-TD500's "
+        "rotated lines, each detector's polygons); recall / FAR = the paper's eqs. 13-14 on the IoU matching; dup = "
         "detections overlapping an earlier one at IoU >= 0.8. ms = time inside the detector per image "
         "(decoding excluded), images/s = the paper's eq. 15 from those times. textloc runs on 2 Taichi "
         "threads; PP-OCRv5 on onnxruntime with 2 intra-op threads; PP-OCRv5's own pre-processing caps "
         "its input at 960 px, so its 'native' row is at most 960 px.",
         "",
-        "| system | side | DetEval P | R | F | IoU P | R | F | recall | FAR | dup | ms median | ms p95 | images/s |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "| system | side | DetEval P | R | F | IoU P | R | F | rotated IoU F | recall | FAR | dup | ms median | ms p95 | images/s |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
         *rows,
         "",
     ]

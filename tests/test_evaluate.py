@@ -541,3 +541,54 @@ def test_ground_truth_scores_perfect_on_real_data(data_dir):
     e = evaluate(samples, dets)
     assert e.iou.recall == 1.0 and e.iou.precision == 1.0
     assert e.deteval.recall > 0.99 and e.deteval.precision > 0.99
+
+
+# --------------------------------------------------------------------------- rotated IoU
+def _rot_rect(cx, cy, w, h, deg):
+    import cv2
+
+    return cv2.boxPoints(((cx, cy), (w, h), deg)).astype(np.float64)
+
+
+def test_polygon_overlaps_against_a_raster_count():
+    import cv2
+
+    from textloc.evaluate import polygon_overlaps
+
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        a = _rot_rect(*rng.uniform(40, 60, 2), *rng.uniform(10, 50, 2), rng.uniform(0, 90))
+        b = _rot_rect(*rng.uniform(40, 60, 2), *rng.uniform(10, 50, 2), rng.uniform(0, 90))
+        inter, aa, ab = polygon_overlaps([a], [b])
+        s = 16  # count pixels of both shapes on a grid 16x finer
+        ma, mb = (cv2.fillPoly(np.zeros((100 * s, 100 * s), np.uint8), [np.round(q * s).astype(np.int32)], 1)
+                  for q in (a, b))
+        assert inter[0, 0] == pytest.approx(np.count_nonzero(ma & mb) / s**2, rel=0.03, abs=2)
+        assert aa[0] == pytest.approx(cv2.contourArea(a.astype(np.float32)), rel=1e-6)
+
+
+def test_rotated_iou_by_hand():
+    from textloc.evaluate import match_rotated_iou
+
+    diamond = [[[10, 0], [20, 10], [10, 20], [0, 10]]]  # area 200, inside its 20x20 bounding square
+    square = [[[0, 0], [20, 0], [20, 20], [0, 20]]]
+    assert match_rotated_iou(diamond, square).hits == 1  # IoU exactly 0.5
+    assert match_rotated_iou(diamond, square, iou_threshold=0.5001).hits == 0
+    far = [[[100, 100], [110, 100], [110, 110], [100, 110]]]
+    r = match_rotated_iou(diamond + far, square, dont_care=[False, True])
+    assert (r.hits, r.misses, r.false_alarms) == (1, 0, 0)
+
+
+def test_evaluate_rotated_scores_the_tilt():
+    # A 100x10 line at 30 degrees: its bounding box is 91.6 x 58.7 (area 5373), so the box that
+    # matches the axis-aligned protocol exactly has rotated IoU 1000 / 5373 = 0.19: a miss.
+    q = _rot_rect(100, 100, 100, 10, 30)
+    x0, y0 = q.min(0)
+    x1, y1 = q.max(0)
+    box = [x0, y0, x1 - x0, y1 - y0]
+    gt = [Sample(image="a.png", boxes=[box], quads=[q])]
+    as_box = evaluate(gt, [ImageDetections(image="a.png", boxes=[box])], rotated=True)
+    assert as_box.iou.hits == 1 and as_box.rotated.hits == 0 and as_box.rotated.false_alarms == 1
+    as_poly = evaluate(gt, [ImageDetections(image="a.png", boxes=[box], polygons=[q])], rotated=True)
+    assert as_poly.iou.hits == 1 and as_poly.rotated.hits == 1 and as_poly.rotated.f == 1.0
+    assert evaluate(gt, [ImageDetections(image="a.png", boxes=[box])]).rotated is None

@@ -47,6 +47,11 @@ def format_summary(result, title: str) -> str:
         f"  images {len(result.images)}",
         f"  DetEval (ICDAR 2013, union split rule)  P {d.precision:.3f}  R {d.recall:.3f}  F {d.f:.3f}",
         f"  IoU >= 0.5 one-to-one                   P {i.precision:.3f}  R {i.recall:.3f}  F {i.f:.3f}",
+    ]
+    if result.rotated is not None:
+        o = result.rotated
+        lines.append(f"  rotated IoU >= 0.5 (polygons)           P {o.precision:.3f}  R {o.recall:.3f}  F {o.f:.3f}")
+    lines += [
         f"  paper criteria: recall (eq. 13) {result.recall:.3f}, false alarm rate (eq. 14) "
         f"{result.false_alarm_rate:.3f}, duplicate rate {result.duplicate_rate:.3f}",
     ]
@@ -61,7 +66,7 @@ def run_eval(args) -> int:
     if args.detections:
         dets = load_detections_jsonl(args.detections)
         name = Path(args.detections).stem
-        result = evaluate(samples, dets, missing="empty")
+        result = evaluate(samples, dets, missing="empty", rotated=True)
     else:
         from .localizer import TextLocalizer
 
@@ -73,9 +78,9 @@ def run_eval(args) -> int:
         loc.warmup()
         dets = detect_dataset(samples, loc, show_progress=not args.quiet)
         name = "textloc"
-        result = evaluate(samples, dets)
+        result = evaluate(samples, dets, rotated=True)
     side = f"longest side {args.max_side}" if args.max_side else "native resolution"
-    title = f"{name} on {args.data} ({side}; axis-aligned boxes)"
+    title = f"{name} on {args.data} ({side}; axis-aligned boxes, rotated IoU on the polygons)"
     print(format_summary(result, title))
     if args.json:
         with open(args.json, "w") as f:

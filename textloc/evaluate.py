@@ -68,7 +68,8 @@ import numpy as np
 __all__ = [
     "DetEvalMatch", "DetEvalTotals", "EvalConfig", "EvaluationResult", "ImageDetections",
     "ImageResult", "IoUMatch", "IoUTotals", "PRCurve", "PRPoint", "deteval", "duplicate_mask",
-    "evaluate", "iou_matrix", "load_detections_jsonl", "match_iou", "pr_curve",
+    "evaluate", "iou_matrix", "load_detections_jsonl", "match_iou", "match_rotated_iou", "polygon_overlaps",
+    "pr_curve",
     "save_detections_jsonl",
 ]
 
@@ -205,10 +206,13 @@ class IoUMatch:
                 "det_ignored": [int(i) for i in np.flatnonzero(self.det_ignored)]}
 
 
-def _iou_core(gt, det, dc, order, iou_threshold, ignore_overlap):
-    """Maximum matching built incrementally; gain[j] = 1 if det j grew it."""
+def _iou_core(gt, det, dc, order, iou_threshold, ignore_overlap, overlaps=None):
+    """Maximum matching built incrementally; gain[j] = 1 if det j grew it.
+
+    ``overlaps``: ``(inter, area_gt, area_det)`` if not those of the boxes (polygons).
+    """
     n, m = len(gt), len(det)
-    inter, ag, ad = _overlaps(gt, det)
+    inter, ag, ad = _overlaps(gt, det) if overlaps is None else overlaps
     iou = _safe_div(inter, ag[:, None] + ad[None] - inter)
     ignored = ((_safe_div(inter[dc], ad[None]) > ignore_overlap) | (iou[dc] >= iou_threshold)).any(axis=0)
     ok = (iou >= iou_threshold) & ~dc[:, None] & ~ignored[None]
@@ -277,6 +281,68 @@ def match_iou(gt, det, *, dont_care=None, scores=None, iou_threshold: float = 0.
     gt, det = _as_boxes(gt, "gt"), _as_boxes(det, "det")
     dc = _as_mask(dont_care, len(gt), "dont_care")
     return _iou_core(gt, det, dc, _order(scores, len(det)), iou_threshold, ignore_overlap)[0]
+
+
+def _polygon_area(q):
+    x, y = q[..., 0], q[..., 1]
+    return 0.5 * np.abs(np.sum(x * np.roll(y, -1, -1) - np.roll(x, -1, -1) * y, axis=-1))
+
+
+def polygon_overlaps(a, b):
+    """``(intersection (n, m), area_a (n,), area_b (m,))`` of convex quadrilaterals ``(n|m, 4, 2)``.
+
+    Intersections by ``cv2.intersectConvexConvex`` (pairs whose bounding boxes
+    are disjoint are skipped).
+
+    Examples
+    --------
+    >>> sq = [[[0, 0], [2, 0], [2, 2], [0, 2]]]
+    >>> diamond = [[[1, 0], [2, 1], [1, 2], [0, 1]]]
+    >>> inter, aa, ab = polygon_overlaps(sq, diamond)
+    >>> float(inter[0, 0]), float(aa[0]), float(ab[0])
+    (2.0, 4.0, 2.0)
+    """
+    import cv2
+
+    a = np.asarray(a, np.float64).reshape(-1, 4, 2)
+    b = np.asarray(b, np.float64).reshape(-1, 4, 2)
+    inter = np.zeros((len(a), len(b)))
+    lo_a, hi_a, lo_b, hi_b = a.min(1), a.max(1), b.min(1), b.max(1)
+    touch = ((lo_a[:, None] < hi_b[None]) & (lo_b[None] < hi_a[:, None])).all(-1)
+    fa, fb = a.astype(np.float32), b.astype(np.float32)
+    for i, j in zip(*np.nonzero(touch)):
+        area, _ = cv2.intersectConvexConvex(fa[i], fb[j], handleNested=True)
+        inter[i, j] = max(float(area), 0.0)
+    return inter, _polygon_area(a), _polygon_area(b)
+
+
+def match_rotated_iou(gt_quads, det_quads, *, dont_care=None, scores=None, iou_threshold: float = 0.5,
+                      ignore_overlap: float = 0.5) -> IoUMatch:
+    """:func:`match_iou` on oriented quadrilaterals (rotated-rectangle IoU).
+
+    Examples
+    --------
+    >>> diamond = [[[10, 0], [20, 10], [10, 20], [0, 10]]]
+    >>> match_rotated_iou(diamond, diamond).hits
+    1
+    >>> match_rotated_iou(diamond, [[[0, 0], [20, 0], [20, 20], [0, 20]]]).hits  # IoU 200/400
+    1
+    >>> match_rotated_iou(diamond, [[[0, 0], [20, 0], [20, 20], [0, 20]]], iou_threshold=0.51).hits
+    0
+    """
+    g = np.asarray(gt_quads, np.float64).reshape(-1, 4, 2)
+    d = np.asarray(det_quads, np.float64).reshape(-1, 4, 2)
+    dc = _as_mask(dont_care, len(g), "dont_care")
+    return _iou_core(g, d, dc, _order(scores, len(d)), iou_threshold, ignore_overlap,
+                     overlaps=polygon_overlaps(g, d))[0]
+
+
+def _det_quads(d) -> np.ndarray:
+    if d.polygons is not None:
+        return d.polygons
+    x, y, w, h = (d.boxes[:, k] for k in range(4))
+    return np.stack([np.stack([x, y], -1), np.stack([x + w, y], -1), np.stack([x + w, y + h], -1),
+                     np.stack([x, y + h], -1)], 1)
 
 
 # --------------------------------------------------------------------------- DetEval
@@ -645,10 +711,12 @@ class ImageResult:
     duplicates: int
     ms: float | None
     error: str | None
+    rotated: IoUMatch | None = None  # IoU matching of the oriented polygons
 
     def to_dict(self) -> dict:
         return {"image": self.image, "n_dont_care": self.n_dont_care, "n_det": self.n_det,
                 "iou": self.iou.to_dict(), "deteval": self.deteval.to_dict(),
+                "rotated": None if self.rotated is None else self.rotated.to_dict(),
                 "duplicates": self.duplicates, "ms": self.ms, "error": self.error}
 
 
@@ -720,6 +788,7 @@ class EvaluationResult:
     score_threshold: float | None
     config: EvalConfig
     images: tuple = ()
+    rotated: "IoUTotals | None" = None  # the IoU protocol on oriented polygons
 
     @property
     def recall(self) -> float:
@@ -751,6 +820,7 @@ class EvaluationResult:
 
     def to_dict(self, *, images: bool = False) -> dict:
         out = {"iou": self.iou.to_dict(), "deteval": self.deteval.to_dict(),
+               "rotated": None if self.rotated is None else self.rotated.to_dict(),
                "paper": {"recall": self.recall, "false_alarm_rate": self.false_alarm_rate,
                          "images_per_second": self.images_per_second},
                "ms_median": self.ms_median, "ms_p95": self.ms_p95, "n_timed": len(self.ms),
@@ -793,7 +863,8 @@ def _pair(samples, detections, missing):
 
 
 def evaluate(samples, detections, *, config: EvalConfig | None = None,
-             score_threshold: float | None = None, missing: str = "error") -> EvaluationResult:
+             score_threshold: float | None = None, missing: str = "error",
+             rotated: bool = False) -> EvaluationResult:
     """Score detections against ground truth with both protocols.
 
     Parameters
@@ -808,6 +879,10 @@ def evaluate(samples, detections, *, config: EvalConfig | None = None,
         Keep detections with ``score >= score_threshold``.
     missing : {'error', 'empty', 'skip'}
         What to do with samples that have no record.
+    rotated : bool
+        Also run the IoU protocol on the oriented shapes (ground-truth quads,
+        detection polygons; a detection without one counts as its box):
+        ``result.rotated``.
 
     Examples
     --------
@@ -827,9 +902,14 @@ def evaluate(samples, detections, *, config: EvalConfig | None = None,
                            cfg.ignore_overlap)
         de = _deteval_core(_DetEvalPre(gt, d.boxes, dc), np.ones(len(d), bool), cfg)
         dup = int(duplicate_mask(d.boxes, iou_threshold=cfg.duplicate_iou).sum())
+        rot = None
+        if rotated:
+            order = _order(d.scores, len(d))
+            rot, _ = _iou_core(s.quads, _det_quads(d), dc, order, cfg.iou_threshold, cfg.ignore_overlap,
+                               overlaps=polygon_overlaps(s.quads, _det_quads(d)))
         results.append(ImageResult(image=s.name, n_dont_care=int(dc.sum()), n_det=len(d), iou=iou,
                                    deteval=de, duplicates=dup,
-                                   ms=None if d.error is not None else d.ms, error=d.error))
+                                   ms=None if d.error is not None else d.ms, error=d.error, rotated=rot))
     return _totals(results, cfg, score_threshold)
 
 
@@ -843,8 +923,14 @@ def _totals(results, cfg, score_threshold):
                        n_gt=sum(r.deteval.n_gt for r in results),
                        n_det=sum(r.deteval.n_det for r in results),
                        n_ignored=sum(r.n_det - r.deteval.n_det for r in results))
+    rot = None
+    if results and all(r.rotated is not None for r in results):
+        rot = IoUTotals(hits=sum(r.rotated.hits for r in results), misses=sum(r.rotated.misses for r in results),
+                        false_alarms=sum(r.rotated.false_alarms for r in results),
+                        n_gt=sum(r.rotated.n_gt for r in results), n_det=sum(r.rotated.n_det for r in results),
+                        n_ignored=sum(r.n_det - r.rotated.n_det for r in results))
     return EvaluationResult(
-        iou=iou, deteval=de, n_images=len(results), n_dont_care=sum(r.n_dont_care for r in results),
+        rotated=rot, iou=iou, deteval=de, n_images=len(results), n_dont_care=sum(r.n_dont_care for r in results),
         n_det=sum(r.n_det for r in results), n_duplicates=sum(r.duplicates for r in results),
         n_errors=sum(r.error is not None for r in results),
         ms=tuple(float(r.ms) for r in results if r.ms is not None),

@@ -35,6 +35,7 @@ ROW_FIELDS = (
     ("iou_precision", "IoU P", "pct"),
     ("iou_recall", "IoU R", "pct"),
     ("iou_f", "IoU F", "pct"),
+    ("rotated_iou_f", "rotated IoU F", "pct"),
     ("deteval_precision", "DetEval P", "pct"),
     ("deteval_recall", "DetEval R", "pct"),
     ("deteval_f", "DetEval F", "pct"),
@@ -64,6 +65,7 @@ def summary_row(result: EvaluationResult) -> dict:
     """
     return {"n_images": result.n_images,
             "iou_precision": result.iou.precision, "iou_recall": result.iou.recall, "iou_f": result.iou.f,
+            "rotated_iou_f": None if result.rotated is None else result.rotated.f,
             "deteval_precision": result.deteval.precision, "deteval_recall": result.deteval.recall,
             "deteval_f": result.deteval.f, "recall": result.recall,
             "false_alarm_rate": result.false_alarm_rate, "images_per_second": result.images_per_second,
@@ -208,7 +210,8 @@ def _protocol_text(result) -> list[str]:
     return [
         f"Scored: {thr}.",
         f"IoU protocol (the paper's eqs. 13-14): maximum one-to-one matching at IoU >= {c.iou_threshold:g}; "
-        f"detections more than {c.ignore_overlap:g} inside a don't-care box, or matching one, are ignored.",
+        f"detections more than {c.ignore_overlap:g} inside a don't-care box, or matching one, are ignored. "
+        "Rotated IoU F: the same matching on the oriented shapes (ground-truth quads, detection polygons).",
         f"ICDAR 2013 DetEval: tr = {c.area_recall:g}, tp = {c.area_precision:g}, split credit "
         f"{c.split_credit:g}, merge credit {c.merge_credit:g}, centre-distance threshold "
         f"{c.center_threshold:g}, split area rule '{c.split_rule}'"
