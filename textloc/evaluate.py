@@ -905,30 +905,30 @@ def evaluate(samples, detections, *, config: EvalConfig | None = None,
         rot = None
         if rotated:
             order = _order(d.scores, len(d))
-            rot, _ = _iou_core(s.quads, _det_quads(d), dc, order, cfg.iou_threshold, cfg.ignore_overlap,
-                               overlaps=polygon_overlaps(s.quads, _det_quads(d)))
+            dq = _det_quads(d)
+            rot, _ = _iou_core(s.quads, dq, dc, order, cfg.iou_threshold, cfg.ignore_overlap,
+                               overlaps=polygon_overlaps(s.quads, dq))
         results.append(ImageResult(image=s.name, n_dont_care=int(dc.sum()), n_det=len(d), iou=iou,
                                    deteval=de, duplicates=dup,
                                    ms=None if d.error is not None else d.ms, error=d.error, rotated=rot))
     return _totals(results, cfg, score_threshold)
 
 
+def _iou_totals(results, attr) -> IoUTotals:
+    ms = [getattr(r, attr) for r in results]
+    return IoUTotals(hits=sum(m.hits for m in ms), misses=sum(m.misses for m in ms),
+                     false_alarms=sum(m.false_alarms for m in ms), n_gt=sum(m.n_gt for m in ms),
+                     n_det=sum(m.n_det for m in ms), n_ignored=sum(r.n_det - m.n_det for r, m in zip(results, ms)))
+
+
 def _totals(results, cfg, score_threshold):
-    iou = IoUTotals(hits=sum(r.iou.hits for r in results), misses=sum(r.iou.misses for r in results),
-                    false_alarms=sum(r.iou.false_alarms for r in results),
-                    n_gt=sum(r.iou.n_gt for r in results), n_det=sum(r.iou.n_det for r in results),
-                    n_ignored=sum(r.n_det - r.iou.n_det for r in results))
+    iou = _iou_totals(results, "iou")
     de = DetEvalTotals(recall_credit=float(sum(r.deteval.recall_credit for r in results)),
                        precision_credit=float(sum(r.deteval.precision_credit for r in results)),
                        n_gt=sum(r.deteval.n_gt for r in results),
                        n_det=sum(r.deteval.n_det for r in results),
                        n_ignored=sum(r.n_det - r.deteval.n_det for r in results))
-    rot = None
-    if results and all(r.rotated is not None for r in results):
-        rot = IoUTotals(hits=sum(r.rotated.hits for r in results), misses=sum(r.rotated.misses for r in results),
-                        false_alarms=sum(r.rotated.false_alarms for r in results),
-                        n_gt=sum(r.rotated.n_gt for r in results), n_det=sum(r.rotated.n_det for r in results),
-                        n_ignored=sum(r.n_det - r.rotated.n_det for r in results))
+    rot = _iou_totals(results, "rotated") if results and all(r.rotated is not None for r in results) else None
     return EvaluationResult(
         rotated=rot, iou=iou, deteval=de, n_images=len(results), n_dont_care=sum(r.n_dont_care for r in results),
         n_det=sum(r.n_det for r in results), n_duplicates=sum(r.duplicates for r in results),
