@@ -16,6 +16,7 @@ import os
 import platform
 import statistics
 import sys
+from pathlib import Path
 import time
 from typing import Any, Callable
 
@@ -155,3 +156,12 @@ def write_json(path, rows, extra: "dict | None" = None) -> None:
     with open(path, "w") as f:
         json.dump(rec, f, indent=2, default=float)
         f.write("\n")
+
+
+def write_markdown(name: str, text: str) -> Path:
+    """Print ``text`` and save it as ``bench/out/<name>`` (where ``bench/results.py`` picks it up)."""
+    print(text)
+    out = Path(__file__).resolve().parent / "out"
+    out.mkdir(exist_ok=True)
+    (out / name).write_text(text + "\n")
+    return out / name

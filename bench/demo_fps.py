@@ -37,7 +37,7 @@ HERE = Path(__file__).resolve().parent
 REPO = HERE.parent
 sys.path[:0] = [str(HERE), str(REPO)]
 
-from _harness import machine_info  # noqa: E402
+from _harness import machine_info, write_markdown  # noqa: E402
 
 from textloc.live import LiveServer, SynthSource, VideoOutput, make_localizer, run  # noqa: E402
 from textloc.tracking import Tracker  # noqa: E402
@@ -148,11 +148,7 @@ def main(argv=None) -> int:
                      f"| {statistics.median(x['latency_ms'] for x in results[m]):.1f} "
                      f"| {'' if mj is None else f'{mj:.1f}'} | {'' if tgt is None else f'>= {tgt:g}'} "
                      f"| {'' if tgt is None else ('yes' if med >= tgt else 'no')} |")
-    text = "\n".join(lines)
-    print(text)
-    out = HERE / "out"
-    out.mkdir(exist_ok=True)
-    (out / "demo_fps.md").write_text(text + "\n")
+    write_markdown("demo_fps.md", "\n".join(lines))
     if args.json:
         args.json.write_text(json.dumps({"machine": machine_info(), "modes": summary}, indent=1))
     return 0

@@ -42,7 +42,7 @@ HERE = Path(__file__).resolve().parent
 REPO = HERE.parent
 sys.path[:0] = [str(HERE), str(REPO)]
 
-from _harness import machine_info  # noqa: E402
+from _harness import machine_info, write_markdown  # noqa: E402
 
 from textloc.datasets import read_dataset  # noqa: E402
 from textloc.evaluate import match_iou  # noqa: E402
@@ -173,11 +173,7 @@ def main(argv=None) -> int:
     lines += ["", f"Care boxes (frame x box): {base['care_boxes']}; images: "
               + ", ".join(Path(str(s.image)).name for s, _ in videos)
               + f"; detection {seconds / max(1, n_frames) * 1e3:.1f} ms/frame incl. making the frame."]
-    text = "\n".join(lines)
-    print(text)
-    out = HERE / "out"
-    out.mkdir(exist_ok=True)
-    (out / "tracking.md").write_text(text + "\n")
+    write_markdown("tracking.md", "\n".join(lines))
     if args.json:
         args.json.write_text(json.dumps({"machine": machine_info(), "results": dict(results),
                                          "images": [str(s.image) for s, _ in videos]}, indent=1))

@@ -78,3 +78,17 @@ def found(regions, box, *, min_cover=0.5):
         if inter >= min_cover * area and inter >= 0.3 * r.w * r.h:
             return True
     return False
+
+
+def write_icdar_dataset(root, n: int, seed0: int, **scene):
+    """``n`` synthetic text scenes under ``root/images`` with ICDAR 2013 ground truth in ``root/gt``."""
+    import cv2
+
+    (root / "images").mkdir(parents=True)
+    (root / "gt").mkdir()
+    for i in range(n):
+        img, boxes = text_scene(seed0 + i, dark_text=bool(i % 2), **scene)
+        cv2.imwrite(str(root / "images" / f"img_{i + 1}.png"), img)
+        with open(root / "gt" / f"gt_img_{i + 1}.txt", "w") as f:
+            for x0, y0, x1, y1 in boxes.astype(int):
+                f.write(f'{x0}, {y0}, {x1 - 1}, {y1 - 1}, "word"\r\n')

@@ -10,7 +10,7 @@ import cv2
 import numpy as np
 import pytest
 
-from _synth import text_scene
+from _synth import text_scene, write_icdar_dataset
 
 REPO = Path(__file__).resolve().parents[1]
 EXAMPLE = REPO / "examples" / "doorplate.png"
@@ -89,20 +89,9 @@ def test_usage_errors_exit_2():
     assert p.returncode == 3 and "model file not found" in p.stderr  # exit 3: model error (textloc.cli)
 
 
-def _icdar_dataset(root: Path, n: int, seed0: int):
-    (root / "images").mkdir(parents=True)
-    (root / "gt").mkdir()
-    for i in range(n):
-        img, boxes = text_scene(seed0 + i, dark_text=bool(i % 2), h=240, w=320, lines=2)
-        cv2.imwrite(str(root / "images" / f"img_{i + 1}.png"), img)
-        with open(root / "gt" / f"gt_img_{i + 1}.txt", "w") as f:
-            for x0, y0, x1, y1 in boxes.astype(int):
-                f.write(f'{x0}, {y0}, {x1 - 1}, {y1 - 1}, "word"\r\n')
-
-
 def test_train_is_deterministic_and_its_model_is_usable(tmp_path):
     data = tmp_path / "synthetic"
-    _icdar_dataset(data, 8, 500)
+    write_icdar_dataset(data, 8, 500, h=240, w=320, lines=2)
     outs = []
     for k in range(2):
         out = tmp_path / f"m{k}.npz"

@@ -14,7 +14,7 @@ from textloc import Config, TextLocalizer
 from textloc.cli import PRESET_NAMES
 from textloc.model import SVMModel
 from textloc.presets import PRESETS, get_preset, load_preset_model
-from _synth import text_scene
+from _synth import text_scene, write_icdar_dataset
 
 REPO = Path(__file__).resolve().parents[1]
 EXAMPLE = REPO / "examples" / "doorplate.png"
@@ -102,20 +102,9 @@ def test_cli_detect_and_eval_preset(tmp_path):
     assert p.returncode == 2 and "--preset" in p.stderr
 
 
-def _dataset(root, n):
-    (root / "images").mkdir(parents=True)
-    (root / "gt").mkdir()
-    for i in range(n):
-        img, boxes = text_scene(300 + i, dark_text=bool(i % 2))
-        cv2.imwrite(str(root / "images" / f"img_{i + 1}.png"), img)
-        with open(root / "gt" / f"gt_img_{i + 1}.txt", "w") as f:
-            for x0, y0, x1, y1 in boxes.astype(int):
-                f.write(f'{x0}, {y0}, {x1 - 1}, {y1 - 1}, "word"\r\n')
-
-
 def test_cli_train_preset_paper_uses_the_paper_config(tmp_path):
     data = tmp_path / "synthetic"
-    _dataset(data, 6)
+    write_icdar_dataset(data, 6, 300)
     out = tmp_path / "paper.npz"
     p = run("train", "--preset", "paper", "--data", data, "--out", out, "--folds", "2", "--quiet", "--synthetic", "20")
     assert p.returncode == 0, p.stderr

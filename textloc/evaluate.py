@@ -898,13 +898,13 @@ def evaluate(samples, detections, *, config: EvalConfig | None = None,
     for s, d in _pair(samples, detections, missing):
         d = d.above(score_threshold)
         gt, dc = s.boxes, s.dont_care
-        iou, _ = _iou_core(gt, d.boxes, dc, _order(d.scores, len(d)), cfg.iou_threshold,
+        order = _order(d.scores, len(d))
+        iou, _ = _iou_core(gt, d.boxes, dc, order, cfg.iou_threshold,
                            cfg.ignore_overlap)
         de = _deteval_core(_DetEvalPre(gt, d.boxes, dc), np.ones(len(d), bool), cfg)
         dup = int(duplicate_mask(d.boxes, iou_threshold=cfg.duplicate_iou).sum())
         rot = None
         if rotated:
-            order = _order(d.scores, len(d))
             dq = _det_quads(d)
             rot, _ = _iou_core(s.quads, dq, dc, order, cfg.iou_threshold, cfg.ignore_overlap,
                                overlaps=polygon_overlaps(s.quads, dq))

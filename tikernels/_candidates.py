@@ -44,7 +44,7 @@ import types
 import numpy as np
 
 from ._morphology import _as_pixels, _blur_simd_block, _elems, _nbands, _Output, _pad
-from ._runtime import LOCK, launch, on_runtime_thread, runtime_info, ti_module
+from ._runtime import LOCK, launch, on_runtime_thread, ti_module
 from ._swar import LANES, _macro, funcs
 from ._validate import as_int, as_ksize, as_u8_image
 
@@ -172,7 +172,6 @@ def _layout(h, w, nb, smooth, sr, er, cr):
 @on_runtime_thread  # builds fields: only on the runtime's thread
 def _kernels(vcap: int):
     """Scratch fields for ``vcap`` grey elements, and the fused kernels on them (each compiled on first use)."""
-    runtime_info()
     ti = ti_module()
     sw = funcs(LANES)
     L = LANES

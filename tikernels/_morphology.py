@@ -140,7 +140,6 @@ def _ksize(ksize):
 @on_runtime_thread  # builds fields: only on the runtime's thread
 def _kernels(capacity: int):
     """Compile-once kernels sharing scratch fields sized by ``capacity`` grey elements (see _MIN_CAPACITY)."""
-    runtime_info()  # the runtime must be up before fields are created
     ti = ti_module()
     sw = funcs(LANES)
     L = LANES
