@@ -58,3 +58,63 @@ def test_init_is_idempotent_and_never_reinitialises():
 def test_bad_num_threads(bad):
     with pytest.raises(ValueError, match=r"num_threads must be a positive int, got"):
         tikernels.init(num_threads=bad)
+
+
+def _demo_kernel():
+    from tikernels._runtime import ti_module
+
+    ti = ti_module()
+    tikernels.init()
+
+    @ti.kernel
+    def k(a: ti.types.ndarray(ndim=1), v: ti.types.ndarray(dtype=ti.types.vector(2, ti.i32), ndim=1),
+          s: ti.i32, f: ti.f64) -> ti.i64:
+        tot = ti.cast(0, ti.i64)
+        for i in range(a.shape[0]):
+            a[i] = a[i] * 2 + s
+            v[i] = v[i] + 1
+            tot += ti.cast(a[i], ti.i64)
+        ti.loop_config(serialize=True)
+        for _ in range(1):
+            a[0] += ti.cast(f, ti.i32)
+        return tot
+
+    return k
+
+
+def test_fast_launch_equals_taichi_path_and_falls_back():
+    """After its first (Taichi) call a kernel launches through the fast path: same results as
+    Taichi's own ``kernel(*args)``; arguments of another kind go through Taichi again."""
+    from tikernels._runtime import launch
+
+    k = _demo_kernel()
+
+    def fresh(dtype=np.int32):
+        return np.arange(5, dtype=dtype), np.zeros((5, 2), np.int32)
+
+    def expected(s, f=0.0):
+        return [2 * i + s + (int(f) if i == 0 else 0) for i in range(5)]
+
+    a, v = fresh()
+    assert launch(k, a, v, 3, 1.0) == sum(2 * i + 3 for i in range(5))
+    assert a.tolist() == expected(3, 1.0) and (v == 1).all()
+    fast = k._tikernels_fast
+    assert fast is not None and fast.accepts(fresh() + (3, 1.0))
+    for s, f in ((7, 0.0), (-2, 2.0), (2**20, 0.0)):
+        (a1, v1), (a2, v2) = fresh(), fresh()
+        r1 = launch(k, a1, v1, s, f)  # fast path
+        r2 = k(a2, v2, s, f)  # Taichi's
+        assert r1 == r2 == sum(2 * i + s for i in range(5))
+        assert np.array_equal(a1, a2) and np.array_equal(v1, v2) and a1.tolist() == expected(s, f)
+    # another dtype, views, a NumPy scalar, another vector length, a float for an int: Taichi decides
+    a, v = fresh()
+    for args in ((a.astype(np.int64), v, 1, 0.0), (a[::2], v[::2], 1, 0.0), (a, v, np.int64(1), 0.0),
+                 (a, np.zeros((5, 3), np.int32), 1, 0.0), (a, v, 1.5, 0.0)):
+        assert not fast.accepts(args)
+    a64, v = fresh(np.int64)
+    assert launch(k, a64, v, 1, 0.0) == sum(2 * i + 1 for i in range(5)) and a64.tolist() == expected(1)
+    with pytest.raises(ValueError, match="contiguous"):
+        launch(k, np.arange(10, dtype=np.int32)[::2], np.zeros((5, 2), np.int32), 1, 0.0)
+    a, v = fresh()
+    assert launch(k, a, v, np.int64(1), 0.0) == sum(2 * i + 1 for i in range(5))
+    assert k._tikernels_fast is fast

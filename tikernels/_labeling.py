@@ -408,10 +408,9 @@ class _Scratch:
     def fit(cls, h: int, wp: int) -> "type[_Scratch]":
         need = h + h * (wp // 2)
         if need > cls.cap:
-            ti = ti_module()
             cls.cap = min(-(-need // _GRAIN) * _GRAIN, _MAX_ENTRIES)
             cls.runs = None  # free the old buffer first
-            cls.runs = ti.Vector.ndarray(8, ti.i32, shape=cls.cap)
+            cls.runs = np.empty((cls.cap, 8), np.int32)
             cls.out = np.empty((cls.cap + 2, 5), np.int32)  # count, stats rows, block counters
         return cls
 

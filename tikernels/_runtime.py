@@ -31,6 +31,8 @@ import os
 import sys
 import threading
 
+import numpy as np
+
 __all__ = ["RuntimeInfo", "init", "is_initialized", "runtime_info", "ti_module", "launch", "LOCK",
            "on_runtime_thread"]
 
@@ -129,6 +131,9 @@ def ti_module():
             if _TI is None:
                 os.environ.setdefault("TI_SKIP_VERSION_CHECK", "ON")
                 os.environ.setdefault("ENABLE_TAICHI_HEADER_PRINT", "0")
+                # Taichi takes a stdout that is not sys.__stdout__ (ours, redirected below) for a
+                # notebook's and then prints its kernel-print buffer after every launch (~6 us)
+                os.environ.setdefault("TI_ENABLE_PYBUF", "0")
                 with contextlib.redirect_stdout(sys.stderr):
                     import taichi
 
@@ -269,8 +274,121 @@ def init(*, num_threads: int | None = None, cache_dir: str | os.PathLike | None 
 
 
 def launch(kernel, *args):
-    """Run a compiled Taichi kernel under :data:`LOCK`, starting the runtime first if needed."""
+    """Run a Taichi kernel under :data:`LOCK`, starting the runtime first if needed.
+
+    The first call goes through Taichi (which checks the arguments, compiles or
+    loads the kernel); it leaves a :class:`_FastLaunch` on the kernel that
+    later calls with arguments of the same kinds use instead: ~25 us a launch
+    rather than ~130 us (Taichi's Python-side argument handling).
+    """
     with LOCK:
         if _INFO is None:
             init()
-        return kernel(*args)
+        fast = getattr(kernel, "_tikernels_fast", None)
+        if fast is not None and fast.accepts(args):
+            return fast(args)
+        ret = kernel(*args)
+        if fast is None:
+            kernel._tikernels_fast = _FastLaunch.build(kernel, args)
+        return ret
+
+
+class _FastLaunch:
+    """Launch one compiled instance of a Taichi kernel with what Taichi's ``Kernel.launch_kernel``
+    does for C-contiguous NumPy arrays and Python ints / floats, and nothing else.
+
+    :meth:`build` returns a plan only for kernels whose arguments are all such arrays and
+    scalars and whose return value is none or one int / float; :meth:`accepts` checks that
+    the arrays have the dtype, number of dimensions and element shape (the trailing
+    dimensions of a vector-typed array) of the call the plan was built from
+    (so the same compiled instance applies), are C-contiguous NumPy arrays, and that the
+    scalars are ints / floats: anything else goes through Taichi.  Values are not
+    range-checked here: every public function validates its inputs before launching.
+    """
+
+    __slots__ = ("t_kernel", "kinds", "arrays", "ret")
+
+    def __init__(self, t_kernel, kinds, arrays, ret):
+        self.t_kernel = t_kernel
+        self.kinds = kinds  # per argument: ("array", element_dims) or ("int" | "uint" | "float",)
+        self.arrays = arrays  # per argument: (dtype, ndim, element shape) or None
+        self.ret = ret  # None, "int" or "float"
+
+    @classmethod
+    def build(cls, kernel, args):
+        from taichi.lang.enums import Layout
+        from taichi.lang.util import cook_dtype
+        from taichi.types import ndarray_type, primitive_types
+        from taichi.types.utils import is_signed
+
+        primal = getattr(kernel, "_primal", None)
+        if primal is None or primal.has_print or len(args) != len(primal.arguments):
+            return None
+        kinds, arrays = [], []
+        for a, spec in zip(args, primal.arguments):
+            needed = spec.annotation
+            if isinstance(needed, ndarray_type.NdarrayType):
+                if type(a) is not np.ndarray or needed.layout != Layout.AOS:
+                    return None
+                dt = needed.dtype
+                kinds.append(("array", 0 if dt is None or id(dt) in primitive_types.type_ids else dt.ndim))
+                edim = kinds[-1][1]
+                arrays.append((a.dtype, a.ndim, a.shape[a.ndim - edim :]))
+            elif id(needed) in primitive_types.integer_type_ids:
+                kinds.append(("int" if is_signed(cook_dtype(needed)) else "uint",))
+                arrays.append(None)
+            elif id(needed) in primitive_types.real_type_ids:
+                kinds.append(("float",))
+                arrays.append(None)
+            else:
+                return None
+        ret = None
+        if primal.return_type is not None:
+            rt = primal.return_type
+            if len(rt) != 1:
+                return None
+            if rt[0] in primitive_types.integer_types and is_signed(cook_dtype(rt[0])):
+                ret = "int"
+            elif rt[0] in primitive_types.real_types:
+                ret = "float"
+            else:
+                return None
+        key = primal.ensure_compiled(*args)
+        return cls(primal.compiled_kernels[key], tuple(kinds), tuple(arrays), ret)
+
+    def accepts(self, args) -> bool:
+        if len(args) != len(self.kinds):
+            return False
+        for a, kind, arr in zip(args, self.kinds, self.arrays):
+            if arr is not None:
+                if (type(a) is not np.ndarray or a.dtype != arr[0] or a.ndim != arr[1]
+                        or not a.flags.c_contiguous or a.shape[a.ndim - len(arr[2]) :] != arr[2]):
+                    return False
+            elif kind[0] == "float":
+                if not isinstance(a, (int, float)) or isinstance(a, bool):
+                    return False
+            elif type(a) is not int:
+                return False
+        return True
+
+    def __call__(self, args):
+        from taichi.lang import impl, runtime_ops
+
+        ctx = self.t_kernel.make_launch_context()
+        for i, (a, kind) in enumerate(zip(args, self.kinds)):
+            k = kind[0]
+            if k == "array":
+                shape = a.shape[: a.ndim - kind[1]]
+                ctx.set_arg_external_array_with_shape((i,), a.ctypes.data, a.nbytes, shape, 0)
+            elif k == "int":
+                ctx.set_arg_int((i,), a)
+            elif k == "uint":
+                ctx.set_arg_uint((i,), a)
+            else:
+                ctx.set_arg_float((i,), float(a))
+        prog = impl.get_runtime().prog
+        prog.launch_kernel(prog.compile_kernel(prog.config(), prog.get_device_caps(), self.t_kernel), ctx)
+        if self.ret is None:
+            return None
+        runtime_ops.sync()
+        return ctx.get_struct_ret_int((0,)) if self.ret == "int" else ctx.get_struct_ret_float((0,))
