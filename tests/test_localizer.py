@@ -197,7 +197,8 @@ def test_smoke_on_real_training_images(data_dir, taichi_loc):
 def test_extended_features_equal_a_direct_computation(rng):
     import pywt
 
-    from tikernels.reference import band_rect, dwt_moments
+    import tikernels
+    from tikernels.reference import band_rect
     from textloc.features import extra_features
 
     img = rng.integers(0, 256, (37, 52), dtype=np.uint8)
@@ -205,7 +206,7 @@ def test_extended_features_equal_a_direct_computation(rng):
     rects = np.array([[0, 0, 52, 37], [3, 5, 10, 4], [51, 36, 1, 1], [10, 2, 21, 9]])
     stats = np.array([[0, 0, 40, 10, 123], [1, 2, 8, 3, 11], [0, 0, 1, 1, 1], [4, 4, 30, 6, 100]])
     heights = np.array([37.0, 20.0, 10.0, 37.0])
-    got = extra_features((lh, hl, hh), rects, stats, heights, dwt_moments(img, rects))
+    got = extra_features(tikernels.dwt_moments(img, rects, magnitudes=True), stats, heights)
     for i, rect in enumerate(rects):
         r0, r1, c0, c1 = band_rect(rect, lh.shape)
         want = []

@@ -29,7 +29,8 @@ import tikernels
 from tikernels import reference as ref
 
 REPO = Path(__file__).resolve().parents[1]
-MEAN, M2, M3 = [0, 3, 6], [1, 4, 7], [2, 5, 8]
+# columns of dwt_moments(..., magnitudes=True): LH, HL, HH, then |LH|, |HL|, |HH|
+MEAN, M2, M3 = [0, 3, 6, 9, 12, 15], [1, 4, 7, 10, 13, 16], [2, 5, 8, 11, 14, 17]
 
 
 @pytest.fixture(scope="module", autouse=True)
@@ -76,8 +77,10 @@ def doubled_details(img):
 
 
 def exact_moments(img, rects):
-    """The 9 features as Fractions from exact integer power sums (independent oracle)."""
+    """The 18 moments (LH, HL, HH, then |LH|, |HL|, |HH|) as Fractions from exact integer
+    power sums (independent oracle)."""
     bands = doubled_details(img)
+    bands = bands + tuple(np.abs(b) for b in bands)
     rows = []
     for rect in np.asarray(rects).reshape(-1, 4):
         r0, r1, c0, c1 = ref.band_rect(rect, bands[0].shape)
@@ -97,7 +100,7 @@ def exact_moments(img, rects):
 def assert_matches_exact(ours, exact, *, rtol=1e-13):
     """Within a few ulp of the exact value (m3: of max(|m3|, m2**1.5)); exactly 0 where it is 0."""
     ours = np.asarray(ours)
-    assert ours.shape == (len(exact), 9)
+    assert ours.shape == (len(exact), 18)
     worst = 0.0
     for i, row in enumerate(exact):
         scale3 = [float(row[k]) ** 1.5 for k in M2]
@@ -139,8 +142,10 @@ def assert_moments_close(ours, expected, *, rtol=1e-9):
 
 
 def check_moments(img, rects):
-    ours = tikernels.dwt_moments(img, rects)
-    assert_moments_close(ours, ref.dwt_moments(img, rects))
+    """The 18 moments against the float reference; the first 9 are those of ``magnitudes=False``."""
+    ours = tikernels.dwt_moments(img, rects, magnitudes=True)
+    assert_moments_close(ours, ref.dwt_moments(img, rects, magnitudes=True))
+    np.testing.assert_array_equal(tikernels.dwt_moments(img, rects), ours[:, :9])
     return ours
 
 
@@ -225,9 +230,9 @@ def test_moments_text_boxes_smooth_image(rng):
 def test_moments_constant_image_is_exactly_zero(rng, value, shape):
     img = np.full(shape, value, np.uint8)
     rects = np.concatenate([random_rects(rng, shape, 10), [(0, 0, shape[1], shape[0])]])
-    ours = tikernels.dwt_moments(img, rects)
+    ours = tikernels.dwt_moments(img, rects, magnitudes=True)
     assert np.all(ours == 0.0), ours[ours != 0]
-    assert_moments_close(ours, ref.dwt_moments(img, rects))
+    assert_moments_close(ours, ref.dwt_moments(img, rects, magnitudes=True))
 
 
 @pytest.mark.parametrize("period", [1, 2, 3])
@@ -239,9 +244,9 @@ def test_moments_checkerboard(rng, period, shape):
     ours = check_moments(img, rects)
     assert_matches_exact(ours, exact_moments(img, rects))
     if period == 1 and shape == (16, 16):
-        # Every block is 255 0 / 0 255: HH = 255 everywhere, LH = HL = 0.
-        np.testing.assert_array_equal(ours[:, 6], 255.0)
-        np.testing.assert_array_equal(ours[:, [0, 1, 2, 3, 4, 5, 7, 8]], 0.0)
+        # Every block is 255 0 / 0 255: HH = |HH| = 255 everywhere, LH = HL = 0.
+        np.testing.assert_array_equal(ours[:, [6, 15]], 255.0)
+        np.testing.assert_array_equal(ours[:, [0, 1, 2, 3, 4, 5, 7, 8, 9, 10, 11, 12, 13, 14, 16, 17]], 0.0)
 
 
 @pytest.mark.parametrize("pos", [(0, 0), (3, 4), (9, 6), (10, 7), (10, 2)])
@@ -253,13 +258,17 @@ def test_moments_single_pixel(pos):
     ours = check_moments(img, rects)
     assert_matches_exact(ours, exact_moments(img, rects))
     if pos[0] == 10:  # last (odd) column repeated: block 200 200 / . . or . . / 200 200
-        np.testing.assert_array_equal(ours[0, 3:], 0.0)
+        np.testing.assert_array_equal(ours[0, [3, 4, 5, 6, 7, 8, 12, 13, 14, 15, 16, 17]], 0.0)
         np.testing.assert_allclose(np.abs(ours[0, 0]), 200 / 24, rtol=1e-15)
+        np.testing.assert_allclose(ours[0, 9], 200 / 24, rtol=1e-15)
         return
-    # One nonzero sample among n: mean +-100/n, m2 = 100**2 (n - 1)/n**2 for every band.
+    # One nonzero sample among n: mean +-100/n, m2 = 100**2 (n - 1)/n**2 for every band;
+    # of the magnitudes: mean +100/n, the same m2, m3 = 100**3 (n - 1)(n - 2)/n**3.
     n = 6 * 4
     np.testing.assert_allclose(np.abs(ours[0, MEAN]), 100 / n, rtol=1e-15)
     np.testing.assert_allclose(ours[0, M2], 100**2 * (n - 1) / n**2, rtol=1e-15)
+    np.testing.assert_allclose(ours[0, [9, 12, 15]], 100 / n, rtol=1e-15)
+    np.testing.assert_allclose(ours[0, [11, 14, 17]], 100**3 * (n - 1) * (n - 2) / n**3, rtol=1e-14)
 
 
 def test_moments_one_outlier_in_full_hd():
@@ -323,6 +332,7 @@ def test_moments_empty_and_input_forms(rng):
     for empty in ([], np.empty((0, 4), np.int32), np.zeros((0, 4))):
         out = tikernels.dwt_moments(img, empty)
         assert out.shape == (0, 9) and out.dtype == np.float64
+        assert tikernels.dwt_moments(img, empty, magnitudes=True).shape == (0, 18)
     rects = [(0, 0, 12, 12), (3, 1, 5, 7)]
     base = tikernels.dwt_moments(img, rects)
     for variant in (np.array(rects, np.int32), np.array(rects, np.uint16), np.array(rects, np.float64),
@@ -389,7 +399,7 @@ _SUBPROCESS = textwrap.dedent(
     import numpy as np
     import tikernels
     inp = np.load(sys.argv[1])
-    out = tikernels.dwt_moments(inp["img"], inp["rects"])
+    out = tikernels.dwt_moments(inp["img"], inp["rects"], magnitudes=True)
     assert tikernels.runtime_info().num_threads == int(sys.argv[3])
     np.save(sys.argv[2], out)
     """
@@ -403,7 +413,7 @@ def test_deterministic_across_thread_counts(tmp_path):
     img = random_image(rng, (480, 640))
     rects = np.concatenate([text_rects(rng, img.shape, 50), [(0, 0, 640, 480), (1, 1, 639, 479)]])
     np.savez(tmp_path / "in.npz", img=img, rects=rects)
-    here = tikernels.dwt_moments(img, rects)
+    here = tikernels.dwt_moments(img, rects, magnitudes=True)
     env = dict(os.environ, PYTHONPATH=str(REPO))
     for threads in (1, 3):
         env["TEXTLOC_NUM_THREADS"] = str(threads)
@@ -450,6 +460,12 @@ IMG = np.zeros((10, 12), np.uint8)
 def test_moments_bad_rects(rects, exc, match):
     with pytest.raises(exc, match=match):
         tikernels.dwt_moments(IMG, rects)
+
+
+@pytest.mark.parametrize("bad", [1, "yes", None, np.array([True])])
+def test_moments_bad_magnitudes(bad):
+    with pytest.raises(TypeError, match=r"magnitudes must be a bool, got"):
+        tikernels.dwt_moments(IMG, [(0, 0, 1, 1)], magnitudes=bad)
 
 
 @pytest.mark.parametrize(

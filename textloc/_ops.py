@@ -1,4 +1,4 @@
-"""The three kernel calls the localizer makes, from Taichi or from the references.
+"""The kernel calls the localizer makes, from Taichi or from the references.
 
 ``TAICHI`` (the default) runs :mod:`tikernels`; ``REFERENCE`` runs the same
 steps as OpenCV / NumPy / PyWavelets calls (:mod:`tikernels.reference`) and
@@ -16,12 +16,11 @@ BACKENDS = ("taichi", "reference")
 
 
 def get_ops(backend: str):
-    """A namespace with ``candidate_map``, ``label``, ``dwt_moments`` and ``haar_dwt`` for ``backend``."""
+    """A namespace with ``candidate_map``, ``label`` and ``dwt_moments`` for ``backend``."""
     if backend == "taichi":
         import tikernels as k
     elif backend == "reference":
         from tikernels import reference as k
     else:
         raise ValueError(f"unsupported backend, got {backend!r} (accepted: {', '.join(map(repr, BACKENDS))})")
-    return types.SimpleNamespace(name=backend, candidate_map=k.candidate_map, label=k.label, dwt_moments=k.dwt_moments,
-                                 haar_dwt=k.haar_dwt)
+    return types.SimpleNamespace(name=backend, candidate_map=k.candidate_map, label=k.label, dwt_moments=k.dwt_moments)

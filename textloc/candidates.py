@@ -204,12 +204,12 @@ def extract_candidates(gray: np.ndarray, config: Config, ops, *, keep_masks: boo
     lev = np.concatenate(lev)
     stats_all = np.concatenate(stats_all)
     rects = pixel_rects(boxes, W, H)
-    features = ops.dwt_moments(gray, rects)
     if config.features == "extended":
+        moments = ops.dwt_moments(gray, rects, magnitudes=True)
         heights = np.array([made[i][0].shape[0] for i in range(len(made))], np.float64)[lev]
-        _, lh, hl, hh = ops.haar_dwt(gray)
-        features = np.concatenate([features, extra_features((lh, hl, hh), rects, stats_all, heights, features)],
-                                  axis=1)
+        features = np.concatenate([moments[:, :9], extra_features(moments, stats_all, heights)], axis=1)
+    else:
+        features = ops.dwt_moments(gray, rects)
     return Candidates(boxes, features, lev, stats_all, tuple(levels))
 
 

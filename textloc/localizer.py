@@ -268,10 +268,8 @@ class TextLocalizer:
         rng = np.random.default_rng(0)
         img = rng.integers(0, 256, (64, 96), dtype=np.uint8)
         self.detect(img)
-        # a random image may give no candidate: run the feature kernels anyway
+        # a random image may give no candidate: run the feature kernel anyway
         self._ops.dwt_moments(img, np.array([[0, 0, 8, 4]], np.int32))
-        if self.config.features == "extended":
-            self._ops.haar_dwt(img)
         return self
 
 

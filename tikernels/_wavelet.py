@@ -12,9 +12,10 @@ Haar coefficient is a small integer::
 
 so :func:`haar_dwt` writes the exact values (``integer * 0.5``; PyWavelets
 agrees to ~1e-13) and :func:`dwt_moments` never materialises the sub-bands:
-it sums the integer powers ``v, v**2, v**3`` of ``v = 2 * coefficient``
-exactly in int64 (|v| <= 510, so ``sum v**3`` fits for any image with fewer
-than 7e10 sub-band samples) and derives the central moments from those sums.
+it sums the integer powers ``v, v**2, v**3, |v|, |v|**3`` of ``v = 2 *
+coefficient`` exactly in int64 (|v| <= 510, so ``sum |v|**3`` fits for any
+image with fewer than 7e10 sub-band samples) and derives the central moments
+of the coefficients and of their magnitudes from those sums.
 Integer sums make the result independent of the thread count and of the
 order of work: it is bit-for-bit deterministic.
 """
@@ -92,6 +93,29 @@ def _build_kernels():
         n = c - d
         return ti.Vector([p - q, m + n, m - n])
 
+    @ti.func
+    def central(s1, s2, s3, cnt):
+        # Mean, 2nd and 3rd central moment of c = v / 2 from the exact int64 sums of the
+        # integers v, v**2, v**3 over cnt samples.  Shift by the integer K nearest the mean
+        # of v, exactly in int64 (T1 = sum(v-K), T2 = sum((v-K)**2), T3 = sum((v-K)**3);
+        # every term is below 2**63 for images under ~1e10 pixels).  Then f = T1/n is in
+        # (-1/2, 1/2] and, v being integers, var(v) >= |f|(1-|f|) >= f**2: the subtraction
+        # e2 - f**2 loses at most ~2 bits, where S2/n - (S1/n)**2 would cancel
+        # catastrophically (11 digits for HH = 255 +- one sample in full HD).  e3's
+        # rounding error is a few eps * max(|m3|, m2**1.5).
+        nf = ti.cast(cnt, ti.f64)
+        kk = (2 * s1 + cnt) // (2 * cnt)  # floor(S1/n + 1/2)
+        t1 = s1 - cnt * kk
+        t2 = s2 - 2 * kk * s1 + cnt * kk * kk
+        t3 = s3 - 3 * kk * s2 + 3 * kk * kk * s1 - cnt * kk * kk * kk
+        f = ti.cast(t1, ti.f64) / nf
+        e2 = ti.cast(t2, ti.f64) / nf
+        e3 = ti.cast(t3, ti.f64) / nf
+        mean = ti.cast(s1, ti.f64) / (2.0 * nf)  # eq. 10 (v = 2 * coefficient)
+        m2 = (e2 - f * f) * 0.25  # eq. 11
+        m3 = (e3 - f * (3.0 * e2 - 2.0 * f * f)) * 0.125  # eq. 12
+        return ti.Vector([mean, m2, m3])
+
     @ti.kernel
     def dwt(img: u8_1d, out: f64_1d, h: ti.i32, w: ti.i32):
         # out = (LL, LH, HL, HH) planes of (hb, wb), flattened.
@@ -129,9 +153,9 @@ def _build_kernels():
         # buf row 0: [h, w, n_rects, n_items (0 until pass 0), overflow flag].
         # Rows _HEAD + i: rectangle i, given as [x, y, w, h], rewritten by pass 0 as
         # the sub-band descriptor [r0, c0, hb, wb, rows_per_item, first_item,
-        # end_item] and by pass 2 as the 9 float64 results (bit_cast: a separate
+        # end_item] and by pass 2 as the 18 float64 results (bit_cast: a separate
         # output argument would cost ~25-50 us a call, more than passes 0 and 2).
-        # Rows _HEAD + n_rects + t: the int64 power sums of work item t (at most
+        # Rows _HEAD + n_rects + t: the 15 int64 power sums of work item t (at most
         # sum(hb) items, which sizes buf).
         h = ti.cast(buf[0, 0], ti.i32)
         w = ti.cast(buf[0, 1], ti.i32)
@@ -181,15 +205,16 @@ def _build_kernels():
                 rb = ti.min(ra + g, r0 + ti.cast(buf[lo, 2], ti.i32))
                 c1 = c0 + ti.cast(buf[lo, 3], ti.i32)
                 c1_full = ti.min(c1, w // 2)  # band columns with two image columns
-                acc = ti.Vector.zero(ti.i64, 9)
+                # acc: per band sum v, v**2, v**3, |v|, |v|**3 (5 * band + k)
+                acc = ti.Vector.zero(ti.i64, 15)
                 for br in range(ra, rb):
                     y0 = 2 * br * w
                     y1 = ti.min(2 * br + 1, h - 1) * w  # odd H: repeat the last row
-                    # Sum v and v**2 in i32 over runs of <= _RUN samples (|v| <= 510:
-                    # _RUN * 510**2 < 2**31), v**3 (< 2**27 each) straight into i64:
-                    # ~25% faster than nine i64 sums.
+                    # Sum v, v**2 and |v| in i32 over runs of <= _RUN samples (|v| <= 510:
+                    # _RUN * 510**2 < 2**31), v**3 and |v|**3 (< 2**27 each) straight into
+                    # i64: ~25% faster than all sums in i64.
                     for run in range((c1_full - c0 + _RUN - 1) // _RUN):
-                        lo_sums = ti.Vector.zero(ti.i32, 6)
+                        lo_sums = ti.Vector.zero(ti.i32, 9)
                         cs = c0 + run * _RUN
                         for bc in range(cs, ti.min(cs + _RUN, c1_full)):
                             x = 2 * bc
@@ -198,58 +223,46 @@ def _build_kernels():
                                 ti.cast(img[y1 + x], ti.i32), ti.cast(img[y1 + x + 1], ti.i32),
                             )
                             v2 = v * v
+                            a = ti.abs(v)
                             for z in ti.static(range(3)):
-                                lo_sums[2 * z] += v[z]
-                                lo_sums[2 * z + 1] += v2[z]
-                                acc[3 * z + 2] += ti.cast(v2[z] * v[z], ti.i64)
+                                lo_sums[3 * z] += v[z]
+                                lo_sums[3 * z + 1] += v2[z]
+                                lo_sums[3 * z + 2] += a[z]
+                                acc[5 * z + 2] += ti.cast(v2[z] * v[z], ti.i64)
+                                acc[5 * z + 4] += ti.cast(v2[z] * a[z], ti.i64)
                         for z in ti.static(range(3)):
-                            acc[3 * z] += ti.cast(lo_sums[2 * z], ti.i64)
-                            acc[3 * z + 1] += ti.cast(lo_sums[2 * z + 1], ti.i64)
+                            acc[5 * z] += ti.cast(lo_sums[3 * z], ti.i64)
+                            acc[5 * z + 1] += ti.cast(lo_sums[3 * z + 1], ti.i64)
+                            acc[5 * z + 3] += ti.cast(lo_sums[3 * z + 2], ti.i64)
                     if c1 > c1_full:  # odd W: the last band column repeats the last column
                         a = ti.cast(img[y0 + w - 1], ti.i32)
                         c = ti.cast(img[y1 + w - 1], ti.i32)
                         v = details(a, a, c, c)
                         for z in ti.static(range(3)):
-                            acc[3 * z] += ti.cast(v[z], ti.i64)
-                            acc[3 * z + 1] += ti.cast(v[z] * v[z], ti.i64)
-                            acc[3 * z + 2] += ti.cast(v[z] * v[z] * v[z], ti.i64)
-                for z in ti.static(range(9)):
+                            av = ti.abs(v[z])
+                            acc[5 * z] += ti.cast(v[z], ti.i64)
+                            acc[5 * z + 1] += ti.cast(v[z] * v[z], ti.i64)
+                            acc[5 * z + 2] += ti.cast(v[z] * v[z] * v[z], ti.i64)
+                            acc[5 * z + 3] += ti.cast(av, ti.i64)
+                            acc[5 * z + 4] += ti.cast(av * av * av, ti.i64)
+                for z in ti.static(range(15)):
                     buf[_HEAD + n_rects + t, z] = acc[z]
         # Pass 2 (serial): per rectangle, add its items' sums (in item order, so the
         # result does not depend on the thread count) and finish.  ~100 ns a rectangle:
         # cheaper on the launching thread than a thread-pool dispatch (~10-30 us).
         ti.loop_config(serialize=True)
         for i in range(_HEAD, _HEAD + n_rects):
-            tot = ti.Vector.zero(ti.i64, 9)
+            tot = ti.Vector.zero(ti.i64, 15)
             for t in range(ti.cast(buf[i, 5], ti.i32), ti.cast(buf[i, 6], ti.i32)):
-                for z in ti.static(range(9)):
+                for z in ti.static(range(15)):
                     tot[z] += buf[_HEAD + n_rects + t, z]
             cnt = buf[i, 2] * buf[i, 3]
-            nf = ti.cast(cnt, ti.f64)
             for z in ti.static(range(3)):
-                s1 = tot[3 * z]
-                s2 = tot[3 * z + 1]
-                s3 = tot[3 * z + 2]
-                # Shift by the integer K nearest the mean of v, exactly in int64
-                # (T1 = sum(v-K), T2 = sum((v-K)**2), T3 = sum((v-K)**3); every term is
-                # below 2**63 for images under ~1e10 pixels).  Then f = T1/n is in
-                # (-1/2, 1/2] and, v being integers, var(v) >= |f|(1-|f|) >= f**2: the
-                # subtraction e2 - f**2 loses at most ~2 bits, where S2/n - (S1/n)**2
-                # would cancel catastrophically (11 digits for HH = 255 +- one sample
-                # in full HD).  e3's rounding error is a few eps * max(|m3|, m2**1.5).
-                kk = (2 * s1 + cnt) // (2 * cnt)  # floor(S1/n + 1/2)
-                t1 = s1 - cnt * kk
-                t2 = s2 - 2 * kk * s1 + cnt * kk * kk
-                t3 = s3 - 3 * kk * s2 + 3 * kk * kk * s1 - cnt * kk * kk * kk
-                f = ti.cast(t1, ti.f64) / nf
-                e2 = ti.cast(t2, ti.f64) / nf
-                e3 = ti.cast(t3, ti.f64) / nf
-                mean = ti.cast(s1, ti.f64) / (2.0 * nf)  # eq. 10 (v = 2 * coefficient)
-                m2 = (e2 - f * f) * 0.25  # eq. 11
-                m3 = (e3 - f * (3.0 * e2 - 2.0 * f * f)) * 0.125  # eq. 12
-                buf[i, 3 * z] = ti.bit_cast(mean, ti.i64)
-                buf[i, 3 * z + 1] = ti.bit_cast(m2, ti.i64)
-                buf[i, 3 * z + 2] = ti.bit_cast(m3, ti.i64)
+                m = central(tot[5 * z], tot[5 * z + 1], tot[5 * z + 2], cnt)  # of v
+                ma = central(tot[5 * z + 3], tot[5 * z + 1], tot[5 * z + 4], cnt)  # of |v|
+                for q in ti.static(range(3)):
+                    buf[i, 3 * z + q] = ti.bit_cast(m[q], ti.i64)
+                    buf[i, 9 + 3 * z + q] = ti.bit_cast(ma[q], ti.i64)
 
     return types.SimpleNamespace(dwt=dwt, moments=moments)
 
@@ -335,7 +348,7 @@ def _as_rects(rects, shape) -> np.ndarray:
     )
 
 
-def dwt_moments(image, rects):
+def dwt_moments(image, rects, *, magnitudes=False):
     """Mean, 2nd and 3rd central moments of the Haar detail bands inside each rectangle.
 
     The paper's 9 verification features (eqs. 10-12): for each image
@@ -356,12 +369,16 @@ def dwt_moments(image, rects):
         Rectangles ``(x, y, w, h)`` in image pixels, each with ``w, h >= 1``
         and inside the image.  ``N = 0`` is allowed.  Float arrays are accepted
         when every value is a whole number.
+    magnitudes : bool, optional
+        Also return the same three moments of the coefficient magnitudes
+        ``|LH|, |HL|, |HH|`` (the same launch: it sums ``|v|`` and ``|v|**3``
+        alongside).
 
     Returns
     -------
-    (N, 9) float64 ndarray
+    (N, 9) float64 ndarray, or (N, 18) with ``magnitudes``
         ``[LH mean, LH m2, LH m3, HL mean, HL m2, HL m3, HH mean, HH m2, HH m3]``
-        per rectangle.
+        per rectangle, then with ``magnitudes`` the same for ``|LH|, |HL|, |HH|``.
 
     Raises
     ------
@@ -369,7 +386,8 @@ def dwt_moments(image, rects):
         If ``rects`` is not (N, 4) or a rectangle is empty or leaves the image
         (the message names the first offending row and its values).
     TypeError
-        If ``rects`` does not hold whole numbers, or ``image`` is unsupported.
+        If ``rects`` does not hold whole numbers, ``magnitudes`` is not a bool,
+        or ``image`` is unsupported.
 
     Examples
     --------
@@ -377,18 +395,24 @@ def dwt_moments(image, rects):
     >>> img = np.array([[4, 2], [0, 0]], np.uint8)
     >>> dwt_moments(img, [(0, 0, 2, 2)])[0].tolist()
     [3.0, 0.0, 0.0, 1.0, 0.0, 0.0, 1.0, 0.0, 0.0]
+    >>> img = np.array([[0, 8, 0, 8]], np.uint8)  # HL = -8, -8 (the one row is repeated)
+    >>> dwt_moments(img, [(0, 0, 4, 1)], magnitudes=True)[0, [3, 12]].tolist()
+    [-8.0, 8.0]
     """
+    if not isinstance(magnitudes, (bool, np.bool_)):
+        raise TypeError(f"magnitudes must be a bool, got {magnitudes!r}")
     img = _as_image(image)
     r = _as_rects(rects, img.shape)
     n = len(r)
+    cols = 18 if magnitudes else 9
     if n == 0:
-        return np.empty((0, 9), np.float64)
+        return np.empty((0, cols), np.float64)
     # Work items (whole band rows) number at most sum(hb) <= sum(h // 2 + 1).  The
     # rest of the bookkeeping is done in the kernel: small NumPy calls cost 1-10 us each.
-    buf = np.empty((_HEAD + n + n + int(r[:, 3].sum()) // 2, 9), np.int64)
+    buf = np.empty((_HEAD + n + n + int(r[:, 3].sum()) // 2, 18), np.int64)
     buf[0, :5] = img.shape[0], img.shape[1], n, 0, 0
     buf[_HEAD : _HEAD + n, :4] = r
     launch(_kernels().moments, img.reshape(-1), buf)
     if buf[0, 4]:
         raise RuntimeError("internal error: dwt_moments work buffer too small")
-    return buf[_HEAD : _HEAD + n].view(np.float64).copy()
+    return buf[_HEAD : _HEAD + n, :cols].view(np.float64).copy()

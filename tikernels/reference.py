@@ -172,18 +172,20 @@ def band_rect(rect, band_shape):
     return y // 2, r1, x // 2, c1
 
 
-def dwt_moments(image, rects):
+def dwt_moments(image, rects, *, magnitudes=False):
     """Mean, 2nd and 3rd central moment (paper eqs. 10-12) of LH, HL, HH per rectangle.
 
     Returns an ``(N, 9)`` float64 array ordered
-    ``[LH mean, LH m2, LH m3, HL mean, HL m2, HL m3, HH mean, HH m2, HH m3]``.
+    ``[LH mean, LH m2, LH m3, HL mean, HL m2, HL m3, HH mean, HH m2, HH m3]``;
+    with ``magnitudes`` ``(N, 18)``: then the same of ``|LH|, |HL|, |HH|``.
     """
     _, lh, hl, hh = haar_dwt(image)
     rects = np.asarray(rects).reshape(-1, 4)
-    out = np.empty((len(rects), 9), np.float64)
+    bands = [lh, hl, hh] + ([np.abs(lh), np.abs(hl), np.abs(hh)] if magnitudes else [])
+    out = np.empty((len(rects), 3 * len(bands)), np.float64)
     for i, rect in enumerate(rects):
         r0, r1, c0, c1 = band_rect(rect, lh.shape)
-        for b, band in enumerate((lh, hl, hh)):
+        for b, band in enumerate(bands):
             v = band[r0:r1, c0:c1].ravel()
             mu = v.mean()
             dv = v - mu
