@@ -16,6 +16,7 @@ top-hat (light strokes) and the black top-hat (dark strokes) at S(1,5).
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import cv2
 import numpy as np
@@ -24,7 +25,8 @@ from ._image import resize_to
 from .config import Config
 from .features import extra_features, feature_names
 
-__all__ = ["Candidates", "Level", "extract_candidates", "pixel_rects", "region_rules", "oriented_box"]
+__all__ = ["Candidates", "Level", "extract_candidates", "pixel_rects", "region_rules", "oriented_box",
+           "clockwise_corners"]
 
 #: Levels smaller than this (either side, in pixels) are skipped.
 MIN_LEVEL_SIDE = 8
@@ -228,6 +230,23 @@ def pixel_rects(boxes: np.ndarray, width: int, height: int) -> np.ndarray:
     return np.ascontiguousarray(np.stack([x0, y0, x1 - x0, y1 - y0], axis=1).astype(np.int32))
 
 
+def clockwise_corners(corners) -> np.ndarray:
+    """4 corners of a rectangle (any order) as a (4, 2) float64 array, clockwise on screen from
+    the top-left one (the first with the smallest ``x + y``).
+
+    Examples
+    --------
+    >>> clockwise_corners([(0, 2), (3, 0), (0, 0), (3, 2)]).tolist()
+    [[0.0, 0.0], [3.0, 0.0], [3.0, 2.0], [0.0, 2.0]]
+    """
+    pts = [(float(px), float(py)) for px, py in corners]
+    cx = sum(p[0] for p in pts) / 4.0
+    cy = sum(p[1] for p in pts) / 4.0
+    pts.sort(key=lambda p: math.atan2(p[1] - cy, p[0] - cx))  # stable, as np.argsort(kind="stable")
+    start = min(range(4), key=lambda k: pts[k][0] + pts[k][1])
+    return np.array(pts[start:] + pts[:start], np.float64)
+
+
 def oriented_box(cands: Candidates, i: int) -> np.ndarray:
     """Minimum-area rectangle of candidate ``i``'s pixels, as 4 corners in input pixels.
 
@@ -239,22 +258,15 @@ def oriented_box(cands: Candidates, i: int) -> np.ndarray:
     equals ``cv2.minAreaRect`` of all its pixels at a tenth of the cost).
     Without a mask the axis-aligned box is returned.
     """
-    x0, y0, x1, y1 = cands.boxes[i]
     level = cands.levels[cands.level[i]]
     if level.mask is None:
+        x0, y0, x1, y1 = cands.boxes[i].tolist()
         return np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]], np.float64)
-    x, y, w, h, _ = (int(v) for v in cands.stats[i])
-    crop = np.ascontiguousarray(level.mask[y : y + h, x : x + w])
-    contours, _ = cv2.findContours(crop, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    x, y, w, h, _ = cands.stats[i].tolist()
+    contours, _ = cv2.findContours(level.mask[y : y + h, x : x + w], cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
     whole = [c for c in contours if cv2.boundingRect(c) == (0, 0, w, h)]
     pts = (whole[0] if whole else np.concatenate(contours)).reshape(-1, 2).astype(np.float32)
-    pts += np.float32([x + 0.5, y + 0.5])
     (cx, cy), (rw, rh), angle = cv2.minAreaRect(pts)
-    corners = cv2.boxPoints(((cx, cy), (rw + 1.0, rh + 1.0), angle)).astype(np.float64)
-    corners[:, 0] /= level.scale_x
-    corners[:, 1] /= level.scale_y
-    c = corners.mean(axis=0)
-    order = np.argsort(np.arctan2(corners[:, 1] - c[1], corners[:, 0] - c[0]))
-    corners = corners[order]
-    start = int(np.argmin(corners.sum(axis=1)))
-    return np.roll(corners, -start, axis=0)
+    corners = cv2.boxPoints(((cx + x + 0.5, cy + y + 0.5), (rw + 1.0, rh + 1.0), angle)).tolist()
+    sx, sy = level.scale_x, level.scale_y
+    return clockwise_corners([(px / sx, py / sy) for px, py in corners])

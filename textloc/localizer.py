@@ -9,7 +9,7 @@ import numpy as np
 
 from ._image import fit_max_side, to_gray
 from ._ops import get_ops
-from .candidates import extract_candidates, oriented_box
+from .candidates import clockwise_corners, extract_candidates, oriented_box
 from .config import Config
 from .model import ModelError, SVMModel
 
@@ -136,10 +136,7 @@ def group_lines(boxes: np.ndarray, *, gap: float = 1.0, min_overlap: float = 0.5
 
 def _enclosing_rect(points: np.ndarray) -> np.ndarray:
     """Minimum-area rectangle of ``points`` as 4 corners clockwise from the top-left one."""
-    corners = cv2.boxPoints(cv2.minAreaRect(points.astype(np.float32))).astype(np.float64)
-    c = corners.mean(axis=0)
-    corners = corners[np.argsort(np.arctan2(corners[:, 1] - c[1], corners[:, 0] - c[0]))]
-    return np.roll(corners, -int(np.argmin(corners.sum(axis=1))), axis=0)
+    return clockwise_corners(cv2.boxPoints(cv2.minAreaRect(points.astype(np.float32))).tolist())
 
 
 class TextLocalizer:
