@@ -90,6 +90,16 @@ def test_structuring_element_sizes(sizes, smooth, rng):
         check(img, smooth=smooth, **sizes, **mode)
 
 
+@pytest.mark.parametrize("close", [(3, 63), (2, 64), (1, 65), (3, 130), (1, 255), (40, 70), (255, 3), (6, 200)],
+                         ids=lambda c: f"{c[0]}x{c[1]}")
+@pytest.mark.parametrize("shape", [(50, 300), (37, 64), (20, 129)], ids=lambda s: f"{s[0]}x{s[1]}")
+def test_wide_closings(close, shape, rng):
+    """Closing windows and anchors spanning several 64-pixel bit words, and wider than the image."""
+    img = text_like(shape, rng)
+    for mode in [dict(threshold_mode="otsu", threshold_factor=0.8), dict(threshold_mode="fixed", threshold_value=3)]:
+        check(img, smooth="box", close_size=close, **mode)
+
+
 @pytest.mark.parametrize("shape", [(1, 1), (1, 9), (9, 1), (1, 200), (2, 7), (3, 63), (4, 65), (5, 127), (6, 128), (64, 64), (97, 53)], ids=str)
 def test_adversarial_images(shape, rng):
     h, w = shape

@@ -13,25 +13,29 @@ How the kernel works
   hands out chunks of at least 512).  Pass 1 takes the band through the grey
   chain in per-band scratch (recomputing the few halo rows it needs from its
   neighbours' rows), writes ``D`` and the band's integer statistic (sum, or
-  histogram for Otsu).  Pass 2 computes ``t`` from all bands' statistics and
-  makes the band's mask.  Integer statistics: results do not depend on the
-  thread count.
-* Grey rows are 16-pixel ``u8`` vectors whose max LLVM turns into SSE byte
-  max; erosions are complemented dilations; windows grow by one-pixel shift
-  steps (see :mod:`tikernels._swar`).
+  histogram for Otsu).  Between the passes ``t`` is computed once from all
+  bands' statistics; pass 2 makes the band's mask.  Integer statistics:
+  results do not depend on the thread count.
+* Grey rows are ``LANES``-pixel ``u8`` vectors whose max LLVM turns into SSE
+  byte max; erosions are complemented dilations; windows grow by one-pixel
+  shift steps (see :mod:`tikernels._swar`).
 * ``opening(S) then closing(S)`` is ``E(D(D(E(x))))``; the two dilations merge
   into one with a ``(2r-1) x (2c-1)`` rectangle anchored at twice the anchor
   (exact with replicated borders: composing clipped windows on a rectangle
   clips the summed window).
 * Thresholding commutes with flat min/max (``max > t`` iff some pixel ``> t``),
   so ``closing(D) > t`` is the binary closing of ``D > t``: pass 2 works on
-  bit rows (64 pixels per word), ``|`` and ``&`` instead of grey min/max.
+  bit rows (64 pixels per word), ``|`` and ``&`` over windows grown by
+  doubling spans instead of grey min/max (0.2 ms less at 640x480 than the
+  grey closing by 5x15).
 * ``t`` (mean mode) is ``floor(factor * sum / n)`` in float64 as in the
   reference; the kernel cannot reproduce Python's float64 rounding (Taichi
   compiles with fast-math), so Python precomputes, per ``(factor, n)``, the
   smallest integer sum giving each ``t`` (monotone in the sum) into a small
-  field and the kernel counts thresholds passed.  Otsu needs two launches:
-  the histogram comes back to Python, which picks the level (:func:`otsu_level`).
+  field and the kernel counts thresholds passed.  Otsu's level is decided in
+  the kernel in float64 unless the best two partitions are within 1e-9; then
+  the histogram comes back to Python, which picks the level exactly
+  (:func:`otsu_level`), and a second launch makes the mask.
 """
 
 # (no "from __future__ import annotations": Taichi reads the kernel annotations at run time)
@@ -45,7 +49,7 @@ import numpy as np
 
 from ._morphology import _as_pixels, _blur_simd_block, _elems, _nbands, _Output, _pad
 from ._runtime import LOCK, launch, on_runtime_thread, ti_module
-from ._swar import LANES, _macro, funcs
+from ._swar import HI, LANES, LO7, _macro, funcs
 from ._validate import as_int, as_ksize, as_u8_image
 
 __all__ = ["candidate_map", "otsu_level"]
@@ -178,6 +182,7 @@ def _kernels(vcap: int):
     LW = LANES // 8
     PAD = sw.PAD
     u64 = ti.u64
+    u32 = ti.u32
     u8 = ti.u8
     i32 = ti.i32
     i64 = ti.i64
@@ -199,6 +204,8 @@ def _kernels(vcap: int):
     fb.dense(ti.i, 256).place(table)
     tres = ti.field(i32)
     fb.dense(ti.i, 1).place(tres)
+    bf = ti.field(u64)  # bit rows (64 pixels a word): 2 regions + a row buffer per band
+    fb.dense(ti.i, vcap).place(bf)
     fb.finalize()
 
     @ti.kernel
@@ -216,12 +223,93 @@ def _kernels(vcap: int):
         """Bits shift .. shift + bits - 1 of the i64 c, as i32 (plain Python: runs at compile time)."""
         return ti.cast((c >> shift) & ((1 << bits) - 1), i32)
 
-    # the chain's morphology ops on band regions: (source region, destination region, is max), packed
-    # as src | dst << 2 | max << 4; op 7 is D = |A - B| -> 1 (see make_fused)
+    # the chain's grey morphology ops on band regions: (source region, destination region, is max),
+    # packed as src | dst << 2 | max << 4; op 7 is D = |A - B| -> 1 (see make_fused)
     OPS = ti.Vector([s | d << 2 | m << 4 for s, d, m in [
         (0, 1, 0), (1, 0, 1), (0, 1, 0),  # S = E(D(E(x))) by (sr, sc), the two dilations merged
         (1, 2, 0), (1, 3, 1), (2, 0, 1), (3, 2, 0),  # A1 = E(S), B1 = D(S), A = D(A1), B = E(B1)
-        (0, 0, 0), (1, 3, 1), (3, 0, 0)]], dt=i32)  # (D), D(D), C = E(D(D))
+        (0, 0, 0)]], dt=i32)  # (D)
+    ONES = 0xFFFFFFFFFFFFFFFF
+
+    @_macro
+    def bop(a, v, is_and):
+        """a & v (is_and) or a | v, on u64 bit words."""
+        return ti.select(is_and != 0, a & v, a | v)
+
+    @_macro
+    def pack_bits(g):
+        """u64 word with 0x80 in each selected byte lane -> its 8 lane bits (bit k = byte k)."""
+        return ((g >> sw.k64(7)) * sw.k64(0x0102040810204080)) >> sw.k64(56)
+
+    @_macro
+    def spread_bits(b):
+        """8 bits (u64 < 256) -> u64 word with 0xFF in byte k where bit k is set."""
+        x = (b * sw.k64(0x0101010101010101)) & sw.k64(0x8040201008040201)
+        h = (((x & sw.k64(LO7)) + sw.k64(LO7)) | x) & sw.k64(HI)
+        return (h << sw.k64(1)) - (h >> sw.k64(7))
+
+    @_macro
+    def funnel(lo, hi, sh):
+        """The 64 bits starting at bit sh (0..63, u64) of the 128-bit hi:lo."""
+        return (lo >> sh) | ((hi << sw.k64(1)) << (sw.k64(63) - sh))
+
+    @ti.func
+    def bit_shift_op(base, n, s, is_and):
+        """M(x) = op(M(x), M(x + s)) on the bit row bf[base:base + n], in place (left to right:
+        each word reads words at or after itself, not yet updated); bits past the row are the
+        identity of op."""
+        q = s >> 6
+        sh = ti.cast(s & 63, u64)
+        ident = ti.select(is_and != 0, u64(ONES), u64(0))
+        for i in range(n):
+            lo = ident
+            hi = ident
+            if i + q < n:
+                lo = bf[base + i + q]
+            if i + q + 1 < n:
+                hi = bf[base + i + q + 1]
+            bf[base + i] = bop(bf[base + i], funnel(lo, hi, sh), is_and)
+
+    @ti.func
+    def bit_rows(sb, db, NW, r0, r1, H, W, kr, kc, ar, ac, is_and, pb):
+        """Rows r0..r1-1 of the binary dilation (OR) or erosion (AND, ``is_and``) by a kr x kc
+        rectangle anchored at (ac, ar), the window clipped to the image (what grey morphology
+        with replicated borders does to a 0/1 image).  Bit row y of the source is at
+        ``bf[sb + y * NW:]`` (NW 64-pixel words, bits past W ignored), output row r goes to
+        ``bf[db + r * NW:]``; ``bf[pb:]`` is a row buffer of NW + 10 words.
+
+        Per row: op over the window's rows into the buffer (framed by identity words, bits
+        past W set to the identity), then M(x) = op over [x, x + kc - 1] by doubling spans
+        (ceil(log2 kc) shifted passes), and out(x) = M(x - ac), read at a bit offset.
+        """
+        ident = ti.select(is_and != 0, u64(ONES), u64(0))
+        PL = (ac + 63) >> 6  # identity words before the row: out(x) reads M from x - ac
+        n = PL + NW + ((kc - 1 - ac + 63) >> 6) + 1
+        vb = ti.cast(W - 64 * (NW - 1), u64)  # valid bits of the last word, 1..64
+        tail = ((u64(1) << (vb - u64(1))) << u64(1)) - u64(1)
+        off = PL * 64 - ac
+        q = off >> 6
+        sh = ti.cast(off & 63, u64)
+        for r in range(r0, r1):
+            ya = ti.max(r - ar, 0)
+            yb = ti.min(r - ar + kr - 1, H - 1)
+            for i in range(n):
+                bf[pb + i] = ident
+            for e in range(NW):
+                bf[pb + PL + e] = bf[sb + ya * NW + e]
+            for y in range(ya + 1, yb + 1):
+                for e in range(NW):
+                    bf[pb + PL + e] = bop(bf[pb + PL + e], bf[sb + y * NW + e], is_and)
+            last = bf[pb + PL + NW - 1]
+            bf[pb + PL + NW - 1] = ti.select(is_and != 0, last | ~tail, last & tail)
+            span = 1
+            while 2 * span <= kc:
+                bit_shift_op(pb, n, span, is_and)
+                span *= 2
+            if span < kc:
+                bit_shift_op(pb, n, kc - span, is_and)
+            for e in range(NW):
+                bf[db + r * NW + e] = funnel(bf[pb + q + e], bf[pb + q + e + 1], sh)
 
     def make_fused(BOX, MODE):
         """The fused kernel for smoothing "box" (BOX) or "morph"/"none", threshold mode MODE (0, 1, 2).
@@ -267,7 +355,6 @@ def _kernels(vcap: int):
                     org = b * BAND - (y0 - HALO) * NE  # region k row r at org + k * RB * NE + r * NE
                     sc = fld(c1, 8, 8)
                     ec = fld(c1, 24, 8)
-                    cc = fld(c1, 40, 8)
                     # rows each step must produce, from the end of the chain backwards (clipped)
                     cu = cr // 2
                     m0 = ti.max(y0 - cu, 0)  # D(D)
@@ -302,17 +389,16 @@ def _kernels(vcap: int):
                             for e in range(NE):
                                 vf[org + creg * RB * NE + r * NE + e] = src[r, e]
                     # per-op rectangle, anchor and output rows (op 1 is the merged dilation)
-                    KR = ti.Vector([sr, 2 * sr - 1, sr, er, er, er, er, 1, cr, cr])
-                    KC = ti.Vector([sc, 2 * sc - 1, sc, ec, ec, ec, ec, 1, cc, cc])
-                    AR = ti.Vector([au, 2 * au, au, ae, ae, ae, ae, 0, cu, cu])
+                    KR = ti.Vector([sr, 2 * sr - 1, sr, er, er, er, er, 1])
+                    KC = ti.Vector([sc, 2 * sc - 1, sc, ec, ec, ec, ec, 1])
+                    AR = ti.Vector([au, 2 * au, au, ae, ae, ae, ae, 0])
                     bs = sc // 2
                     be = ec // 2
-                    bc = cc // 2
-                    AC = ti.Vector([bs, 2 * bs, bs, be, be, be, be, 0, bc, bc])
-                    R0 = ti.Vector([q0, p0, s0, a0, a0, g0, g0, g0, m0, y0])
-                    R1 = ti.Vector([q1, p1, s1, a1, a1, g1, g1, g1, m1, y1])
+                    AC = ti.Vector([bs, 2 * bs, bs, be, be, be, be, 0])
+                    R0 = ti.Vector([q0, p0, s0, a0, a0, g0, g0, g0])
+                    R1 = ti.Vector([q1, p1, s1, a1, a1, g1, g1, g1])
                     ops = OPS
-                    for op in range(first, 10):
+                    for op in range(first, 8):
                         if op != 7:
                             o = ops[op]
                             sw.morph_rows(vf, org + (o & 3) * RB * NE, NE, org + ((o >> 2) & 3) * RB * NE, NE,
@@ -400,7 +486,7 @@ def _kernels(vcap: int):
                         t = -1
             tres[0] = t
 
-            # ------------------------------------- pass 2: mask = C > t (SWAR bytes)
+            # ---------------- pass 2: mask = closing(D, close) > t = binary closing of (D > t)
             for it in range(NB * 512):
                 tb = tres[0]
                 if it % 512 == 0 and tb >= 0:  # (t < 0: Otsu near tie, Python relaunches with t)
@@ -408,13 +494,34 @@ def _kernels(vcap: int):
                     y0 = b * H // NB
                     y1 = (b + 1) * H // NB
                     org = b * BAND - (y0 - HALO) * NE
+                    cc = fld(c1, 40, 8)
+                    cu = cr // 2
+                    m0 = ti.max(y0 - cu, 0)
+                    m1 = ti.min(y1 + cr - 1 - cu, H)
+                    g0 = ti.max(m0 - cu, 0)
+                    g1 = ti.min(m1 + cr - 1 - cu, H)
+                    NW = (W + 63) >> 6  # bit words per row
+                    BB = 2 * RB * NW + NW + 10  # bit words per band
+                    borg = b * BB - (y0 - HALO) * NW  # bit region k row r at borg + k * RB * NW + r * NW
                     T1 = ti.cast(ti.min(tb + 1, 255), u64) * u64(0x0101010101010101)
                     on = u64(0) - ti.cast(tb < 255, u64)
+                    for r in range(g0, g1):
+                        for k in range(NW):
+                            bits = u64(0)
+                            for h in ti.static(range(2)):  # the word's two L-pixel elements
+                                e = 2 * k + h
+                                if e < NE:
+                                    w = sw.to64(vf[org + RB * NE + r * NE + e])
+                                    for j in ti.static(range(LW)):
+                                        bits |= pack_bits(sw.ge_hi(w[j], T1) & on) << sw.k64(8 * (LW * h + j))
+                            bf[borg + r * NW + k] = bits
+                    bit_rows(borg, borg + RB * NW, NW, m0, m1, H, W, cr, cc, cu, cc // 2, 0, b * BB + 2 * RB * NW)
+                    bit_rows(borg + RB * NW, borg, NW, y0, y1, H, W, cr, cc, cu, cc // 2, 1, b * BB + 2 * RB * NW)
                     for r in range(y0, y1):
-                        for e in range(NE):
-                            w = sw.to64(vf[org + r * NE + e])
-                            for j in ti.static(range(LW)):
-                                dst[r, e * LW + j] = sw.ge_mask(w[j], T1) & on
+                        for k in range(NW):
+                            bits = bf[borg + r * NW + k]
+                            for j in ti.static(range(8)):
+                                dst[r, 8 * k + j] = spread_bits((bits >> sw.k64(8 * j)) & sw.k64(0xFF))
             return tres[0]
 
         return fused
