@@ -141,9 +141,10 @@ def main(argv=None) -> int:
         print(f"{name:<28} {statistics.median(t):10.3f} {q(t, 25):8.3f} {q(t, 75):8.3f} {q(t, 95):8.3f}")
     print(f"ratio taichi / reference (median): {res['ratio_median']:.3f}  "
           f"(speed-up {1 / res['ratio_median']:.2f}x); {res['regions_per_image']:.2f} regions per image")
-    print("start-up, import textloc -> first detect() returned (s): "
-          + ", ".join(f"{s['first_detect_s']:.2f}" for s in startup)
-          + f"  (import alone: {statistics.median(s['import_s'] for s in startup):.2f} s median)")
+    if startup:
+        print("start-up, import textloc -> first detect() returned (s): "
+              + ", ".join(f"{s['first_detect_s']:.2f}" for s in startup)
+              + f"  (import alone: {statistics.median(s['import_s'] for s in startup):.2f} s median)")
     if args.json:
         with open(args.json, "w") as f:
             json.dump(res, f, indent=2, default=float)

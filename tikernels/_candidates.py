@@ -281,6 +281,8 @@ def _kernels(vcap: int):
         Per row: op over the window's rows into the buffer (framed by identity words, bits
         past W set to the identity), then M(x) = op over [x, x + kc - 1] by doubling spans
         (ceil(log2 kc) shifted passes), and out(x) = M(x - ac), read at a bit offset.
+        (One call site each for this and bit_shift_op: Taichi transforms a ti.func again at
+        every call site, which costs first-call time.)
         """
         ident = ti.select(is_and != 0, u64(ONES), u64(0))
         PL = (ac + 63) >> 6  # identity words before the row: out(x) reads M from x - ac
@@ -302,12 +304,11 @@ def _kernels(vcap: int):
                     bf[pb + PL + e] = bop(bf[pb + PL + e], bf[sb + y * NW + e], is_and)
             last = bf[pb + PL + NW - 1]
             bf[pb + PL + NW - 1] = ti.select(is_and != 0, last | ~tail, last & tail)
-            span = 1
-            while 2 * span <= kc:
-                bit_shift_op(pb, n, span, is_and)
-                span *= 2
-            if span < kc:
-                bit_shift_op(pb, n, kc - span, is_and)
+            span = 1  # M covers [x, x + span - 1]; doubling, the last step only what is missing
+            while span < kc:
+                step = ti.min(span, kc - span)
+                bit_shift_op(pb, n, step, is_and)
+                span += step
             for e in range(NW):
                 bf[db + r * NW + e] = funnel(bf[pb + q + e], bf[pb + q + e + 1], sh)
 
@@ -515,8 +516,9 @@ def _kernels(vcap: int):
                                     for j in ti.static(range(LW)):
                                         bits |= pack_bits(sw.ge_hi(w[j], T1) & on) << sw.k64(8 * (LW * h + j))
                             bf[borg + r * NW + k] = bits
-                    bit_rows(borg, borg + RB * NW, NW, m0, m1, H, W, cr, cc, cu, cc // 2, 0, b * BB + 2 * RB * NW)
-                    bit_rows(borg + RB * NW, borg, NW, y0, y1, H, W, cr, cc, cu, cc // 2, 1, b * BB + 2 * RB * NW)
+                    for op in range(2):  # dilation of region 0 rows m0..m1 -> 1, erosion of those -> 0
+                        bit_rows(borg + op * RB * NW, borg + (1 - op) * RB * NW, NW, ti.select(op == 0, m0, y0),
+                                 ti.select(op == 0, m1, y1), H, W, cr, cc, cu, cc // 2, op, b * BB + 2 * RB * NW)
                     for r in range(y0, y1):
                         for k in range(NW):
                             bits = bf[borg + r * NW + k]

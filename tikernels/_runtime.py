@@ -26,6 +26,7 @@ import atexit
 import contextlib
 import dataclasses
 import functools
+import linecache
 import queue
 import os
 import sys
@@ -134,12 +135,41 @@ def ti_module():
                 # Taichi takes a stdout that is not sys.__stdout__ (ours, redirected below) for a
                 # notebook's and then prints its kernel-print buffer after every launch (~6 us)
                 os.environ.setdefault("TI_ENABLE_PYBUF", "0")
-                with contextlib.redirect_stdout(sys.stderr):
+                with contextlib.redirect_stdout(sys.stderr), _fast_getframeinfo():
                     import taichi
 
                 _faster_frontend()
                 _TI = taichi
     return _TI
+
+
+def _frame_line(frame) -> str:
+    """The source line a frame is executing ('' if unknown), as ``inspect.getframeinfo`` finds it."""
+    return linecache.getline(frame.f_code.co_filename, frame.f_lineno, frame.f_globals)
+
+
+@contextlib.contextmanager
+def _fast_getframeinfo():
+    """While taichi is imported: ``inspect.getframeinfo(frame)`` reads the frame's one line
+    through linecache.  Each ``@ti.kernel`` / ``@ti.func`` taichi defines at import asks it
+    for the decorating frame's line (``kernel_impl._inside_class``), and the standard one
+    scans ``sys.modules`` for the frame's module every time: import 0.21 s -> 0.13 s."""
+    import inspect
+
+    orig = inspect.getframeinfo
+
+    def getframeinfo(frame, context=1):
+        if context != 1 or not inspect.isframe(frame):
+            return orig(frame, context)
+        line = _frame_line(frame)
+        return inspect.Traceback(frame.f_code.co_filename, frame.f_lineno, frame.f_code.co_name,
+                                 [line] if line else None, 0 if line else None)
+
+    inspect.getframeinfo = getframeinfo
+    try:
+        yield
+    finally:
+        inspect.getframeinfo = orig
 
 
 def _faster_frontend():
@@ -153,6 +183,8 @@ def _faster_frontend():
       caret-underlined, text-wrapped source excerpt; now file, line and function.
     * Taichi looks up a ``ti.func``'s source again at each call site through ``inspect`` (which
       scans ``sys.modules`` every time); the source of a code object does not change: memoised.
+    * Every ``@ti.kernel`` asks ``inspect.getframeinfo`` for the decorating frame's source line
+      (is it a class body?), which scans ``sys.modules`` too; the line is read directly.
     """
     from taichi.lang.ast import ast_transformer_utils as atu
 
@@ -165,6 +197,20 @@ def _faster_frontend():
 
     for name in ("getsourcelines", "getsourcefile"):
         setattr(kernel_impl, name, _memo_by_code(getattr(kernel_impl, name)))
+
+    patterns = kernel_impl._KERNEL_CLASS_STACKFRAME_STMT_RES
+
+    def _inside_class(level_of_class_stackframe):
+        # what taichi's own does (is the decorated function's frame at a "class" / "@data_oriented"
+        # line?), reading that one line through linecache instead of inspect.getframeinfo, which
+        # scans sys.modules for the frame's module at every @ti.kernel
+        try:
+            line = _frame_line(sys._getframe(level_of_class_stackframe)).strip()
+        except ValueError:  # no frame that deep
+            return False
+        return any(p.match(line) for p in patterns)
+
+    kernel_impl._inside_class = _inside_class
 
 
 def _memo_by_code(fn):

@@ -257,12 +257,12 @@ def _build_kernels():
                 for z in ti.static(range(15)):
                     tot[z] += buf[_HEAD + n_rects + t, z]
             cnt = buf[i, 2] * buf[i, 3]
-            for z in ti.static(range(3)):
-                m = central(tot[5 * z], tot[5 * z + 1], tot[5 * z + 2], cnt)  # of v
-                ma = central(tot[5 * z + 3], tot[5 * z + 1], tot[5 * z + 4], cnt)  # of |v|
+            for c in range(6):  # band z = c % 3 of v (c < 3) or of |v|; one call site: less to compile
+                z = c % 3
+                a = c // 3  # sums of v, v**2, v**3 at 5 z + 0, 1, 2; of |v|, |v|**3 at 5 z + 3, 4
+                m = central(tot[5 * z + 3 * a], tot[5 * z + 1], tot[5 * z + 2 + 2 * a], cnt)
                 for q in ti.static(range(3)):
-                    buf[i, 3 * z + q] = ti.bit_cast(m[q], ti.i64)
-                    buf[i, 9 + 3 * z + q] = ti.bit_cast(ma[q], ti.i64)
+                    buf[i, 9 * a + 3 * z + q] = ti.bit_cast(m[q], ti.i64)
 
     return types.SimpleNamespace(dwt=dwt, moments=moments)
 
