@@ -105,6 +105,10 @@ class Config:
         Keep a region if W/H > ``min_aspect`` (eq. 8, 1.5).
     min_density : float
         Keep a region if area / (W H) > ``min_density`` (eq. 9, 0.1).
+    oriented_rules : bool
+        Also keep a component that fails eq. 8 or 9 on its axis-aligned box
+        but passes both on its minimum-area rectangle (a tilted line: its
+        axis-aligned box is nearly square and mostly empty).
     min_height, min_width : int
         Size rule any user needs (not in the paper): components smaller than
         this (in pixels of the scale they were found at) are noise.
@@ -119,7 +123,8 @@ class Config:
         scales: 0.295 / 0.222 -> 0.354 / 0.244 (CV F1 of the SVM 0.800 ->
         0.847); one scale 0.144 / 0.151 -> 0.150 / 0.151.  Every added
         feature has a positive permutation importance (``bench/out/importance.md``).
-        Costs ~1-2 ms per image (one more DWT launch, 6 integral images).
+        The magnitudes' moments come from the same ``dwt_moments`` launch
+        (``magnitudes=True``), so the cost over the 9 is small.
     score_threshold : float
         A verified region needs SVM decision value > ``score_threshold``.
     nms : bool
@@ -170,6 +175,7 @@ class Config:
     pack_levels: bool = True
     min_aspect: float = 1.5
     min_density: float = 0.1
+    oriented_rules: bool = False
     min_height: int = 6
     min_width: int = 12
     max_height_fraction: float = 0.8
@@ -209,6 +215,8 @@ class Config:
         if not isinstance(self.pack_levels, bool):
             raise ConfigError(f"pack_levels must be a bool, got {self.pack_levels!r}")
         _number(self.min_aspect, "min_aspect", 0.0)
+        if not isinstance(self.oriented_rules, bool):
+            raise ConfigError(f"oriented_rules must be a bool, got {self.oriented_rules!r}")
         _number(self.min_density, "min_density", 0.0, 1.0)
         for name in ("min_height", "min_width"):
             v = getattr(self, name)
