@@ -147,6 +147,7 @@ def rows():
         Row("default, SVM grid widened (C to 100, gamma from 0.01)", D, vd,
             {"c_grid": (0.3, 1.0, 3.0, 10.0, 30.0, 100.0), "gamma_grid": (0.01, 0.03, 0.1, 0.3, 1.0)}),
         Row("default, labels: negative cover 0.1", D, vd, {"negative": 0.1}),
+        Row("default + oriented rules (eqs. 8-9 on the min-area rectangle too)", r(D, oriented_rules=True), vd),
     ]
     return out
 

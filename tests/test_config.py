@@ -68,6 +68,7 @@ def test_round_trip_json():
         ({"nms": 1}, r"nms must be a bool, got 1"),
         ({"nms_contain": "all"}, r"unsupported nms_contain, got 'all'"),
         ({"group_lines": "yes"}, r"group_lines must be a bool, got 'yes'"),
+        ({"oriented_rules": 1}, r"oriented_rules must be a bool, got 1"),
         ({"group_gap": -1.0}, r"group_gap must be in \[0.0, 100.0\], got -1.0"),
     ],
 )

@@ -25,8 +25,8 @@ from ._image import resize_to
 from .config import Config
 from .features import extra_features, feature_names
 
-__all__ = ["Candidates", "Level", "extract_candidates", "pixel_rects", "region_rules", "oriented_box",
-           "clockwise_corners"]
+__all__ = ["Candidates", "Level", "extract_candidates", "pixel_rects", "region_rules", "oriented_rules",
+           "oriented_box", "clockwise_corners"]
 
 #: Levels smaller than this (either side, in pixels) are skipped.
 MIN_LEVEL_SIDE = 8
@@ -94,6 +94,47 @@ def region_rules(stats: np.ndarray, config: Config, height: int) -> np.ndarray:
         & (w >= config.min_width)
         & (h <= config.max_height_fraction * height)
     )
+
+
+def oriented_rules(mask: np.ndarray, stats: np.ndarray, kept: np.ndarray, config: Config, height: int) -> np.ndarray:
+    """Components not ``kept`` that pass eqs. 8 and 9 on their minimum-area rectangle.
+
+    For each component of ``mask`` (its level's candidate mask, ``stats`` its
+    ``x, y, w, h, area`` rows) that is not yet ``kept`` and passes the size
+    rules (``min_height``, ``min_width``, ``max_height_fraction`` on the
+    axis-aligned box), the rectangle of its outer contour (as
+    :func:`oriented_box`: sides ``L >= S`` in pixels) must have ``L / S >
+    min_aspect``, ``area / (L S) > min_density`` and ``S >= min_height``.
+
+    Examples
+    --------
+    >>> m = np.zeros((50, 60), np.uint8)
+    >>> for i in range(30):
+    ...     m[5 + i, 5 + i : 17 + i] = 255  # a bar at 45 degrees, 12 pixels wide along the rows
+    >>> st = cv2.connectedComponentsWithStats(m)[2][1:]
+    >>> st.tolist()
+    [[5, 5, 41, 30, 360]]
+    >>> region_rules(st, Config(), 50).tolist(), oriented_rules(m, st, np.array([False]), Config(), 50).tolist()
+    ([False], [True])
+    >>> m[:] = 0; m[10:30, 10:30] = 255  # a square stays out
+    >>> st = cv2.connectedComponentsWithStats(m)[2][1:]
+    >>> oriented_rules(m, st, np.array([False]), Config(), 50).tolist()
+    [False]
+    """
+    w, h = stats[:, 2], stats[:, 3]
+    todo = ~kept & (h >= config.min_height) & (w >= config.min_width) & (h <= config.max_height_fraction * height)
+    out = np.zeros(len(stats), bool)
+    for i in np.flatnonzero(todo).tolist():
+        x, y, wi, hi, area = stats[i].tolist()
+        contours, _ = cv2.findContours(mask[y : y + hi, x : x + wi], cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+        whole = [c for c in contours if cv2.boundingRect(c) == (0, 0, wi, hi)]
+        if not whole:
+            continue
+        _, (rw, rh), _ = cv2.minAreaRect(whole[0])
+        long_side, short_side = max(rw, rh) + 1.0, min(rw, rh) + 1.0
+        out[i] = (long_side > config.min_aspect * short_side and area > config.min_density * long_side * short_side
+                  and short_side >= config.min_height)
+    return out
 
 
 def level_image(gray: np.ndarray, scale: float, cache: dict):
@@ -192,7 +233,10 @@ def extract_candidates(gray: np.ndarray, config: Config, ops, *, keep_masks: boo
             if ox:
                 sl = sl.copy()
                 sl[:, 0] -= ox
-            sl = sl[region_rules(sl, config, hs)]
+            keep = region_rules(sl, config, hs)
+            if config.oriented_rules:
+                keep |= oriented_rules(mask[:hs, ox : ox + ws], sl, keep, config, hs)
+            sl = sl[keep]
             if len(sl) == 0:
                 continue
             x, y, w, h = (sl[:, i].astype(np.float64) for i in range(4))

@@ -108,7 +108,11 @@ class Config:
     oriented_rules : bool
         Also keep a component that fails eq. 8 or 9 on its axis-aligned box
         but passes both on its minimum-area rectangle (a tilted line: its
-        axis-aligned box is nearly square and mostly empty).
+        axis-aligned box is nearly square and mostly empty).  Did not pay on
+        validation (default config, DetEval F / IoU F): 0.382 / 0.286 off,
+        0.348 / 0.246 on (MSRA part 0.341 -> 0.328; 6.6 instead of 4.0
+        detections per image: the components it admits are mostly not
+        text); off by default.
     min_height, min_width : int
         Size rule any user needs (not in the paper): components smaller than
         this (in pixels of the scale they were found at) are noise.
