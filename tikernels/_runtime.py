@@ -11,6 +11,9 @@ Taichi keeps a single runtime per process; it is not thread-safe, and a second
   and with Taichi's network version check disabled.
 * :data:`LOCK` serialises every kernel launch: callers from many threads get
   the serial results.
+* :func:`launch` runs a kernel's first call through Taichi and the later ones
+  through :class:`_FastLaunch` (the same C++ launch with the argument handling
+  done once): ~25 us a launch instead of ~130 us.
 * Taichi builds a field tree (``ti.init``, ``FieldsBuilder.finalize``) only on
   the thread that called ``ti.init``; on any other thread it raises and the
   next call crashes the process.  So the runtime lives on one daemon thread of
