@@ -118,3 +118,20 @@ def test_fast_launch_equals_taichi_path_and_falls_back():
     a, v = fresh()
     assert launch(k, a, v, np.int64(1), 0.0) == sum(2 * i + 1 for i in range(5))
     assert k._tikernels_fast is fast
+
+
+def test_kernels_the_fast_path_does_not_cover_go_through_taichi():
+    from tikernels._runtime import launch, ti_module
+
+    ti = ti_module()
+    tikernels.init()
+
+    @ti.kernel
+    def add(a: ti.types.ndarray(dtype=ti.i32, ndim=1), k: ti.template()):
+        for i in range(a.shape[0]):
+            a[i] += k
+
+    a = np.zeros(4, np.int32)
+    for k in (1, 2, 2):
+        launch(add, a, k)
+    assert add._tikernels_fast is False and a.tolist() == [5] * 4

@@ -333,12 +333,12 @@ def launch(kernel, *args):
     with LOCK:
         if _INFO is None:
             init()
-        fast = getattr(kernel, "_tikernels_fast", None)
-        if fast is not None and fast.accepts(args):
+        fast = getattr(kernel, "_tikernels_fast", None)  # None: not tried yet; False: not eligible
+        if fast and fast.accepts(args):
             return fast(args)
         ret = kernel(*args)
         if fast is None:
-            kernel._tikernels_fast = _FastLaunch.build(kernel, args)
+            kernel._tikernels_fast = _FastLaunch.build(kernel, args) or False
         return ret
 
 
