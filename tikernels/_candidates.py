@@ -31,8 +31,8 @@ How the kernel works
 * ``t`` (mean mode) is ``floor(factor * sum / n)`` in float64 as in the
   reference; the kernel cannot reproduce Python's float64 rounding (Taichi
   compiles with fast-math), so Python precomputes, per ``(factor, n)``, the
-  smallest integer sum giving each ``t`` (monotone in the sum) into a small
-  field and the kernel counts thresholds passed.  Otsu's level is decided in
+  smallest integer sum giving each ``t`` (monotone in the sum) into a 256-entry
+  table (a kernel argument) and the kernel counts thresholds passed.  Otsu's level is decided in
   the kernel in float64 unless the best two partitions are within 1e-9; then
   the histogram comes back to Python, which picks the level exactly
   (:func:`otsu_level`), and a second launch makes the mask.
@@ -200,18 +200,11 @@ def _kernels(vcap: int):
     fb.dense(ti.i, 256).place(hm)
     total = ti.field(i64)  # sum of D
     fb.dense(ti.i, 1).place(total)
-    table = ti.field(i64)
-    fb.dense(ti.i, 256).place(table)
     tres = ti.field(i32)
     fb.dense(ti.i, 1).place(tres)
     bf = ti.field(u64)  # bit rows (64 pixels a word): 2 regions + a row buffer per band
     fb.dense(ti.i, vcap).place(bf)
     fb.finalize()
-
-    @ti.kernel
-    def set_table(t: ti.types.ndarray(dtype=i64, ndim=1)):
-        for k in range(256):
-            table[k] = t[k]
 
     @ti.kernel
     def read_hist(out: ti.types.ndarray(dtype=i64, ndim=1)):
@@ -321,7 +314,7 @@ def _kernels(vcap: int):
         """
 
         @ti.kernel
-        def fused(src: px2, dst: nd2, c0: i64, c1: i64) -> i32:
+        def fused(src: px2, dst: nd2, table: ti.types.ndarray(dtype=i64, ndim=1), c0: i64, c1: i64) -> i32:
             # c0: W[0:20] NB[20:24] smooth[24:26] phase[28:30] tfix[30:39] wsimd[39:59]
             # c1: sr[0:8] sc[8:16] er[16:24] ec[24:32] cr[32:40] cc[40:48]
             H = src.shape[0]
@@ -532,10 +525,11 @@ def _kernels(vcap: int):
     def fused(box: bool, mode: int):
         return make_fused(box, mode)
 
-    return types.SimpleNamespace(fused=fused, set_table=set_table, read_hist=read_hist)
+    return types.SimpleNamespace(fused=fused, read_hist=read_hist)
 
 
-_STATE = {"cap": 0, "table_key": None, "kernels": None}
+_STATE = {"cap": 0, "kernels": None}
+_NO_TABLE = np.zeros(256, np.int64)  # the table argument of a fixed threshold (unused)
 
 
 def _kernels_for(need: int):
@@ -544,7 +538,7 @@ def _kernels_for(need: int):
     while cap < need:
         cap *= 2
     if _STATE["kernels"] is None or cap != _STATE["cap"]:
-        _STATE.update(cap=cap, table_key=None)
+        _STATE["cap"] = cap
         _STATE["kernels"] = _kernels(cap)
     return _STATE["kernels"]
 
@@ -647,17 +641,12 @@ def candidate_map(
 
     with LOCK:
         k = _kernels_for(need)
-        if mode in (1, 2):
-            key = (mode, factor, h * w if mode == 1 else 0)
-            if _STATE["table_key"] != key:
-                table = _mean_table(factor, h * w) if mode == 1 else _otsu_table(factor)
-                launch(k.set_table, table)
-                _STATE["table_key"] = key
+        table = _mean_table(factor, h * w) if mode == 1 else _otsu_table(factor) if mode == 2 else _NO_TABLE
         fused = k.fused(sm == 2, mode)
-        t = int(launch(fused, src, dst.words, c0(3, tfix), c1))
+        t = int(launch(fused, src, dst.words, table, c0(3, tfix), c1))
         if t < 0:  # Otsu near-tie: decide exactly, then make the mask with that t
             hist = np.empty(256, np.int64)
             launch(k.read_hist, hist)
             t = min(max(math.floor(factor * otsu_level(hist)), 0), 255)
-            launch(fused, src, dst.words, c0(2, t), c1)
+            launch(fused, src, dst.words, table, c0(2, t), c1)
     return dst.result(), t
