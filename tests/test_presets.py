@@ -59,7 +59,10 @@ def test_paper_preset_is_the_papers_method():
 def test_shipped_models_were_trained_with_their_preset(name):
     config, path = get_preset(name)
     model = SVMModel.load(path)
-    assert model.metadata["config"] == config.to_dict()
+    # a Config field added after training (with the default that keeps the old behaviour) is
+    # absent from the stored dict: compare as Config objects
+    assert Config.from_dict(model.metadata["config"]) == config
+    assert set(model.metadata["config"]) <= set(config.to_dict())
     assert model.metadata["preset"] == name
     assert model.feature_set == config.features
     assert load_preset_model(name) is load_preset_model(name)
