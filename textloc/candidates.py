@@ -96,14 +96,24 @@ def region_rules(stats: np.ndarray, config: Config, height: int) -> np.ndarray:
     )
 
 
+def _component_rect(mask: np.ndarray, x: int, y: int, w: int, h: int):
+    """``cv2.minAreaRect`` (in crop coordinates, pixel centres) of the component of ``mask`` whose
+    bounding box is ``x, y, w, h``: its outer contour is the one whose bounding rectangle is the
+    whole crop (8-connected ``cv2.findContours``; the rectangle of a pixel set is that of its
+    outer boundary, so this equals ``minAreaRect`` of all its pixels at a tenth of the cost)."""
+    contours, _ = cv2.findContours(mask[y : y + h, x : x + w], cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    whole = [c for c in contours if cv2.boundingRect(c) == (0, 0, w, h)]
+    return cv2.minAreaRect((whole[0] if whole else np.concatenate(contours)).reshape(-1, 2).astype(np.float32))
+
+
 def oriented_rules(mask: np.ndarray, stats: np.ndarray, kept: np.ndarray, config: Config, height: int) -> np.ndarray:
     """Components not ``kept`` that pass eqs. 8 and 9 on their minimum-area rectangle.
 
     For each component of ``mask`` (its level's candidate mask, ``stats`` its
     ``x, y, w, h, area`` rows) that is not yet ``kept`` and passes the size
     rules (``min_height``, ``min_width``, ``max_height_fraction`` on the
-    axis-aligned box), the rectangle of its outer contour (as
-    :func:`oriented_box`: sides ``L >= S`` in pixels) must have ``L / S >
+    axis-aligned box), its minimum-area rectangle (:func:`_component_rect`,
+    sides ``L >= S`` in pixels) must have ``L / S >
     min_aspect``, ``area / (L S) > min_density`` and ``S >= min_height``.
 
     Examples
@@ -126,11 +136,7 @@ def oriented_rules(mask: np.ndarray, stats: np.ndarray, kept: np.ndarray, config
     out = np.zeros(len(stats), bool)
     for i in np.flatnonzero(todo).tolist():
         x, y, wi, hi, area = stats[i].tolist()
-        contours, _ = cv2.findContours(mask[y : y + hi, x : x + wi], cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
-        whole = [c for c in contours if cv2.boundingRect(c) == (0, 0, wi, hi)]
-        if not whole:
-            continue
-        _, (rw, rh), _ = cv2.minAreaRect(whole[0])
+        _, (rw, rh), _ = _component_rect(mask, x, y, wi, hi)
         long_side, short_side = max(rw, rh) + 1.0, min(rw, rh) + 1.0
         out[i] = (long_side > config.min_aspect * short_side and area > config.min_density * long_side * short_side
                   and short_side >= config.min_height)
@@ -296,21 +302,15 @@ def oriented_box(cands: Candidates, i: int) -> np.ndarray:
 
     Corners are in continuous coordinates (a pixel is a unit square),
     clockwise from the top-left one.  The component is found again in the
-    crop of its level's mask to its box: its outer contour is the one whose
-    bounding rectangle is the whole crop (``cv2.findContours``, 8-connected;
-    the rectangle of a pixel set is that of its outer boundary, so this
-    equals ``cv2.minAreaRect`` of all its pixels at a tenth of the cost).
-    Without a mask the axis-aligned box is returned.
+    crop of its level's mask to its box (:func:`_component_rect`).  Without
+    a mask the axis-aligned box is returned.
     """
     level = cands.levels[cands.level[i]]
     if level.mask is None:
         x0, y0, x1, y1 = cands.boxes[i].tolist()
         return np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]], np.float64)
     x, y, w, h, _ = cands.stats[i].tolist()
-    contours, _ = cv2.findContours(level.mask[y : y + h, x : x + w], cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
-    whole = [c for c in contours if cv2.boundingRect(c) == (0, 0, w, h)]
-    pts = (whole[0] if whole else np.concatenate(contours)).reshape(-1, 2).astype(np.float32)
-    (cx, cy), (rw, rh), angle = cv2.minAreaRect(pts)
+    (cx, cy), (rw, rh), angle = _component_rect(level.mask, x, y, w, h)
     corners = cv2.boxPoints(((cx + x + 0.5, cy + y + 0.5), (rw + 1.0, rh + 1.0), angle)).tolist()
     sx, sy = level.scale_x, level.scale_y
     return clockwise_corners([(px / sx, py / sy) for px, py in corners])
