@@ -9,7 +9,8 @@ thread (synthetic source + grey conversion), detection (default preset,
 longest side 640) and tracking, output thread (drawing, encoding).  Modes:
 
 * ``detect+track``   no outputs: the ceiling the outputs are compared with;
-* ``--output``       annotated mp4 (mp4v) written to a temporary file;
+* ``--output``       annotated mp4 (mp4v) written to a temporary file (decoded
+  afterwards: every processed frame must be in it);
 * ``--serve``        live view with one headless Chromium showing the page (the
   browser runs on the same 2 cores), MJPEG at most 30 frames/s (the default);
 * ``--serve, every frame``  the same with ``--stream-fps 0``.
@@ -38,6 +39,8 @@ REPO = HERE.parent
 sys.path[:0] = [str(HERE), str(REPO)]
 
 from _harness import machine_info, write_markdown  # noqa: E402
+
+import cv2  # noqa: E402
 
 from textloc.live import LiveServer, SynthSource, VideoOutput, make_localizer, run  # noqa: E402
 from textloc.tracking import Tracker  # noqa: E402
@@ -89,6 +92,14 @@ def one_run(mode, loc, frames, tmp, browser_url_cb):
     finally:
         if server is not None:
             server.close()
+    if video is not None:  # every processed frame must be in the file, decodable
+        cap = cv2.VideoCapture(video.path)
+        written = 0
+        while cap.read()[0]:
+            written += 1
+        cap.release()
+        if written != s.frames:
+            raise RuntimeError(f"--output: {written} frames decoded from the video, {s.frames} processed")
     return {"fps": s.fps, "detect_ms": s.detect_ms, "latency_ms": s.latency_ms, "frames": s.frames,
             "mjpeg_fps": sent / s.seconds if s.seconds else 0.0, "viewers_at_end": viewers}
 
