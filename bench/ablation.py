@@ -57,9 +57,9 @@ MAX_SIDE = 640
 # defaults change.  PAPER is the paper preset with NMS on (row "NMS off" is the paper preset itself);
 # CURRENT is the default before this ablation.
 PAPER = Config(scales=(1.0,), min_height=1, min_width=1, max_height_fraction=1.0, close_size=(3, 9),
-               features="paper", nms=True, nms_contain="larger", group_lines=False)
+               features="paper", nms=True, nms_contain="larger", group_lines=False, box_pad=(0.0, 0.0))
 CURRENT = Config(scales=(1.0, 0.5, 0.25), close_size=(3, 9), features="paper", nms=True, nms_contain="larger",
-                 group_lines=False)
+                 group_lines=False, box_pad=(0.0, 0.0))
 
 
 @dataclasses.dataclass
@@ -149,6 +149,10 @@ def rows():
         Row("default, labels: negative cover 0.1", D, vd, {"negative": 0.1}),
         Row("default + oriented rules (eqs. 8-9 on the min-area rectangle too)", r(D, oriented_rules=True), vd),
     ]
+    # Config.box_pad: output boxes grown along / across the text by a fraction of their height
+    out += [Row(f"default + box padding {a:g} along, {b:g} across" + (" = shipped default" if (a, b) == (0.25, 0.05)
+                                                                        else ""), r(D, box_pad=(a, b)), vd)
+            for a, b in ((0.1, 0.05), (0.2, 0.1), (0.25, 0.05), (0.3, 0.05))]
     return out
 
 
@@ -186,7 +190,7 @@ def load_data():
 # -- one row ---------------------------------------------------------------------------------------
 
 def _key(config, extra):
-    d = dataclasses.replace(config, score_threshold=0.0, nms=True, nms_iou=0.5, max_side=None).to_dict()
+    d = dataclasses.replace(config, score_threshold=0.0, nms=True, nms_iou=0.5, max_side=None, box_pad=(0.0, 0.0)).to_dict()
     blob = json.dumps([d, extra, FEATURE_VERSION], sort_keys=True).encode()
     return hashlib.sha1(blob).hexdigest()[:16]
 

@@ -242,3 +242,49 @@ def test_nms_containment_modes():
     assert nms(b, s, 0.5, contain="score").tolist() == [1, 0]  # the word scores higher than its line
     assert nms(b, s, 0.5, contain="off").tolist() == [1, 0]
     assert nms(b, np.array([0.9, 0.5, 0.4]), 0.5, contain="score").tolist() == [0]
+
+
+@pytest.mark.parametrize("pad", [(0.25, 0.05), (0.5, 0.3), (2.0, 2.0)])
+def test_box_padding_grows_each_region_as_documented(pad):
+    """Config.box_pad: each box grows by pad[0] * h left and right and pad[1] * h above and below
+    (clipped to the image), each polygon likewise in its own frame; nothing else changes."""
+    import dataclasses
+
+    from textloc.localizer import pad_quad
+
+    base = TextLocalizer(dataclasses.replace(Config(), box_pad=(0.0, 0.0)))
+    padded = TextLocalizer(dataclasses.replace(Config(), box_pad=pad), base.model)
+    checked = 0
+    for seed in range(4):
+        img, _ = text_scene(40 + seed, dark_text=bool(seed % 2))
+        H, W = img.shape[:2]
+        r0, r1 = base.detect(img), padded.detect(img)
+        assert [r.score for r in r0] == [r.score for r in r1]
+        for a, b in zip(r0, r1):
+            # the unpadded box is the floor/ceil of a continuous box; padding acts before rounding
+            grow_x, grow_y = pad[0] * a.h, pad[1] * a.h
+            assert abs(b.x - max(0.0, a.x - grow_x)) <= 1.0 and abs(b.y - max(0.0, a.y - grow_y)) <= 1.0
+            assert abs((b.x + b.w) - min(W, a.x + a.w + grow_x)) <= 1.0
+            assert abs((b.y + b.h) - min(H, a.y + a.h + grow_y)) <= 1.0
+            assert 0 <= b.x and 0 <= b.y and b.x + b.w <= W and b.y + b.h <= H
+            want = pad_quad(np.array(a.polygon), pad[0], pad[1], W, H)
+            # a.polygon is rounded to 0.01 px; padding scales that error by up to 1 + 4 * pad
+            np.testing.assert_allclose(np.array(b.polygon), want, atol=0.01 * (1 + 4 * max(pad)))
+            checked += 1
+    assert checked >= 4
+
+
+def test_pad_quad_by_hand():
+    from textloc.localizer import pad_quad
+
+    # a 40 x 10 rectangle rotated by 90 degrees: the long axis is vertical
+    q = np.array([[10.0, 10.0], [20.0, 10.0], [20.0, 50.0], [10.0, 50.0]])
+    np.testing.assert_allclose(pad_quad(q, 0.5, 0.1, 100, 100), [[9, 5], [21, 5], [21, 55], [9, 55]])
+    # rotated 45 degrees, long side 20 * sqrt(2), short side 10 * sqrt(2): centre and shape kept
+    s2 = np.sqrt(2.0)
+    q = np.array([[40.0, 30.0], [60.0, 50.0], [50.0, 60.0], [30.0, 40.0]])
+    out = pad_quad(q, 0.25, 0.0, 100, 100)
+    np.testing.assert_allclose(out.mean(axis=0), q.mean(axis=0))
+    np.testing.assert_allclose(np.hypot(*(out[1] - out[0])), 20 * s2 + 2 * 0.25 * 10 * s2)
+    np.testing.assert_allclose(np.hypot(*(out[3] - out[0])), 10 * s2)
+    np.testing.assert_array_equal(pad_quad(np.zeros((4, 2)), 0.3, 0.3, 10, 10), np.zeros((4, 2)))

@@ -59,9 +59,10 @@ def test_paper_preset_is_the_papers_method():
 def test_shipped_models_were_trained_with_their_preset(name):
     config, path = get_preset(name)
     model = SVMModel.load(path)
-    # a Config field added after training (with the default that keeps the old behaviour) is
-    # absent from the stored dict: compare as Config objects
-    assert Config.from_dict(model.metadata["config"]) == config
+    # what training depends on must match exactly; fields that act after verification
+    # (config.OUTPUT_FIELDS: NMS, padding, ...) may have been retuned since, and a field added
+    # after training is absent from the stored dict
+    assert Config.from_dict(model.metadata["config"]).training_dict() == config.training_dict()
     assert set(model.metadata["config"]) <= set(config.to_dict())
     assert model.metadata["preset"] == name
     assert model.feature_set == config.features

@@ -24,7 +24,13 @@ import numbers
 
 from .errors import ConfigError
 
-__all__ = ["Config"]
+__all__ = ["Config", "OUTPUT_FIELDS"]
+
+#: Fields that act only after verification (score threshold, NMS, line grouping, box padding)
+#: or before the whole pipeline (``max_side``): they do not change what the SVM is trained on,
+#: so a model trained under one value serves any other.
+OUTPUT_FIELDS = ("score_threshold", "nms", "nms_iou", "nms_contain", "group_lines", "group_gap", "box_pad",
+                 "max_side")
 
 _SMOOTH = ("box", "morph", "none")
 _MODES = ("otsu", "mean", "fixed")
@@ -154,6 +160,19 @@ class Config:
         0.01 of each other): off by default.
     group_gap : float
         See ``group_lines``.
+    box_pad : (float, float)
+        Each returned region grows by ``box_pad[0]`` times its height at
+        both ends along the text and by ``box_pad[1]`` times its height above
+        and below (box and polygon, clipped to the image).  A component's box
+        hugs the strokes while annotators box text with a margin (DB-style
+        detectors "unclip" their regions for the same reason); it acts after
+        verification, so it does not change the SVM.  Validation DetEval F /
+        IoU F (default config, ablation rows 43 and 56-59): none 0.382 /
+        0.286; (0.1, 0.05) 0.442 / 0.278; (0.2, 0.1) 0.461 / 0.273; (0.25,
+        0.05) 0.456 / 0.281 (MSRA part 0.341 -> 0.422 / 0.333 -> 0.337, AU
+        part 0.432 -> 0.495 / 0.214 -> 0.195); (0.3, 0.05) 0.465 / 0.273.
+        Chosen (0.25, 0.05): DetEval F +0.07 on both sources for IoU F
+        -0.005.  The paper preset: (0, 0).
     max_side : int or None
         If set, images whose longest side exceeds it are downscaled before
         detection (boxes are returned in input pixels).
@@ -191,6 +210,7 @@ class Config:
     nms_contain: str = "off"
     group_lines: bool = False
     group_gap: float = 1.0
+    box_pad: tuple = (0.25, 0.05)
     max_side: "int | None" = None
 
     def __post_init__(self):
@@ -244,6 +264,10 @@ class Config:
         if not isinstance(self.group_lines, bool):
             raise ConfigError(f"group_lines must be a bool, got {self.group_lines!r}")
         _number(self.group_gap, "group_gap", 0.0, 100.0)
+        if not isinstance(self.box_pad, tuple) or len(self.box_pad) != 2:
+            raise ConfigError(f"box_pad must be a tuple (along, across) of numbers in [0, 2], got {self.box_pad!r}")
+        for v in self.box_pad:
+            _number(v, "box_pad", 0.0, 2.0)
         if self.max_side is not None:
             if isinstance(self.max_side, bool) or not isinstance(self.max_side, numbers.Integral) or self.max_side < 16:
                 raise ConfigError(f"max_side must be None or an int >= 16, got {self.max_side!r}")
@@ -253,16 +277,20 @@ class Config:
         """The paper's method with nothing added (the ``"paper"`` preset).
 
         One scale, the 9 DWT moment features, no size rule beyond 1 px, no
-        NMS (one scale gives disjoint components), the closing 3x9 chosen
+        NMS (one scale gives disjoint components), no box padding, the closing 3x9 chosen
         by candidate recall before the SVM (see ``close_size``).  Where the
         paper is silent it keeps our reading: a 3x4 box mean for "smoothing
         with S(3,4)" and ``T = floor(0.8 * Otsu(D))`` for "a value between
         0.8 and 1.2" (see ``smooth`` and ``threshold_mode``).
         """
         base = dict(scales=(1.0,), min_height=1, min_width=1, max_height_fraction=1.0, close_size=(3, 9),
-                    features="paper", nms=False)
+                    features="paper", nms=False, box_pad=(0.0, 0.0))
         base.update(overrides)
         return cls(**base)
+
+    def training_dict(self) -> dict:
+        """:meth:`to_dict` without :data:`OUTPUT_FIELDS`: what a model's training depends on."""
+        return {k: v for k, v in self.to_dict().items() if k not in OUTPUT_FIELDS}
 
     def to_dict(self) -> dict:
         """JSON-ready dict (tuples become lists)."""

@@ -13,7 +13,7 @@ from .candidates import clockwise_corners, extract_candidates, oriented_box
 from .config import Config
 from .model import ModelError, SVMModel
 
-__all__ = ["TextRegion", "TextLocalizer", "contains_text", "nms", "group_lines"]
+__all__ = ["TextRegion", "TextLocalizer", "contains_text", "nms", "group_lines", "pad_quad"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -139,6 +139,34 @@ def _enclosing_rect(points: np.ndarray) -> np.ndarray:
     return clockwise_corners(cv2.boxPoints(cv2.minAreaRect(points.astype(np.float32))).tolist())
 
 
+def pad_quad(corners: np.ndarray, along: float, across: float, width: float, height: float) -> np.ndarray:
+    """A rectangle's 4 corners (clockwise from the top-left one) grown by ``along`` times its short
+    side at both ends of its long axis and by ``across`` times it on both sides of the long axis,
+    then clipped to ``[0, width] x [0, height]`` (``Config.box_pad``).
+
+    Examples
+    --------
+    >>> q = np.array([[10.0, 10.0], [50.0, 10.0], [50.0, 20.0], [10.0, 20.0]])
+    >>> pad_quad(q, 0.25, 0.1, 100, 100).tolist()
+    [[7.5, 9.0], [52.5, 9.0], [52.5, 21.0], [7.5, 21.0]]
+    >>> pad_quad(q, 0.25, 0.1, 51, 100)[1].tolist()
+    [51.0, 9.0]
+    """
+    c0, c1, _, c3 = corners
+    e1, e2 = c1 - c0, c3 - c0
+    l1, l2 = float(np.hypot(*e1)), float(np.hypot(*e2))
+    short = min(l1, l2)
+    if short <= 0:
+        return corners.copy()
+    u, v = e1 / l1, e2 / l2
+    a1, a2 = ((along, across) if l1 >= l2 else (across, along))
+    du, dv = a1 * short * u, a2 * short * v
+    out = np.array([c0 - du - dv, c1 + du - dv, corners[2] + du + dv, c3 - du + dv])
+    np.clip(out[:, 0], 0.0, width, out=out[:, 0])
+    np.clip(out[:, 1], 0.0, height, out=out[:, 1])
+    return out
+
+
 class TextLocalizer:
     """Find text regions in an image (Qazanfari & Shiri, arXiv 1709.09634).
 
@@ -213,11 +241,17 @@ class TextLocalizer:
         H0, W0 = gray0.shape
         gray = fit_max_side(gray0, self.config.max_side)
         cands, scores, groups = self.verified(gray)
-        fx, fy = W0 / gray.shape[1], H0 / gray.shape[0]
+        Hw, Ww = gray.shape
+        fx, fy = W0 / Ww, H0 / Hw
+        along, across = self.config.box_pad
         out = []
         for members in groups:
             x0, y0 = cands.boxes[members, :2].min(axis=0)
             x1, y1 = cands.boxes[members, 2:].max(axis=0)
+            if along or across:  # Config.box_pad
+                h = y1 - y0
+                x0, x1 = max(0.0, x0 - along * h), min(float(Ww), x1 + along * h)
+                y0, y1 = max(0.0, y0 - across * h), min(float(Hw), y1 + across * h)
             x = max(0, int(np.floor(x0 * fx + 1e-9)))
             y = max(0, int(np.floor(y0 * fy + 1e-9)))
             x2 = min(W0, int(np.ceil(x1 * fx - 1e-9)))
@@ -226,6 +260,8 @@ class TextLocalizer:
                 corners = oriented_box(cands, int(members[0]))
             else:
                 corners = _enclosing_rect(np.concatenate([oriented_box(cands, int(i)) for i in members]))
+            if along or across:
+                corners = pad_quad(corners, along, across, Ww, Hw)
             poly = np.round(corners * (fx, fy), 2)
             score = float(scores[members].max())
             out.append(TextRegion(x, y, x2 - x, y2 - y, score, tuple(map(tuple, poly.tolist()))))
