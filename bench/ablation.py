@@ -190,8 +190,8 @@ def load_data():
 # -- one row ---------------------------------------------------------------------------------------
 
 def _key(config, extra):
-    d = dataclasses.replace(config, score_threshold=0.0, nms=True, nms_iou=0.5, max_side=None, box_pad=(0.0, 0.0)).to_dict()
-    blob = json.dumps([d, extra, FEATURE_VERSION], sort_keys=True).encode()
+    """Cache key of a training set: what training depends on (``Config.training_dict``) and ``extra``."""
+    blob = json.dumps([config.training_dict(), extra, FEATURE_VERSION], sort_keys=True).encode()
     return hashlib.sha1(blob).hexdigest()[:16]
 
 

@@ -289,7 +289,11 @@ class Config:
         return cls(**base)
 
     def training_dict(self) -> dict:
-        """:meth:`to_dict` without :data:`OUTPUT_FIELDS`: what a model's training depends on."""
+        """:meth:`to_dict` without :data:`OUTPUT_FIELDS`: what a model's training depends on.
+
+        >>> Config().training_dict() == Config(box_pad=(0.0, 0.0), nms=False).training_dict()
+        True
+        """
         return {k: v for k, v in self.to_dict().items() if k not in OUTPUT_FIELDS}
 
     def to_dict(self) -> dict:
