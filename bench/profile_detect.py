@@ -1,0 +1,132 @@
+"""Where the time of ``TextLocalizer.detect`` goes, and what a kernel launch costs.
+
+Usage::
+
+    python bench/profile_detect.py [--data DIR] [--max-side 640] [--repeats 3]
+
+1. Launch overhead: a trivial kernel with two NumPy arrays and two ints,
+   launched through Taichi's own ``kernel(*args)`` and through
+   ``tikernels._runtime.launch`` (the fast path after the first call);
+   median of 3000 launches each, after warm-up.
+2. detect(): the images (default: MSRA-TD500 test at longest side 640, decoding
+   and resizing excluded, as in ``bench/pipeline.py``) are detected
+   ``--repeats`` times; per image (mean), the time inside each kernel family's
+   launches (the compiled C++ launch), the host-side Python around those
+   launches (validation, buffers), and everything else (grey conversion,
+   pyramid, region rules, SVM, NMS, polygons).
+"""
+
+# (no "from __future__ import annotations": Taichi reads the kernel annotations at run time)
+
+import argparse
+import collections
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+REPO = HERE.parent
+sys.path[:0] = [str(HERE), str(REPO)]
+
+from pipeline import DEFAULT_DATA, load_images  # noqa: E402
+
+import tikernels  # noqa: E402
+from tikernels import _runtime  # noqa: E402
+
+
+def launch_overhead(n=3000):
+    ti = _runtime.ti_module()
+    tikernels.init()
+
+    @ti.kernel
+    def k(a: ti.types.ndarray(dtype=ti.u8, ndim=2), b: ti.types.ndarray(dtype=ti.u64, ndim=2), c0: ti.i64,
+          c1: ti.i64) -> ti.i32:
+        b[0, 0] = ti.cast(a[0, 0], ti.u64) + ti.cast(c0 + c1, ti.u64)
+        return 3
+
+    a = np.zeros((480, 640), np.uint8)
+    b = np.zeros((480, 10), np.uint64)
+    out = {}
+    for name, f in (("taichi kernel(*args)", lambda: k(a, b, 1, 2)),
+                    ("tikernels launch (fast path)", lambda: _runtime.launch(k, a, b, 1, 2))):
+        for _ in range(50):
+            f()
+        ts = []
+        for _ in range(n):
+            t0 = time.perf_counter()
+            f()
+            ts.append(time.perf_counter() - t0)
+        out[name] = statistics.median(ts) * 1e6
+    return out
+
+
+def detect_breakdown(imgs, repeats):
+    import textloc
+
+    loc = textloc.TextLocalizer().warmup()
+    t_launch = collections.defaultdict(float)
+    t_call = collections.defaultdict(float)
+    current = [None]
+    fast_call = _runtime._FastLaunch.__call__
+
+    def timed_launch(self, args):
+        t0 = time.perf_counter()
+        try:
+            return fast_call(self, args)
+        finally:
+            t_launch[current[0]] += time.perf_counter() - t0
+
+    def wrap(name, f):
+        def g(*a, **kw):
+            current[0] = name
+            t0 = time.perf_counter()
+            try:
+                return f(*a, **kw)
+            finally:
+                t_call[name] += time.perf_counter() - t0
+        return g
+
+    names = ("candidate_map", "label", "dwt_moments")
+    for name in names:
+        setattr(loc._ops, name, wrap(name, getattr(loc._ops, name)))
+    _runtime._FastLaunch.__call__ = timed_launch
+    try:
+        for img in imgs:
+            loc.detect(img)
+        t_launch.clear()
+        t_call.clear()
+        t0 = time.perf_counter()
+        for _ in range(repeats):
+            for img in imgs:
+                loc.detect(img)
+        total = time.perf_counter() - t0
+    finally:
+        _runtime._FastLaunch.__call__ = fast_call
+    n = repeats * len(imgs)
+    rows = [(f"{name}: inside launches", t_launch[name] / n) for name in names]
+    rows += [(f"{name}: host side", (t_call[name] - t_launch[name]) / n) for name in names]
+    rows.append(("everything else", (total - sum(t_call.values())) / n))
+    return total / n, n, rows
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--data", type=Path, default=DEFAULT_DATA)
+    ap.add_argument("--max-side", type=int, default=640)
+    ap.add_argument("--repeats", type=int, default=3)
+    args = ap.parse_args(argv)
+    for name, us in launch_overhead().items():
+        print(f"launch overhead, {name:30s} {us:7.1f} us (median of 3000)")
+    imgs, source = load_images(args.data, args.max_side)
+    mean, n, rows = detect_breakdown(imgs, args.repeats)
+    print(f"detect(): {mean * 1e3:.3f} ms per image, mean of {n} calls ({len(imgs)} images from {source})")
+    for name, t in rows:
+        print(f"  {name:34s} {t * 1e3:7.3f} ms")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
