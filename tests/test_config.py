@@ -69,6 +69,10 @@ def test_round_trip_json():
         ({"nms_contain": "all"}, r"unsupported nms_contain, got 'all'"),
         ({"group_lines": "yes"}, r"group_lines must be a bool, got 'yes'"),
         ({"oriented_rules": 1}, r"oriented_rules must be a bool, got 1"),
+        ({"box_pad": (0.1,)}, r"box_pad must be a tuple \(along, across\) of numbers in \[0, 2\], got \(0.1,\)"),
+        ({"box_pad": [0.1, 0.1]}, r"box_pad must be a tuple"),
+        ({"box_pad": (0.1, -1.0)}, r"box_pad must be in \[0.0, 2.0\], got -1.0"),
+        ({"box_pad": (float("nan"), 0.0)}, r"box_pad must be a finite number, got nan"),
         ({"group_gap": -1.0}, r"group_gap must be in \[0.0, 100.0\], got -1.0"),
     ],
 )
