@@ -230,9 +230,13 @@ class TextLocalizer:
         self.backend = backend
         self._ops = get_ops(backend)
 
+    def _working_gray(self, image) -> np.ndarray:
+        """``image`` in grey at the size detection works at (``Config.max_side``)."""
+        return fit_max_side(to_gray(image), self.config.max_side)
+
     def candidates(self, image):
         """Step 1 only: the :class:`~textloc.candidates.Candidates` of ``image`` (after ``max_side``)."""
-        gray = fit_max_side(to_gray(image), self.config.max_side)
+        gray = self._working_gray(image)
         return extract_candidates(gray, self.config, self._ops), gray.shape
 
     def detect(self, image) -> "list[TextRegion]":
@@ -293,8 +297,12 @@ class TextLocalizer:
         return cands, scores, groups
 
     def contains_text(self, image) -> bool:
-        """Whether any text region is found (the paper's detection step, Fig. 5)."""
-        return bool(self.detect(image))
+        """Whether any text region is found (the paper's detection step, Fig. 5).
+
+        ``detect`` returns one region per group of :meth:`verified`, so this is
+        ``bool(detect(image))`` without the boxes and polygons.
+        """
+        return bool(self.verified(self._working_gray(image))[2])
 
     def warmup(self) -> "TextLocalizer":
         """Compile (or load from the offline cache) every kernel once."""

@@ -42,6 +42,8 @@ import numbers
 
 import numpy as np
 
+from .evaluate import iou_matrix
+
 __all__ = ["Track", "Tracker", "linear_assignment", "box_iou"]
 
 
@@ -133,21 +135,8 @@ def linear_assignment(cost) -> "tuple[np.ndarray, np.ndarray]":
     return rows[order].astype(np.int64), cols[order].astype(np.int64)
 
 
-def box_iou(a, b) -> np.ndarray:
-    """IoU of every ``(x, y, w, h)`` box in ``a`` with every box in ``b`` (continuous coordinates).
-
-    Examples
-    --------
-    >>> box_iou([[0, 0, 10, 10]], [[5, 0, 10, 10]]).round(3).tolist()
-    [[0.333]]
-    """
-    a = np.asarray(a, np.float64).reshape(-1, 4)
-    b = np.asarray(b, np.float64).reshape(-1, 4)
-    iw = np.minimum(a[:, None, 0] + a[:, None, 2], b[None, :, 0] + b[None, :, 2]) - np.maximum(a[:, None, 0], b[None, :, 0])
-    ih = np.minimum(a[:, None, 1] + a[:, None, 3], b[None, :, 1] + b[None, :, 3]) - np.maximum(a[:, None, 1], b[None, :, 1])
-    inter = np.clip(iw, 0, None) * np.clip(ih, 0, None)
-    union = (a[:, 2] * a[:, 3])[:, None] + (b[:, 2] * b[:, 3])[None, :] - inter
-    return np.divide(inter, union, out=np.zeros_like(inter), where=union > 0)
+#: IoU of every ``(x, y, w, h)`` box in ``a`` with every box in ``b``: the evaluation's own.
+box_iou = iou_matrix
 
 
 @dataclasses.dataclass(frozen=True)

@@ -12,6 +12,9 @@ import time
 import cv2
 import numpy as np
 
+from .._image import to_gray
+from ..errors import ImageError
+
 __all__ = ["Frame", "SynthSource", "VideoSource", "FolderSource", "open_source", "FrameGrabber"]
 
 _SYNTH = re.compile(r"^synth:(?:(\d+)x(\d+))?(?:@(\d+(?:\.\d+)?))?$")
@@ -34,13 +37,12 @@ class Frame:
 
 
 def _gray(img):
-    if not isinstance(img, np.ndarray) or img.dtype != np.uint8:
+    """The frame in grey for detection (converted on the capture thread), or None: then detect()
+    gets the frame itself and reports what is wrong with it."""
+    try:
+        return to_gray(img)
+    except ImageError:
         return None
-    if img.ndim == 2:
-        return np.ascontiguousarray(img)
-    if img.ndim == 3 and img.shape[2] in (3, 4):
-        return cv2.cvtColor(np.ascontiguousarray(img), cv2.COLOR_BGR2GRAY if img.shape[2] == 3 else cv2.COLOR_BGRA2GRAY)
-    return None
 
 
 class SynthSource:
