@@ -720,8 +720,19 @@ class ImageResult:
                 "duplicates": self.duplicates, "ms": self.ms, "error": self.error}
 
 
+class _PooledPRF:
+    """F and ``to_dict`` of a protocol's pooled totals, from their ``precision`` and ``recall``."""
+
+    @property
+    def f(self) -> float:
+        return _f(self.precision, self.recall)
+
+    def to_dict(self) -> dict:
+        return {**asdict(self), "precision": self.precision, "recall": self.recall, "f": self.f}
+
+
 @dataclass(frozen=True)
-class IoUTotals:
+class IoUTotals(_PooledPRF):
     """IoU protocol pooled over images."""
 
     hits: int
@@ -739,16 +750,9 @@ class IoUTotals:
     def recall(self) -> float:
         return _ratio(self.hits, self.n_gt, 1.0)
 
-    @property
-    def f(self) -> float:
-        return _f(self.precision, self.recall)
-
-    def to_dict(self) -> dict:
-        return {**asdict(self), "precision": self.precision, "recall": self.recall, "f": self.f}
-
 
 @dataclass(frozen=True)
-class DetEvalTotals:
+class DetEvalTotals(_PooledPRF):
     """DetEval pooled over images."""
 
     recall_credit: float
@@ -764,13 +768,6 @@ class DetEvalTotals:
     @property
     def recall(self) -> float:
         return _ratio(self.recall_credit, self.n_gt, 1.0)
-
-    @property
-    def f(self) -> float:
-        return _f(self.precision, self.recall)
-
-    def to_dict(self) -> dict:
-        return {**asdict(self), "precision": self.precision, "recall": self.recall, "f": self.f}
 
 
 @dataclass(frozen=True, eq=False)
