@@ -153,6 +153,12 @@ def rows():
     out += [Row(f"default + box padding {a:g} along, {b:g} across" + (" = shipped default" if (a, b) == (0.25, 0.05)
                                                                         else ""), r(D, box_pad=(a, b)), vd)
             for a, b in ((0.1, 0.05), (0.2, 0.1), (0.25, 0.05), (0.3, 0.05))]
+    # Config.split_close: a second, smaller closing at scale 1 splits lines the 5x15 closing merged
+    P = r(D, box_pad=(0.25, 0.05))
+    vp = "default + box padding 0.25 along, 0.05 across = shipped default"
+    out += [Row(f"padded default + split closing {a}x{b} at scale 1", r(P, split_close=(a, b)), vp)
+            for a, b in ((1, 9), (1, 15), (3, 15))]
+    out += [Row(f"padded default + group lines (gap {g:g} h)", r(P, group_lines=True, group_gap=g), vp) for g in (0.5, 1.0)]
     return out
 
 

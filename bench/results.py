@@ -26,6 +26,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
+
 HERE = Path(__file__).resolve().parent
 REPO = HERE.parent
 sys.path[:0] = [str(HERE), str(REPO)]
@@ -45,16 +47,51 @@ def run(cmd, **kw):
 
 
 def textloc_jsonl(data: Path, preset: str, side, path: Path):
+    """Detect over ``data`` with ``preset``; at a ``side``, on copies resized as the peers' are.
+
+    At a side the image is shrunk by ``bench/peers/run_peers.resize_longest``
+    (the peers' own resize, colour INTER_AREA) outside the timed call, as for
+    the peers, and the boxes are mapped back to the original's pixels.
+    Returns the median and p95 ms of ``default`` taking the native photo with
+    ``max_side=side`` (the resize inside ``detect()``, as ``textloc detect
+    --max-side``), or None.
+    """
     import dataclasses
+    import statistics
+    import time
+
+    from peers.run_peers import load_image, resize_longest
 
     from textloc import TextLocalizer, get_preset
     from textloc.datasets import read_dataset
     from textloc.evalrun import detect_dataset
-    from textloc.evaluate import save_detections_jsonl
+    from textloc.evaluate import ImageDetections, save_detections_jsonl
 
     config, _ = get_preset(preset)
-    loc = TextLocalizer(dataclasses.replace(config, max_side=side), preset=preset).warmup()
-    save_detections_jsonl(path, detect_dataset(read_dataset(data), loc))
+    samples = read_dataset(data)
+    loc = TextLocalizer(config, preset=preset).warmup()
+    if side is None:
+        save_detections_jsonl(path, detect_dataset(samples, loc))
+        return None
+    dets = []
+    for s in samples:
+        img = load_image(s.image)
+        small = resize_longest(img, side)
+        t0 = time.perf_counter()
+        regions = loc.detect(small)
+        ms = (time.perf_counter() - t0) * 1e3
+        fx, fy = img.shape[1] / small.shape[1], img.shape[0] / small.shape[0]
+        dets.append(ImageDetections(
+            image=str(s.image), boxes=[[r.x * fx, r.y * fy, r.w * fx, r.h * fy] for r in regions],
+            scores=[r.score for r in regions],
+            polygons=[[(px * fx, py * fy) for px, py in r.polygon] for r in regions] if regions else None,
+            width=img.shape[1], height=img.shape[0], ms=ms))
+    save_detections_jsonl(path, dets)
+    if preset != "default":
+        return None
+    inside = TextLocalizer(dataclasses.replace(config, max_side=side), preset=preset).warmup()
+    ms = [d.ms for d in detect_dataset(samples, inside)]
+    return statistics.median(ms), float(np.percentile(ms, 95))
 
 
 def score_row(name, side, path, samples):
@@ -163,9 +200,10 @@ def main(argv=None) -> int:
     samples = read_dataset(args.data)
     started = datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")
 
+    resize_inside = None
     for tag, side in SIDES:
         for preset in PRESET_NAMES:
-            textloc_jsonl(args.data, preset, side, OUT / f"textloc_{preset}_{tag}.jsonl")
+            resize_inside = textloc_jsonl(args.data, preset, side, OUT / f"textloc_{preset}_{tag}.jsonl") or resize_inside
     peer_py = HERE / "peers" / ".venv" / "bin" / "python"
     if not peer_py.exists():
         run(["bash", HERE / "peers" / "setup.sh"])
@@ -220,7 +258,8 @@ def main(argv=None) -> int:
         "matching at IoU >= 0.5; rotated IoU F = the same matching on the oriented shapes (MSRA-TD500's "
         "rotated lines, each detector's polygons); recall / FAR = the paper's eqs. 13-14 on the IoU matching; dup = "
         "detections overlapping an earlier one at IoU >= 0.8. ms = time inside the detector per image "
-        "(decoding excluded), images/s = the paper's eq. 15 from those times. textloc runs on 2 Taichi "
+        "(decoding excluded; at 640 every system gets the same copy shrunk by `bench/peers/run_peers.py`'s "
+        "colour INTER_AREA resize, outside the timing, and its boxes are mapped back), images/s = the paper's eq. 15 from those times. textloc runs on 2 Taichi "
         "threads; PP-OCRv5 on onnxruntime with 2 intra-op threads; PP-OCRv5's own pre-processing caps "
         "its input at 960 px, so its 'native' row is at most 960 px.",
         "",
@@ -229,6 +268,9 @@ def main(argv=None) -> int:
         *rows,
         "",
     ]
+    if resize_inside:
+        md += [f"`default` given the native photo with `max_side=640` (the resize inside `detect()`, as "
+               f"`textloc detect --max-side 640`): ms median {resize_inside[0]:.1f}, p95 {resize_inside[1]:.1f}.", ""]
     if targets:
         md += ["## Targets (from the issues), as measured in this run", "", "| target | measured | met |",
                "|---|---|---|", *targets, ""]

@@ -218,6 +218,36 @@ def test_extended_features_equal_a_direct_computation(rng):
         np.testing.assert_allclose(got[i], want, rtol=1e-9, atol=1e-6)
 
 
+def test_split_close_adds_the_smaller_closing_at_scale_one():
+    """Config.split_close: the candidates are those of the config plus those of one scale-1 pass with
+    the smaller closing (same features), and that pass's mask is the reference map's."""
+    import dataclasses
+
+    from tikernels import reference as ref
+    from textloc._ops import get_ops
+    from textloc.candidates import extract_candidates
+
+    ops = get_ops("taichi")
+    gray = text_scene(3, dark_text=True)[0]
+    base = Config()
+    split = dataclasses.replace(base, split_close=(1, 9))
+    one = dataclasses.replace(base, scales=(1.0,), close_size=(1, 9))
+    got, a, b = (extract_candidates(gray, c, ops) for c in (split, base, one))
+    assert len(b) > 0
+    np.testing.assert_array_equal(got.boxes, np.concatenate([a.boxes, b.boxes]))
+    np.testing.assert_array_equal(got.features, np.concatenate([a.features, b.features]))
+    np.testing.assert_array_equal(got.level, np.concatenate([a.level, np.full(len(b), len(base.scales))]))
+    assert len(got.levels) == len(base.scales) + 1
+    mask, t = ref.candidate_map(gray, smooth=base.smooth, smooth_size=base.smooth_size, se_size=base.se_size,
+                                close_size=(1, 9), threshold_mode=base.threshold_mode,
+                                threshold_factor=base.threshold_factor)
+    extra = got.levels[-1]
+    assert (extra.scale_x, extra.scale_y, extra.threshold) == (1.0, 1.0, t)
+    np.testing.assert_array_equal(extra.mask, mask)
+    regions = TextLocalizer(split, textloc.presets.load_preset_model("default")).detect(gray)
+    assert all(r.w > 0 and r.h > 0 for r in regions)
+
+
 def test_group_lines_links_neighbours_of_one_line_only():
     from textloc.localizer import group_lines
 

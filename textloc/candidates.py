@@ -217,23 +217,32 @@ def extract_candidates(gray: np.ndarray, config: Config, ops, *, keep_masks: boo
         groups = [usable[:1], usable[1:]]
     gap = 2 + config.smooth_size[1] + 2 * config.se_size[1] + 2 * config.close_size[1]
     boxes, lev, stats_all = [], [], []
-    for group in groups:
+    passes = [(group, config.close_size) for group in groups]
+    if config.split_close is not None:
+        passes.append(([0], config.split_close))  # Config.split_close: scale 1 again, a smaller closing
+    for pi, (group, close_size) in enumerate(passes):
         img, offsets = _group_image([made[i][0] for i in group], gap)
         mask, t = ops.candidate_map(
             img,
             smooth=config.smooth,
             smooth_size=config.smooth_size,
             se_size=config.se_size,
-            close_size=config.close_size,
+            close_size=close_size,
             threshold_mode=config.threshold_mode,
             threshold_factor=config.threshold_factor,
             threshold_value=config.threshold_value,
         )
         st, _ = ops.label(mask, connectivity=config.connectivity)
+        extra = pi >= len(groups)
         for li, ox in zip(group, offsets):
             g, sx, sy = made[li]
             hs, ws = g.shape
-            levels[li] = Level(sx, sy, int(t), mask[:hs, ox : ox + ws] if keep_masks else None, config.connectivity)
+            level = Level(sx, sy, int(t), mask[:hs, ox : ox + ws] if keep_masks else None, config.connectivity)
+            if extra:
+                levels.append(level)
+                li = len(levels) - 1
+            else:
+                levels[li] = level
             inside = (st[:, 0] >= ox) & (st[:, 0] + st[:, 2] <= ox + ws) & (st[:, 1] + st[:, 3] <= hs)
             sl = st[inside]
             if ox:
@@ -258,7 +267,8 @@ def extract_candidates(gray: np.ndarray, config: Config, ops, *, keep_masks: boo
     rects = pixel_rects(boxes, W, H)
     if config.features == "extended":
         moments = ops.dwt_moments(gray, rects, magnitudes=True)
-        heights = np.array([made[i][0].shape[0] for i in range(len(made))], np.float64)[lev]
+        heights = np.array([made[i][0].shape[0] for i in range(len(made))] + [H] * (len(levels) - len(made)),
+                           np.float64)[lev]
         features = np.concatenate([moments[:, :9], extra_features(moments, stats_all, heights)], axis=1)
     else:
         features = ops.dwt_moments(gray, rects)

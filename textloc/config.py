@@ -38,14 +38,15 @@ _FEATURES = ("paper", "extended")
 _CONTAIN = ("larger", "score", "off")
 
 
-def _pair(value, name):
+def _pair(value, name, *, none_ok=False):
     ok = (
         isinstance(value, tuple)
         and len(value) == 2
         and all(isinstance(v, numbers.Integral) and not isinstance(v, bool) and 1 <= v <= 255 for v in value)
     )
     if not ok:
-        raise ConfigError(f"{name} must be a tuple (rows, cols) of ints in [1, 255], got {value!r}")
+        raise ConfigError(f"{name} must be {'None or ' if none_ok else ''}a tuple (rows, cols) of ints in [1, 255], "
+                          f"got {value!r}")
 
 
 def _number(value, name, lo, hi=math.inf, *, lo_open=False):
@@ -107,6 +108,22 @@ class Config:
         gets one candidate map (one threshold) and one labelling: two kernel
         launches fewer (each costs ~0.2-0.4 ms of Python-side overhead).
         Candidate recall 0.378 / 0.414 packed vs 0.386 / 0.414 separate.
+    split_close : (rows, cols) or None
+        A second, smaller closing of D at scale 1 (the same threshold ``t``:
+        thresholding commutes with the closing), whose components are added
+        to the candidates.  The main closing merges small text lines with
+        their neighbours (lines above and below, a sign's frame): of the
+        validation boxes that no component matches at IoU >= 0.5, 96 of 110
+        (MSRA-TD500 lines) and 166 of 168 (AU-MSTR words) lie inside a larger
+        component (``bench/candidate_misses.py``).  With it,
+        candidate recall at IoU >= 0.5 on validation rose (1x9: MSRA 0.442 ->
+        0.532, AU 0.173 -> 0.274, candidates per image 12.8 -> 36.3 and
+        16.8 -> 39.2) but the SVM and NMS keep pieces
+        and blobs alike: validation DetEval F / IoU F (padded default, rows
+        58 and 60-62) none 0.456 / 0.281, 1x9 0.452 / 0.268, 1x15 0.449 /
+        0.253, 3x15 0.412 / 0.258 (8.1 / 6.8 / 5.1 detections per image
+        against 4.0); adding only pieces inside components the region rules
+        rejected was worse (1x9 0.391 / 0.243).  Off (None) by default.
     min_aspect : float
         Keep a region if W/H > ``min_aspect`` (eq. 8, 1.5).
     min_density : float
@@ -157,7 +174,10 @@ class Config:
         ``group_gap`` times the taller height, become one region.  Did not
         pay on validation (three scales, 21 features, 5x15, no containment:
         0.382 / 0.286 without, 0.381 / 0.259 with; gap 0.5, 1, 2 within
-        0.01 of each other): off by default.
+        0.01 of each other); with the box padding (rows 58, 63, 64) 0.456 /
+        0.281 without, 0.438 / 0.257 (gap 0.5) and 0.437 / 0.248 (gap 1.0)
+        with: MSRA-TD500 (line-level ground truth) gains 0.005-0.010 on both,
+        AU-MSTR (word-level) loses 0.06 / 0.07-0.08.  Off by default.
     group_gap : float
         See ``group_lines``.
     box_pad : (float, float)
@@ -196,6 +216,7 @@ class Config:
     threshold_value: "int | None" = None
     scales: tuple = (1.0, 0.5, 0.25)
     pack_levels: bool = True
+    split_close: "tuple | None" = None
     min_aspect: float = 1.5
     min_density: float = 0.1
     oriented_rules: bool = False
@@ -236,6 +257,8 @@ class Config:
             raise ConfigError(f"scales must be a non-empty tuple of numbers in (0, 1], got {self.scales!r}")
         for s in self.scales:
             _number(s, "scales", 0.0, 1.0, lo_open=True)
+        if self.split_close is not None:
+            _pair(self.split_close, "split_close", none_ok=True)
         if not isinstance(self.pack_levels, bool):
             raise ConfigError(f"pack_levels must be a bool, got {self.pack_levels!r}")
         _number(self.min_aspect, "min_aspect", 0.0)

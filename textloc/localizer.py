@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import cv2
 import numpy as np
@@ -152,18 +153,18 @@ def pad_quad(corners: np.ndarray, along: float, across: float, width: float, hei
     >>> pad_quad(q, 0.25, 0.1, 51, 100)[1].tolist()
     [51.0, 9.0]
     """
-    c0, c1, _, c3 = corners
-    e1, e2 = c1 - c0, c3 - c0
-    l1, l2 = float(np.hypot(*e1)), float(np.hypot(*e2))
+    (x0, y0), (x1, y1), (x2, y2), (x3, y3) = np.asarray(corners, np.float64).tolist()  # plain floats: 4 points
+    e1x, e1y, e2x, e2y = x1 - x0, y1 - y0, x3 - x0, y3 - y0
+    l1, l2 = math.hypot(e1x, e1y), math.hypot(e2x, e2y)
     short = min(l1, l2)
     if short <= 0:
-        return corners.copy()
-    u, v = e1 / l1, e2 / l2
+        return np.array([[x0, y0], [x1, y1], [x2, y2], [x3, y3]], np.float64)
     a1, a2 = ((along, across) if l1 >= l2 else (across, along))
-    du, dv = a1 * short * u, a2 * short * v
-    out = np.array([c0 - du - dv, c1 + du - dv, corners[2] + du + dv, c3 - du + dv])
-    np.clip(out[:, 0], 0.0, width, out=out[:, 0])
-    np.clip(out[:, 1], 0.0, height, out=out[:, 1])
+    dux, duy = a1 * short * (e1x / l1), a1 * short * (e1y / l1)
+    dvx, dvy = a2 * short * (e2x / l2), a2 * short * (e2y / l2)
+    pts = ((x0 - dux - dvx, y0 - duy - dvy), (x1 + dux - dvx, y1 + duy - dvy),
+           (x2 + dux + dvx, y2 + duy + dvy), (x3 - dux + dvx, y3 - duy + dvy))
+    out = np.array([(min(max(px, 0.0), width), min(max(py, 0.0), height)) for px, py in pts], np.float64)
     return out
 
 
@@ -250,16 +251,19 @@ class TextLocalizer:
         along, across = self.config.box_pad
         out = []
         for members in groups:
-            x0, y0 = cands.boxes[members, :2].min(axis=0)
-            x1, y1 = cands.boxes[members, 2:].max(axis=0)
+            if len(members) == 1:
+                x0, y0, x1, y1 = cands.boxes[members[0]].tolist()
+            else:
+                x0, y0 = cands.boxes[members, :2].min(axis=0).tolist()
+                x1, y1 = cands.boxes[members, 2:].max(axis=0).tolist()
             if along or across:  # Config.box_pad
                 h = y1 - y0
                 x0, x1 = max(0.0, x0 - along * h), min(float(Ww), x1 + along * h)
                 y0, y1 = max(0.0, y0 - across * h), min(float(Hw), y1 + across * h)
-            x = max(0, int(np.floor(x0 * fx + 1e-9)))
-            y = max(0, int(np.floor(y0 * fy + 1e-9)))
-            x2 = min(W0, int(np.ceil(x1 * fx - 1e-9)))
-            y2 = min(H0, int(np.ceil(y1 * fy - 1e-9)))
+            x = max(0, math.floor(x0 * fx + 1e-9))
+            y = max(0, math.floor(y0 * fy + 1e-9))
+            x2 = min(W0, math.ceil(x1 * fx - 1e-9))
+            y2 = min(H0, math.ceil(y1 * fy - 1e-9))
             if len(members) == 1:
                 corners = oriented_box(cands, int(members[0]))
             else:
