@@ -55,7 +55,8 @@ class Candidates:
     features : (n, k) float64
         Features of ``Config.features`` (see :mod:`textloc.features`).
     level : (n,) int
-        Index into ``levels`` / ``Config.scales``.
+        Index into ``levels``: ``Config.scales`` in order, then the scale-1
+        pass of ``Config.split_close`` when set.
     stats : (n, 5) int32
         ``x, y, w, h, area`` of the component in its level's pixels.
     levels : tuple of Level

@@ -164,8 +164,7 @@ def pad_quad(corners: np.ndarray, along: float, across: float, width: float, hei
     dvx, dvy = a2 * short * (e2x / l2), a2 * short * (e2y / l2)
     pts = ((x0 - dux - dvx, y0 - duy - dvy), (x1 + dux - dvx, y1 + duy - dvy),
            (x2 + dux + dvx, y2 + duy + dvy), (x3 - dux + dvx, y3 - duy + dvy))
-    out = np.array([(min(max(px, 0.0), width), min(max(py, 0.0), height)) for px, py in pts], np.float64)
-    return out
+    return np.array([(min(max(px, 0.0), width), min(max(py, 0.0), height)) for px, py in pts], np.float64)
 
 
 class TextLocalizer:
