@@ -9,7 +9,8 @@ For every non-don't-care ground-truth box of the validation images
 latin ``train``, longest side 640), with ``Config()`` (or the given overrides):
 
 * ``candidate``: some candidate (after the region rules) has IoU >= 0.5 with it;
-* ``rules``: no candidate, but a raw component (before the rules, any scale) does;
+* ``rules``: no candidate, but a raw component (before the rules, any scale) does
+  (``extract_candidates`` with the rules off);
 * ``merged``: neither, and a raw component contains >= 80% of its area (merged
   with neighbours by the closing);
 * ``absent``: none of these.
@@ -36,7 +37,7 @@ sys.path.insert(0, str(REPO))
 from textloc import Config  # noqa: E402
 from textloc._image import fit_max_side, to_gray  # noqa: E402
 from textloc._ops import get_ops  # noqa: E402
-from textloc.candidates import extract_candidates, level_image  # noqa: E402
+from textloc.candidates import extract_candidates  # noqa: E402
 from textloc.datasets import read_dataset  # noqa: E402
 from textloc.evaluate import iou_matrix  # noqa: E402
 from textloc.training import validation_split  # noqa: E402
@@ -44,18 +45,10 @@ from textloc.training import validation_split  # noqa: E402
 DATA = REPO.parent / "shared" / "data"
 
 
-def raw_components(gray, config, ops):
-    """``x, y, w, h`` of every component of every scale's candidate map (input pixels)."""
-    out, cache = [], {1.0: (gray, 1.0, 1.0)}
-    for scale in config.scales:
-        img, sx, sy = level_image(gray, scale, cache)
-        mask, _ = ops.candidate_map(img, smooth=config.smooth, smooth_size=config.smooth_size,
-                                    se_size=config.se_size, close_size=config.close_size,
-                                    threshold_mode=config.threshold_mode, threshold_factor=config.threshold_factor,
-                                    threshold_value=config.threshold_value)
-        st, _ = ops.label(mask, connectivity=config.connectivity)
-        out += [[x / sx, y / sy, w / sx, h / sy] for x, y, w, h, _ in st.tolist()]
-    return np.array(out, np.float64).reshape(-1, 4)
+def no_rules(config):
+    """``config`` with the region rules (eqs. 8-9 and the size rule) off: every component is a candidate."""
+    return dataclasses.replace(config, min_aspect=0.0, min_density=0.0, min_height=1, min_width=1,
+                               max_height_fraction=1.0, oriented_rules=False)
 
 
 def main(argv=None) -> int:
@@ -78,7 +71,8 @@ def main(argv=None) -> int:
             n_cand += len(cand)
             if len(gt) == 0:
                 continue
-            raw = raw_components(gray, config, ops)
+            rb = extract_candidates(gray, no_rules(config), ops, keep_masks=False).boxes
+            raw = np.c_[rb[:, :2], rb[:, 2:] - rb[:, :2]]
             best_c = iou_matrix(gt, cand).max(1) if len(cand) else np.zeros(len(gt))
             best_r = iou_matrix(gt, raw).max(1) if len(raw) else np.zeros(len(gt))
             for i, (x, y, w, h) in enumerate(gt.tolist()):

@@ -61,7 +61,7 @@ def textloc_jsonl(data: Path, preset: str, side, path: Path):
     import time
 
     from textloc import TextLocalizer, get_preset
-    from textloc._image import fit_max_side, to_gray
+    from textloc._image import fit_max_side, read_image, to_gray
     from textloc.datasets import read_dataset
     from textloc.evalrun import detect_dataset
     from textloc.evaluate import save_detections_jsonl
@@ -76,7 +76,7 @@ def textloc_jsonl(data: Path, preset: str, side, path: Path):
     inside = [d.ms for d in dets]
     plain = TextLocalizer(config, preset=preset)
     for i, s in enumerate(samples):
-        gray = fit_max_side(to_gray(load_image(s.image)), side)
+        gray = fit_max_side(to_gray(read_image(s.image)), side)
         t0 = time.perf_counter()
         plain.detect(gray)
         dets[i] = dataclasses.replace(dets[i], ms=(time.perf_counter() - t0) * 1e3)
@@ -95,12 +95,6 @@ def score_row(name, side, path, samples):
             f"{i.recall:.3f} | **{i.f:.3f}** | {r.rotated.f:.3f} | {r.recall:.3f} | {r.false_alarm_rate:.3f} | "
             f"{r.duplicate_rate:.3f} | {r.ms_median:.1f} | {r.ms_p95:.1f} | {r.images_per_second:.1f} |")
     return row, r
-
-
-def load_image(path):
-    import cv2
-
-    return cv2.imread(str(path), cv2.IMREAD_COLOR | cv2.IMREAD_IGNORE_ORIENTATION)
 
 
 def target_lines(kernels_json, pipeline_json):

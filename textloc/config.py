@@ -113,8 +113,8 @@ class Config:
         thresholding commutes with the closing), whose components are added
         to the candidates.  The main closing merges small text lines with
         their neighbours (lines above and below, a sign's frame): of the
-        validation boxes that no component matches at IoU >= 0.5, 96 of 110
-        (MSRA-TD500 lines) and 166 of 168 (AU-MSTR words) lie inside a larger
+        validation boxes that no component matches at IoU >= 0.5, 92 of 112
+        (MSRA-TD500 lines) and 164 of 168 (AU-MSTR words) lie inside a larger
         component (``bench/candidate_misses.py``).  With it,
         candidate recall at IoU >= 0.5 on validation rose (1x9: MSRA 0.442 ->
         0.532, AU 0.173 -> 0.274, candidates per image 12.8 -> 36.3 and
