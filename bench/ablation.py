@@ -150,15 +150,25 @@ def rows():
         Row("default + oriented rules (eqs. 8-9 on the min-area rectangle too)", r(D, oriented_rules=True), vd),
     ]
     # Config.box_pad: output boxes grown along / across the text by a fraction of their height
-    out += [Row(f"default + box padding {a:g} along, {b:g} across" + (" = shipped default" if (a, b) == (0.25, 0.05)
-                                                                        else ""), r(D, box_pad=(a, b)), vd)
+    out += [Row(f"default + box padding {a:g} along, {b:g} across" + (" = padded default" if (a, b) == (0.25, 0.05)
+                                                                       else ""), r(D, box_pad=(a, b)), vd)
             for a, b in ((0.1, 0.05), (0.2, 0.1), (0.25, 0.05), (0.3, 0.05))]
     # Config.split_close: a second, smaller closing at scale 1 splits lines the 5x15 closing merged
     P = r(D, box_pad=(0.25, 0.05))
-    vp = "default + box padding 0.25 along, 0.05 across = shipped default"
+    vp = "default + box padding 0.25 along, 0.05 across = padded default"
     out += [Row(f"padded default + split closing {a}x{b} at scale 1", r(P, split_close=(a, b)), vp)
             for a, b in ((1, 9), (1, 15), (3, 15))]
     out += [Row(f"padded default + group lines (gap {g:g} h)", r(P, group_lines=True, group_gap=g), vp) for g in (0.5, 1.0)]
+    # training.label_candidates(min_extent=): fragments of a line (short side < k x its height) are non-text
+    out += [Row(f"padded default, labels: fragments (< {k:g} x text height) non-text"
+                + (" = shipped default" if k == 0.4 else ""), P, vp, {"min_extent": k}) for k in (0.4, 0.6, 0.8)]
+    out += [Row(f"padded default, labels: fragments < 0.4, merged (h > {m:g} x text box height) non-text", P, vp,
+                {"min_extent": 0.4, "max_extent": m}) for m in (1.5, 2.0, 3.0)]
+    vf = "padded default, labels: fragments (< 0.4 x text height) non-text = shipped default"
+    out += [Row(f"fragment labels + {name}", r(P, **kw), vf, {"min_extent": 0.4}) for name, kw in (
+        ("SVM score > 0.3", {"score_threshold": 0.3}), ("SVM score > -0.3", {"score_threshold": -0.3}),
+        ("NMS containment by score", {"nms_contain": "score"}),
+        ("group lines (gap 0.5 h)", {"group_lines": True, "group_gap": 0.5}))]
     return out
 
 
@@ -201,14 +211,16 @@ def _key(config, extra):
     return hashlib.sha1(blob).hexdigest()[:16]
 
 
-def training_set(config, train_items, positive, negative, ops):
-    path = CACHE / f"ts_{_key(config, [positive, negative])}.npz"
+def training_set(config, train_items, positive, negative, ops, min_extent=0.0, max_extent=0.0):
+    extra = [positive, negative] + ([min_extent] if min_extent else []) + ([max_extent] if max_extent else [])
+    path = CACHE / f"ts_{_key(config, extra)}.npz"
     if path.exists():
         with np.load(path) as z:
             return training.TrainingSet(z["X"], z["y"], z["groups"], int(z["n"][0]), int(z["n"][1]))
     samples = [s for s, _ in train_items]
     ts = training.collect_images(samples, (g for _, g in train_items), config, ops, positive=positive,
-                                 negative=negative)
+                                 negative=negative, min_extent=min_extent,
+                                 max_extent=max_extent)
     np.savez(path, X=ts.X, y=ts.y, groups=ts.groups, n=np.array([ts.n_images, ts.n_ambiguous]))
     return ts
 
@@ -240,11 +252,12 @@ def validate(loc, val_items):
 
 def run_row(row, sets, ops):
     t = dict(positive=training.POSITIVE_COVER, negative=training.NEGATIVE_COVER, max_per_class=1000,
-             synthetic=400, synthetic_share=0.2, hard_negative_share=0.0, c_grid=training.C_GRID, gamma_grid=training.GAMMA_GRID)
+             synthetic=400, synthetic_share=0.2, hard_negative_share=0.0, min_extent=0.0, max_extent=0.0, c_grid=training.C_GRID, gamma_grid=training.GAMMA_GRID)
     t.update(row.train)
     train_items = [it for name in ("msra", "au", "icdar") for it in sets[name][0]]
     t0 = time.monotonic()
-    ts = training_set(row.config, train_items, t["positive"], t["negative"], ops)
+    ts = training_set(row.config, train_items, t["positive"], t["negative"], ops, t["min_extent"],
+                      t["max_extent"])
     syn = synthetic_set(row.config, t["synthetic"], ops)
     model, summary = training.train(ts, synthetic=syn, max_per_class=t["max_per_class"],
                                     synthetic_share=t["synthetic_share"], c_grid=t["c_grid"],
@@ -346,7 +359,8 @@ PREAMBLE = [
     "DetEval F: axis-aligned, union split rule; IoU F: IoU >= 0.5 one-to-one (both `textloc.evaluate`); dup rate:",
     "detections with IoU >= 0.8 to an earlier one. `val` = MSRA + AU pooled. Each row changes the row named in `vs`",
     "(`paper` = row 0; `current default` = the default before this study; `B` = pyramid + extended + close 5x15;",
-    "`default` = row 43, the shipped default before box padding; row 58 is the shipped default). ms/img: median time",
+    "`default` = row 43, the shipped default before box padding; row 58 the padded default, shipped before",
+    "fragment labels; row 65 is the shipped default). ms/img: median time",
     "of `detect` on the 640-px grey image, one run per image",
     "on a shared 2-core machine while other jobs ran: rough (see timing.md for a careful measurement).",
     "With 85 images, F differences below ~0.02 are noise.",

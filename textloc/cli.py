@@ -28,6 +28,7 @@ import contextlib
 import dataclasses
 import glob
 import json
+import math
 import os
 import sys
 import time
@@ -261,7 +262,7 @@ def _cmd_detect(args) -> int:
 def _cmd_train(args) -> int:
     from .datasets import read_dataset
     from .presets import get_preset
-    from .training import collect, collect_synthetic, train
+    from .training import MIN_EXTENT, collect, collect_synthetic, train
 
     samples = []
     for d in args.data:
@@ -269,7 +270,8 @@ def _cmd_train(args) -> int:
     print(f"training images: {len(samples)} from {', '.join(args.data)}", file=sys.stderr)
     config = get_preset(args.preset)[0]
     t0 = time.monotonic()
-    ts = collect(samples, config, max_side=args.max_side, show_progress=not args.quiet)
+    min_extent = args.min_extent if args.min_extent is not None else (MIN_EXTENT if args.preset == "default" else 0.0)
+    ts = collect(samples, config, max_side=args.max_side, min_extent=min_extent, show_progress=not args.quiet)
     syn = collect_synthetic(args.synthetic, config, seed=args.seed + 1)
     meta = {
         "trained_on": [os.path.normpath(d) for d in args.data],
@@ -278,6 +280,7 @@ def _cmd_train(args) -> int:
         "preset": args.preset,
         "config": config.to_dict(),
         "synthetic_negative_images": args.synthetic,
+        "min_extent": min_extent,
     }
     model, summary = train(ts, synthetic=syn, seed=args.seed, folds=args.folds, max_per_class=args.max_per_class, metadata=meta,
                            show_progress=not args.quiet)
@@ -306,6 +309,16 @@ def _cmd_demo(args) -> int:
     from .live import main as demo_main  # lazy: the live demo's machinery
 
     return demo_main(args.demo_args)
+
+
+def _fraction(text):
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not 0.0 <= value <= 1.0:
+        raise argparse.ArgumentTypeError(f"expected a number in [0, 1], got {text!r}")
+    return value
 
 
 def _positive_int(text):
@@ -346,6 +359,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="text-free synthetic images (grilles, stripes...) whose candidates are hard negatives")
     t.add_argument("--preset", default="default", choices=PRESET_NAMES,
                    help="train the SVM for this preset's configuration (default: 'default')")
+    t.add_argument("--min-extent", type=_fraction, default=None, metavar="K",
+                   help="label as non-text a candidate on text whose short side is < K x that text's height "
+                        "(a fragment; default 0.4, 0 for --preset paper: see textloc.training)")
     t.add_argument("--quiet", action="store_true", help="no progress bars")
     t.set_defaults(func=_cmd_train)
 

@@ -18,10 +18,13 @@
     closing of D, the size rule (h >= 6, w >= 12, h <= 0.8 H), 21 features
     (the 9 + moments of |coefficients| + shape), NMS at IoU 0.5 without
     the containment rule, and output boxes grown by 0.25 / 0.05 of their
-    height along / across the text (``Config.box_pad``).  Validation
-    DetEval F / IoU F 0.456 / 0.281 (0.382 / 0.286 without the padding) vs
-    0.146 / 0.147 for ``"paper"`` (duplicate rate 0 for both).  Model:
-    ``textloc/models/textloc_svm.npz`` (``textloc train --preset default``).
+    height along / across the text (``Config.box_pad``); its SVM is trained
+    with fragments of characters and lines labelled non-text
+    (``textloc.training.MIN_EXTENT``).  Validation DetEval F / IoU F 0.478
+    / 0.319 (0.456 / 0.281 with the plain labels, 0.382 / 0.286 without the
+    padding either) vs 0.146 / 0.147 for ``"paper"`` (duplicate rate 0 for
+    both).  Model: ``textloc/models/textloc_svm.npz`` (``textloc train
+    --preset default``).
 
 Examples
 --------

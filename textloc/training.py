@@ -14,7 +14,12 @@
    ``NEGATIVE_COVER`` 0.25 instead of 0.1, DetEval F on held-out training
    images (MSRA-TD500 train[200:], AU-MSTR train[80:], model trained on the
    rest) went 0.180 -> 0.180 and 0.352 -> 0.384, IoU F 0.221 -> 0.226 and
-   0.142 -> 0.150.
+   0.142 -> 0.150.  A text box whose short side is less than ``MIN_EXTENT``
+   (0.4) times the height of the text it covers (a piece of a character or
+   line) is non-text too: validation DetEval F / IoU F 0.456 / 0.281 ->
+   0.478 / 0.319 (``label_candidates``).  ``textloc train --preset paper``
+   uses the plain cover rule (``--min-extent 0``), as its shipped model was
+   trained.
 3. Classes are balanced by sampling the larger class down to the smaller one
    (seeded), capped at ``max_per_class`` samples each: the number of support
    vectors, hence the cost of ``detect``, grows with the training set.
@@ -54,11 +59,13 @@ from .config import Config
 from .features import FEATURE_SETS, FEATURE_VERSION, feature_names
 from .classifier import TextClassifier
 
-__all__ = ["POSITIVE_COVER", "NEGATIVE_COVER", "VALIDATION_EVERY", "TrainingSet", "TrainingSummary",
+__all__ = ["POSITIVE_COVER", "NEGATIVE_COVER", "MIN_EXTENT", "VALIDATION_EVERY", "TrainingSet", "TrainingSummary",
            "label_candidates", "validation_split", "collect", "collect_images", "synthetic_negatives", "collect_synthetic", "train"]
 
 POSITIVE_COVER = 0.5
 NEGATIVE_COVER = 0.25
+#: A candidate on text whose short side is < MIN_EXTENT x that text's height is a fragment: non-text.
+MIN_EXTENT = 0.4
 
 #: Every ``VALIDATION_EVERY``-th image of a training split is held out by :func:`validation_split`.
 VALIDATION_EVERY = 5
@@ -131,27 +138,61 @@ def validation_split(samples, *, every: int = VALIDATION_EVERY):
 
 
 def _masks(sample, shape, scale):
-    """Rasterised text and don't-care masks of one sample at ``scale``."""
+    """Rasterised text and don't-care masks of one sample at ``scale``, and the text height maps.
+
+    ``height[0]`` holds, on each text pixel, the height of the annotated text
+    there: the short side of its quadrilateral (the larger one where two
+    overlap), 0 elsewhere; ``height[1]`` the height of its axis-aligned box.
+    """
     text = np.zeros(shape, np.uint8)
     dc = np.zeros(shape, np.uint8)
+    height = np.zeros((2,) + tuple(shape), np.float32)
     for quad, care in zip(sample.quads, sample.dont_care):
-        pts = np.round(np.asarray(quad) * scale).astype(np.int32)
+        q = np.asarray(quad, np.float64) * scale
+        pts = np.round(q).astype(np.int32)
         cv2.fillPoly(dc if care else text, [pts], 1)
-    return text, dc
+        if not care:
+            e = np.linalg.norm(q - np.roll(q, -1, axis=0), axis=1)
+            one = np.zeros(shape, np.uint8)
+            cv2.fillPoly(one, [pts], 1)
+            np.maximum(height[0], one * np.float32(min(e[0] + e[2], e[1] + e[3]) / 2), out=height[0])
+            np.maximum(height[1], one * np.float32(q[:, 1].max() - q[:, 1].min()), out=height[1])
+    return text, dc, height
 
 
 def label_candidates(boxes: np.ndarray, text: np.ndarray, dont_care: np.ndarray, *,
-                     positive: float = POSITIVE_COVER, negative: float = NEGATIVE_COVER) -> np.ndarray:
+                     positive: float = POSITIVE_COVER, negative: float = NEGATIVE_COVER,
+                     height: "np.ndarray | None" = None, min_extent: float = 0.0,
+                     max_extent: float = 0.0) -> np.ndarray:
     """1 (text), 0 (non-text) or -1 (ambiguous) per candidate box ``x0, y0, x1, y1``.
 
     Text if >= ``positive`` of the box's pixels are annotated text;
-    non-text if < ``negative`` are text or don't care.
+    non-text if < ``negative`` are text or don't care.  ``height`` (2, H, W)
+    holds the height of the text on each text pixel (``height[0]``: the short
+    side of its annotated quadrilateral; ``height[1]``: the height of its
+    axis-aligned box; see ``_masks``).  With it, a text box is non-text when
+
+    * ``min_extent`` > 0 and its short side is less than ``min_extent`` times
+      the mean ``height[0]`` of the text it covers: a fragment of a character
+      or line, a false alarm under both protocols that the plain cover rule
+      taught the SVM to accept.  Validation (``bench/ablation.py`` rows 58
+      and 65-67, DetEval F / IoU F): off 0.456 / 0.281 (MSRA-TD500 0.422 /
+      0.337, AU-MSTR 0.495 / 0.195); 0.4 0.478 / 0.319 (0.453 / 0.398, 0.508
+      / 0.206); 0.6 0.475 / 0.319; 0.8 0.470 / 0.317.  0.4 helps both
+      sources on both measures: :data:`MIN_EXTENT`.
+    * ``max_extent`` > 0 and its height is more than ``max_extent`` times the
+      mean ``height[1]``: lines merged across.  With ``min_extent`` 0.4 (rows
+      68-70): 1.5 0.443 / 0.309, 2 0.451 / 0.302, 3 0.487 / 0.317 (AU-MSTR
+      0.498 / 0.200): not used.
 
     Examples
     --------
     >>> t = np.zeros((10, 20), np.uint8); t[:, :10] = 1
     >>> label_candidates(np.array([[0, 0, 8, 5], [12, 0, 20, 5], [6, 0, 16, 5]]), t, 0 * t).tolist()
     [1, 0, -1]
+    >>> hgt = np.stack([10.0 * t, 10.0 * t]).astype(np.float32)  # text 10 px high
+    >>> label_candidates(np.array([[0, 0, 8, 5], [0, 0, 3, 3]]), t, 0 * t, height=hgt, min_extent=0.4).tolist()
+    [1, 0]
     """
     it = cv2.integral(text, sdepth=cv2.CV_64F)
     idc = cv2.integral(np.maximum(text, dont_care), sdepth=cv2.CV_64F)
@@ -166,16 +207,24 @@ def label_candidates(boxes: np.ndarray, text: np.ndarray, dont_care: np.ndarray,
     def box_sum(ii):
         return ii[y1, x1] - ii[y0, x1] - ii[y1, x0] + ii[y0, x0]
 
-    cover = box_sum(it) / area
+    n_text = box_sum(it)
+    cover = n_text / area
     any_cover = box_sum(idc) / area
     out = np.full(len(boxes), -1, np.int64)
     out[cover >= positive] = 1
     out[any_cover < negative] = 0
+    if min_extent > 0 and height is not None:
+        text_h = box_sum(cv2.integral(height[0], sdepth=cv2.CV_64F)) / np.maximum(n_text, 1)
+        short = np.minimum(x1 - x0, y1 - y0)
+        out[(out == 1) & (short < min_extent * text_h)] = 0
+    if max_extent > 0 and height is not None:
+        box_h = box_sum(cv2.integral(height[1], sdepth=cv2.CV_64F)) / np.maximum(n_text, 1)
+        out[(out == 1) & (y1 - y0 > max_extent * box_h)] = 0
     return out
 
 
 def collect(samples, config: Config, *, max_side: int = 640, backend: str = "taichi",
-            show_progress: bool = True) -> TrainingSet:
+            min_extent: float = MIN_EXTENT, show_progress: bool = True) -> TrainingSet:
     """Candidates, features and labels of every sample (see module docstring)."""
     ops = get_ops(backend)
 
@@ -187,11 +236,12 @@ def collect(samples, config: Config, *, max_side: int = 640, backend: str = "tai
             gray = fit_max_side(img, max_side)
             yield gray, gray.shape[1] / img.shape[1]
 
-    return collect_images(samples, grays(), config, ops, show_progress=show_progress)
+    return collect_images(samples, grays(), config, ops, min_extent=min_extent, show_progress=show_progress)
 
 
 def collect_images(samples, grays, config: Config, ops, *, positive: float = POSITIVE_COVER,
-                   negative: float = NEGATIVE_COVER, show_progress: bool = False) -> TrainingSet:
+                   negative: float = NEGATIVE_COVER, min_extent: float = MIN_EXTENT, max_extent: float = 0.0,
+                   show_progress: bool = False) -> TrainingSet:
     """:func:`collect` on images already read: ``grays`` yields ``(gray, scale)`` per sample.
 
     ``scale`` maps the sample's ground-truth coordinates to ``gray``'s pixels.
@@ -203,8 +253,9 @@ def collect_images(samples, grays, config: Config, ops, *, positive: float = POS
         cands = extract_candidates(gray, config, ops, keep_masks=False)
         if len(cands) == 0:
             continue
-        text, dc = _masks(s, gray.shape, scale)
-        lab = label_candidates(cands.boxes, text, dc, positive=positive, negative=negative)
+        text, dc, height = _masks(s, gray.shape, scale)
+        lab = label_candidates(cands.boxes, text, dc, positive=positive, negative=negative, height=height,
+                               min_extent=min_extent, max_extent=max_extent)
         n_amb += int(np.sum(lab < 0))
         use = lab >= 0
         X.append(cands.features[use])

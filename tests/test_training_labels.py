@@ -1,0 +1,61 @@
+"""How training labels candidates (textloc.training.label_candidates), against counts worked out by hand."""
+
+import numpy as np
+import pytest
+
+from textloc.datasets import Sample
+from textloc.training import MIN_EXTENT, _masks, label_candidates
+
+
+def test_masks_hold_each_texts_height():
+    # a 40x10 horizontal word and a line rotated by 90 degrees (8 wide, 30 tall): short sides 10 and 8
+    quads = [[[10, 10], [50, 10], [50, 20], [10, 20]], [[70, 5], [78, 5], [78, 35], [70, 35]]]
+    s = Sample(image=None, boxes=[[10, 10, 40, 10], [70, 5, 8, 30]], quads=quads)
+    text, dc, height = _masks(s, (50, 100), 1.0)
+    assert dc.sum() == 0 and height.shape == (2, 50, 100)
+    assert set(np.unique(height[0][text == 1])) == {8.0, 10.0}
+    assert height[0][15, 30] == 10 and height[0][20, 74] == 8  # short side of each quadrilateral
+    assert height[1][15, 30] == 10 and height[1][20, 74] == 30  # height of its axis-aligned box
+    assert (height[:, text == 0] == 0).all()
+    # at scale 0.5 the heights halve
+    _, _, h2 = _masks(s, (25, 50), 0.5)
+    assert h2[0][7, 15] == 5 and h2[1][10, 37] == 15
+
+
+def test_min_extent_makes_fragments_non_text():
+    text = np.zeros((40, 100), np.uint8)
+    text[10:30, 10:90] = 1  # one line, 20 px high
+    height = np.stack([20.0 * text, 20.0 * text]).astype(np.float32)
+    boxes = np.array([
+        [10, 10, 90, 30],  # the whole line: text
+        [20, 12, 60, 20],  # 40 x 8 inside it: short side 8 = 0.4 x 20, not below: text
+        [20, 12, 60, 19],  # 40 x 7: 0.35 x 20: a fragment
+        [30, 15, 35, 25],  # 5 x 10: a piece of a character
+        [0, 0, 8, 8],      # off the text: non-text under any rule
+    ], float)
+    plain = label_candidates(boxes, text, 0 * text)
+    assert plain.tolist() == [1, 1, 1, 1, 0]
+    assert label_candidates(boxes, text, 0 * text, height=height, min_extent=0.4).tolist() == [1, 1, 0, 0, 0]
+    assert label_candidates(boxes, text, 0 * text, height=height, min_extent=0.0).tolist() == plain.tolist()
+    assert MIN_EXTENT == 0.4
+
+
+def test_max_extent_makes_boxes_across_lines_non_text():
+    text = np.zeros((60, 100), np.uint8)
+    text[5:15, 10:90] = 1  # two lines 10 px high, 10 px apart
+    text[25:35, 10:90] = 1
+    height = np.stack([10.0 * text, 10.0 * text]).astype(np.float32)
+    boxes = np.array([[10, 5, 90, 15], [10, 5, 90, 35]], float)  # one line; both lines and the gap (30 px)
+    # covers: 1 and 1600 / 2400 = 0.67
+    assert label_candidates(boxes, text, 0 * text, height=height).tolist() == [1, 1]
+    assert label_candidates(boxes, text, 0 * text, height=height, max_extent=2.0).tolist() == [1, 0]
+    assert label_candidates(boxes, text, 0 * text, height=height, max_extent=3.0).tolist() == [1, 1]
+
+
+@pytest.mark.parametrize("bad", ["-0.1", "1.5", "abc", "nan"])
+def test_cli_min_extent_must_be_a_fraction(bad):
+    from textloc.cli import _fraction
+    import argparse
+
+    with pytest.raises(argparse.ArgumentTypeError, match=f"expected a number in \\[0, 1\\], got '{bad}'"):
+        _fraction(bad)
