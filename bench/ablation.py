@@ -56,9 +56,9 @@ MAX_SIDE = 640
 # Spelled out (not Config() / Config.paper()) so that the rows keep meaning what was measured when the
 # defaults change.  PAPER is the paper preset with NMS on (row "NMS off" is the paper preset itself);
 # CURRENT is the default before this ablation.
-PAPER = Config(scales=(1.0,), min_height=1, min_width=1, max_height_fraction=1.0, close_size=(3, 9),
+PAPER = Config(scales=(1.0,), min_height=1, min_width=1, max_height_fraction=1.0, close_size=(3, 9), first_close_size=None,
                features="paper", nms=True, nms_contain="larger", group_lines=False, box_pad=(0.0, 0.0))
-CURRENT = Config(scales=(1.0, 0.5, 0.25), close_size=(3, 9), features="paper", nms=True, nms_contain="larger",
+CURRENT = Config(scales=(1.0, 0.5, 0.25), close_size=(3, 9), first_close_size=None, features="paper", nms=True, nms_contain="larger",
                  group_lines=False, box_pad=(0.0, 0.0))
 
 
@@ -160,15 +160,22 @@ def rows():
             for a, b in ((1, 9), (1, 15), (3, 15))]
     out += [Row(f"padded default + group lines (gap {g:g} h)", r(P, group_lines=True, group_gap=g), vp) for g in (0.5, 1.0)]
     # training.label_candidates(min_extent=): fragments of a line (short side < k x its height) are non-text
-    out += [Row(f"padded default, labels: fragments (< {k:g} x text height) non-text"
-                + (" = shipped default" if k == 0.4 else ""), P, vp, {"min_extent": k}) for k in (0.4, 0.6, 0.8)]
+    out += [Row(f"padded default, labels: fragments (< {k:g} x text height) non-text", P, vp, {"min_extent": k})
+            for k in (0.4, 0.6, 0.8)]
     out += [Row(f"padded default, labels: fragments < 0.4, merged (h > {m:g} x text box height) non-text", P, vp,
                 {"min_extent": 0.4, "max_extent": m}) for m in (1.5, 2.0, 3.0)]
-    vf = "padded default, labels: fragments (< 0.4 x text height) non-text = shipped default"
+    vf = "padded default, labels: fragments (< 0.4 x text height) non-text"
     out += [Row(f"fragment labels + {name}", r(P, **kw), vf, {"min_extent": 0.4}) for name, kw in (
         ("SVM score > 0.3", {"score_threshold": 0.3}), ("SVM score > -0.3", {"score_threshold": -0.3}),
         ("NMS containment by score", {"nms_contain": "score"}),
-        ("group lines (gap 0.5 h)", {"group_lines": True, "group_gap": 0.5}))]
+        ("group lines (gap 0.5 h)", {"group_lines": True, "group_gap": 0.5}),
+        ("split closing 1x9 at scale 1", {"split_close": (1, 9)}),
+        ("split closing 1x15 at scale 1", {"split_close": (1, 15)}))]
+    out += [Row(f"fragment labels + positive cover {p:g}, negative cover {q:g}", P, vf,
+                {"min_extent": 0.4, "positive": p, "negative": q}) for p, q in ((0.5, 0.5), (0.6, 0.25), (0.6, 0.6))]
+    # Config.first_close_size: a smaller closing at full resolution (the coarse levels keep 5x15)
+    out += [Row(f"fragment labels + full-resolution closing {a}x{b}" + (" = shipped default" if (a, b) == (3, 15) else ""),
+                r(P, first_close_size=(a, b)), vf, {"min_extent": 0.4}) for a, b in ((3, 15), (3, 11), (1, 15), (3, 19))]
     return out
 
 
@@ -360,7 +367,7 @@ PREAMBLE = [
     "detections with IoU >= 0.8 to an earlier one. `val` = MSRA + AU pooled. Each row changes the row named in `vs`",
     "(`paper` = row 0; `current default` = the default before this study; `B` = pyramid + extended + close 5x15;",
     "`default` = row 43, the shipped default before box padding; row 58 the padded default, shipped before",
-    "fragment labels; row 65 is the shipped default). ms/img: median time",
+    "fragment labels; row 65 adds those; row 80 is the shipped default). ms/img: median time",
     "of `detect` on the 640-px grey image, one run per image",
     "on a shared 2-core machine while other jobs ran: rough (see timing.md for a careful measurement).",
     "With 85 images, F differences below ~0.02 are noise.",

@@ -53,6 +53,8 @@ def test_round_trip_json():
         ({"se_size": (0, 5)}, r"se_size must be a tuple \(rows, cols\) of ints in \[1, 255\], got \(0, 5\)"),
         ({"close_size": [3, 9]}, r"close_size must be a tuple"),
         ({"split_close": (0, 9)}, r"split_close must be None or a tuple \(rows, cols\) of ints in \[1, 255\], got \(0, 9\)"),
+        ({"first_close_size": [3, 15]}, r"first_close_size must be None or a tuple \(rows, cols\) of ints in \[1, 255\], "
+                                        r"got \[3, 15\]"),
         ({"smooth_size": (3, 4.0)}, r"smooth_size must be a tuple"),
         ({"threshold_factor": -1}, r"threshold_factor must be in \[0.0, 64.0\], got -1"),
         ({"threshold_factor": float("nan")}, r"threshold_factor must be a finite number"),

@@ -218,6 +218,34 @@ def test_extended_features_equal_a_direct_computation(rng):
         np.testing.assert_allclose(got[i], want, rtol=1e-9, atol=1e-6)
 
 
+def test_first_close_size_closes_the_first_level_only():
+    """Config.first_close_size: the first level's mask and threshold are the reference map's with that
+    closing; the packed coarse levels keep close_size (their candidates equal those of a config that
+    only differs in close_size at the first level)."""
+    import dataclasses
+
+    from tikernels import reference as ref
+    from textloc._ops import get_ops
+    from textloc.candidates import extract_candidates
+
+    ops = get_ops("taichi")
+    gray = text_scene(5, dark_text=True)[0]
+    base = Config()
+    assert base.first_close_size == (3, 15) and base.close_size == (5, 15) and Config.paper().first_close_size is None
+    got = extract_candidates(gray, base, ops)
+    same = extract_candidates(gray, dataclasses.replace(base, first_close_size=None), ops)
+    for c, size in ((got, (3, 15)), (same, (5, 15))):
+        mask, t = ref.candidate_map(gray, smooth=base.smooth, smooth_size=base.smooth_size, se_size=base.se_size,
+                                    close_size=size, threshold_mode=base.threshold_mode,
+                                    threshold_factor=base.threshold_factor)
+        assert c.levels[0].threshold == t
+        np.testing.assert_array_equal(c.levels[0].mask, mask)
+    for k in (1, 2):  # the coarse levels do not depend on first_close_size
+        np.testing.assert_array_equal(got.levels[k].mask, same.levels[k].mask)
+        np.testing.assert_array_equal(got.boxes[got.level == k], same.boxes[same.level == k])
+    assert not np.array_equal(got.levels[0].mask, same.levels[0].mask)  # 3-row and 5-row closings differ here
+
+
 def test_split_close_adds_the_smaller_closing_at_scale_one():
     """Config.split_close: the candidates are those of the config plus those of one scale-1 pass with
     the smaller closing (same features), and that pass's mask is the reference map's."""
@@ -231,7 +259,7 @@ def test_split_close_adds_the_smaller_closing_at_scale_one():
     gray = text_scene(3, dark_text=True)[0]
     base = Config()
     split = dataclasses.replace(base, split_close=(1, 9))
-    one = dataclasses.replace(base, scales=(1.0,), close_size=(1, 9))
+    one = dataclasses.replace(base, scales=(1.0,), close_size=(1, 9), first_close_size=None)
     got, a, b = (extract_candidates(gray, c, ops) for c in (split, base, one))
     assert len(b) > 0
     np.testing.assert_array_equal(got.boxes, np.concatenate([a.boxes, b.boxes]))

@@ -218,7 +218,8 @@ def extract_candidates(gray: np.ndarray, config: Config, ops, *, keep_masks: boo
         groups = [usable[:1], usable[1:]]
     gap = 2 + config.smooth_size[1] + 2 * config.se_size[1] + 2 * config.close_size[1]
     boxes, lev, stats_all = [], [], []
-    passes = [(group, config.close_size) for group in groups]
+    first = config.close_size if config.first_close_size is None else config.first_close_size
+    passes = [(group, first if gi == 0 else config.close_size) for gi, group in enumerate(groups)]
     if config.split_close is not None:
         passes.append(([0], config.split_close))  # Config.split_close: scale 1 again, a smaller closing
     for pi, (group, close_size) in enumerate(passes):

@@ -83,6 +83,16 @@ class Config:
         features: 3x9 0.354 / 0.244, 5x15 0.390 / 0.242, 5x11 0.371 / 0.244,
         5x21 0.325 / 0.217, 3x15 0.316 / 0.255, 7x15 0.373 / 0.224.  Default
         5x15; the paper preset keeps 3x9 (chosen before the SVM existed).
+    first_close_size : (rows, cols) or None
+        The closing of D at the first of ``scales`` (full resolution), if
+        not ``close_size``.  At full resolution the 5x15 closing merges
+        small text lines with the lines above and below (a gap < 5 px);
+        the coarser levels need it to join the letters of large text.
+        Validation DetEval F / IoU F (with fragment labels, ablation rows
+        65 and 80-83): None (5x15) 0.478 / 0.319 (MSRA-TD500 0.453 / 0.398,
+        AU-MSTR 0.508 / 0.206); 3x15 0.487 / 0.333 (0.478 / 0.416, 0.496 /
+        0.211); 3x11 0.486 / 0.320; 1x15 0.486 / 0.308; 3x19 0.462 / 0.280.
+        Default 3x15; the paper preset: None (one closing).
     threshold_mode, threshold_factor : str, float
         The paper thresholds the closed D at "a value between 0.8 and 1.2"
         without saying of what.  We read it as a factor on Otsu's level of D
@@ -211,6 +221,7 @@ class Config:
     smooth_size: tuple = (3, 4)
     se_size: tuple = (1, 5)
     close_size: tuple = (5, 15)
+    first_close_size: "tuple | None" = (3, 15)
     threshold_mode: str = "otsu"
     threshold_factor: float = 0.8
     threshold_value: "int | None" = None
@@ -257,8 +268,9 @@ class Config:
             raise ConfigError(f"scales must be a non-empty tuple of numbers in (0, 1], got {self.scales!r}")
         for s in self.scales:
             _number(s, "scales", 0.0, 1.0, lo_open=True)
-        if self.split_close is not None:
-            _pair(self.split_close, "split_close", none_ok=True)
+        for name in ("first_close_size", "split_close"):
+            if getattr(self, name) is not None:
+                _pair(getattr(self, name), name, none_ok=True)
         if not isinstance(self.pack_levels, bool):
             raise ConfigError(f"pack_levels must be a bool, got {self.pack_levels!r}")
         _number(self.min_aspect, "min_aspect", 0.0)
@@ -307,7 +319,7 @@ class Config:
         0.8 and 1.2" (see ``smooth`` and ``threshold_mode``).
         """
         base = dict(scales=(1.0,), min_height=1, min_width=1, max_height_fraction=1.0, close_size=(3, 9),
-                    features="paper", nms=False, box_pad=(0.0, 0.0))
+                    first_close_size=None, features="paper", nms=False, box_pad=(0.0, 0.0))
         base.update(overrides)
         return cls(**base)
 

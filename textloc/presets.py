@@ -14,16 +14,18 @@
 ``"default"``
     The best configuration the validation measurements justify
     (``bench/ablation.py``, table in ``bench/out/ablation.md``): ``Config()``
-    = the paper's chain at three scales (1, 1/2, 1/4, packed), a 5x15
-    closing of D, the size rule (h >= 6, w >= 12, h <= 0.8 H), 21 features
-    (the 9 + moments of |coefficients| + shape), NMS at IoU 0.5 without
-    the containment rule, and output boxes grown by 0.25 / 0.05 of their
-    height along / across the text (``Config.box_pad``); its SVM is trained
-    with fragments of characters and lines labelled non-text
-    (``textloc.training.MIN_EXTENT``).  Validation DetEval F / IoU F 0.478
-    / 0.319 (0.456 / 0.281 with the plain labels, 0.382 / 0.286 without the
-    padding either) vs 0.146 / 0.147 for ``"paper"`` (duplicate rate 0 for
-    both).  Model: ``textloc/models/textloc_svm.npz`` (``textloc train
+    = the paper's chain at three scales (1, 1/2, 1/4, packed), a 3x15
+    closing of D at full resolution and 5x15 at the coarser scales, the
+    size rule (h >= 6, w >= 12, h <= 0.8 H), 21 features (the 9 + moments
+    of |coefficients| + shape), NMS at IoU 0.5 without the containment
+    rule, and output boxes grown by 0.25 / 0.05 of their height along /
+    across the text (``Config.box_pad``); its SVM is trained with
+    fragments of characters and lines labelled non-text
+    (``textloc.training.MIN_EXTENT``).  Validation DetEval F / IoU F 0.487
+    / 0.333 (0.478 / 0.319 with one 5x15 closing, 0.456 / 0.281 with the
+    plain labels too, 0.382 / 0.286 without the padding either) vs 0.146
+    / 0.147 for ``"paper"`` (duplicate rate 0 for both).  Model:
+    ``textloc/models/textloc_svm.npz`` (``textloc train
     --preset default``).
 
 Examples
