@@ -176,6 +176,14 @@ def rows():
     # Config.first_close_size: a smaller closing at full resolution (the coarse levels keep 5x15)
     out += [Row(f"fragment labels + full-resolution closing {a}x{b}" + (" = shipped default" if (a, b) == (3, 15) else ""),
                 r(P, first_close_size=(a, b)), vf, {"min_extent": 0.4}) for a, b in ((3, 15), (3, 11), (1, 15), (3, 19))]
+    S = r(P, first_close_size=(3, 15))
+    vs = "fragment labels + full-resolution closing 3x15 = shipped default"
+    fl = {"min_extent": 0.4}
+    out += [Row(f"shipped default + {name}", r(S, **kw), vs, {**fl, **tr}) for name, kw, tr in (
+        ("NMS IoU 0.3", {"nms_iou": 0.3}, {}), ("NMS IoU 0.4", {"nms_iou": 0.4}, {}),
+        ("2000 samples per class", {}, {"max_per_class": 2000}),
+        ("box padding 0.3 along, 0.05 across", {"box_pad": (0.3, 0.05)}, {}),
+        ("box padding 0.2 along, 0.1 across", {"box_pad": (0.2, 0.1)}, {}))]
     return out
 
 

@@ -16,6 +16,12 @@ The magnitude moments come from the same ``tikernels.dwt_moments`` launch
 (``magnitudes=True``), the rest from :func:`extra_features`.  The
 measurements that justify them are in ``bench/out/ablation.md``.
 
+Tried and not kept: 3 context features, per band the log ratio of the mean
+magnitude inside the box to that in the box grown by its height (a whole
+line stands out of its surroundings, a piece of one does not).  Validation
+DetEval F / IoU F with the shipped default: 0.487 / 0.333 without, 0.469 /
+0.322 with (grown on all sides), 0.479 / 0.325 (grown along the text only).
+
 The order is fixed by :data:`FEATURE_SETS`; :data:`FEATURE_VERSION` is stored
 in model files so a model trained on other features is refused.
 """
