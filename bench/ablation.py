@@ -183,7 +183,8 @@ def rows():
         ("NMS IoU 0.3", {"nms_iou": 0.3}, {}), ("NMS IoU 0.4", {"nms_iou": 0.4}, {}),
         ("2000 samples per class", {}, {"max_per_class": 2000}),
         ("box padding 0.3 along, 0.05 across", {"box_pad": (0.3, 0.05)}, {}),
-        ("box padding 0.2 along, 0.1 across", {"box_pad": (0.2, 0.1)}, {}))]
+        ("box padding 0.2 along, 0.1 across", {"box_pad": (0.2, 0.1)}, {}),
+        ("group overlapping regions (group lines, gap 0)", {"group_lines": True, "group_gap": 0.0}, {}))]
     return out
 
 

@@ -113,6 +113,12 @@ class Config:
         more pixels; validation DetEval F / IoU F 0.144 / 0.151 -> 0.295 /
         0.222 (9 features, 3x9).  With 21 features and 5x15: 1, 1/2 gives
         0.324 / 0.270, 1, 1/2, 1/4 0.390 / 0.242, adding 1/8 0.359 / 0.249.
+        Tried and not kept: searching the transpose of the image at 1/4 or
+        1/2 too (packed with the coarse levels, LH and HL features swapped),
+        for MSRA-TD500's vertical Chinese columns (24 of its 233 validation
+        boxes, none found): they were found at 1/2 but seldom (detection
+        recall on them 0.17), and validation DetEval F / IoU F fell from
+        0.487 / 0.333 to 0.467 / 0.318 (1/4) and 0.479 / 0.324 (1/2).
     pack_levels : bool
         Pack the levels after the first side by side into one image that
         gets one candidate map (one threshold) and one labelling: two kernel
