@@ -184,7 +184,14 @@ def rows():
         ("2000 samples per class", {}, {"max_per_class": 2000}),
         ("box padding 0.3 along, 0.05 across", {"box_pad": (0.3, 0.05)}, {}),
         ("box padding 0.2 along, 0.1 across", {"box_pad": (0.2, 0.1)}, {}),
-        ("group overlapping regions (group lines, gap 0)", {"group_lines": True, "group_gap": 0.0}, {}))]
+        ("group overlapping regions (group lines, gap 0)", {"group_lines": True, "group_gap": 0.0}, {}),
+        ("no synthetic negatives", {}, {"synthetic": 0}),
+        ("SVM grid widened (C to 100, gamma from 0.01)", {},
+         {"c_grid": (0.3, 1.0, 3.0, 10.0, 30.0, 100.0), "gamma_grid": (0.01, 0.03, 0.1, 0.3, 1.0)}),
+        ("T = 0.7 Otsu(D)", {"threshold_factor": 0.7}, {}), ("T = 0.9 Otsu(D)", {"threshold_factor": 0.9}, {}),
+        ("size rule h>=8, w>=16", {"min_height": 8, "min_width": 16}, {}),
+        ("size rule h>=8, w>=12", {"min_height": 8, "min_width": 12}, {}),
+        ("size rule h>=10, w>=20", {"min_height": 10, "min_width": 20}, {}))]
     return out
 
 

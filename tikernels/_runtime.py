@@ -421,14 +421,14 @@ class _FastLaunch:
         return True
 
     def __call__(self, args):
-        from taichi.lang import impl, runtime_ops
+        from taichi.lang import impl
 
         ctx = self.t_kernel.make_launch_context()
         for i, (a, kind) in enumerate(zip(args, self.kinds)):
             k = kind[0]
             if k == "array":
                 shape = a.shape[: a.ndim - kind[1]]
-                ctx.set_arg_external_array_with_shape((i,), a.ctypes.data, a.nbytes, shape, 0)
+                ctx.set_arg_external_array_with_shape((i,), a.__array_interface__["data"][0], a.nbytes, shape, 0)
             elif k == "int":
                 ctx.set_arg_int((i,), a)
             elif k == "uint":
@@ -439,5 +439,6 @@ class _FastLaunch:
         prog.launch_kernel(prog.compile_kernel(prog.config(), prog.get_device_caps(), self.t_kernel), ctx)
         if self.ret is None:
             return None
-        runtime_ops.sync()
+        # (taichi's runtime_ops.sync() also re-materializes root fields: nothing to do after a launch)
+        prog.synchronize()
         return ctx.get_struct_ret_int((0,)) if self.ret == "int" else ctx.get_struct_ret_float((0,))
