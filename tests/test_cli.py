@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from _synth import text_scene, write_icdar_dataset
+from textloc import SVMModel
 
 REPO = Path(__file__).resolve().parents[1]
 EXAMPLE = REPO / "examples" / "doorplate.png"
@@ -99,6 +100,7 @@ def test_train_is_deterministic_and_its_model_is_usable(tmp_path):
         assert p.returncode == 0, p.stderr
         outs.append(out)
     assert "cross-validation" in p.stdout and "support vectors" in p.stdout
+    assert SVMModel.load(outs[0]).metadata["min_extent"] == 0.4  # training.MIN_EXTENT for the default preset
     with np.load(outs[0]) as a, np.load(outs[1]) as b:
         for k in a.files:
             if k != "metadata":

@@ -114,6 +114,7 @@ def test_cli_train_preset_paper_uses_the_paper_config(tmp_path):
     assert p.returncode == 0, p.stderr
     m = SVMModel.load(out)
     assert m.metadata["preset"] == "paper" and m.metadata["config"] == Config.paper().to_dict()
+    assert m.metadata["min_extent"] == 0.0  # the paper preset keeps the plain cover rule
     assert m.n_features == 9
     p = run("detect", EXAMPLE, "--preset", "paper", "--model", out, "--json", "-")
     assert p.returncode == 0, p.stderr
