@@ -191,7 +191,9 @@ def rows():
         ("T = 0.7 Otsu(D)", {"threshold_factor": 0.7}, {}), ("T = 0.9 Otsu(D)", {"threshold_factor": 0.9}, {}),
         ("size rule h>=8, w>=16", {"min_height": 8, "min_width": 16}, {}),
         ("size rule h>=8, w>=12", {"min_height": 8, "min_width": 12}, {}),
-        ("size rule h>=10, w>=20", {"min_height": 10, "min_width": 20}, {}))]
+        ("size rule h>=10, w>=20", {"min_height": 10, "min_width": 20}, {}),
+        ("coarse-level closing 4x15", {"close_size": (4, 15)}, {}),
+        ("coarse-level closing 5x21", {"close_size": (5, 21)}, {}))]
     return out
 
 
