@@ -193,7 +193,9 @@ def rows():
         ("size rule h>=8, w>=12", {"min_height": 8, "min_width": 12}, {}),
         ("size rule h>=10, w>=20", {"min_height": 10, "min_width": 20}, {}),
         ("coarse-level closing 4x15", {"close_size": (4, 15)}, {}),
-        ("coarse-level closing 5x21", {"close_size": (5, 21)}, {}))]
+        ("coarse-level closing 5x21", {"close_size": (5, 21)}, {}),
+        ("hard negatives 50%", {}, {"hard_negative_share": 0.5}),
+        ("labels: negative cover 0.1", {}, {"negative": 0.1}))]
     return out
 
 
