@@ -56,10 +56,11 @@ MAX_SIDE = 640
 # Spelled out (not Config() / Config.paper()) so that the rows keep meaning what was measured when the
 # defaults change.  PAPER is the paper preset with NMS on (row "NMS off" is the paper preset itself);
 # CURRENT is the default before this ablation.
-PAPER = Config(scales=(1.0,), min_height=1, min_width=1, max_height_fraction=1.0, close_size=(3, 9), first_close_size=None,
-               features="paper", nms=True, nms_contain="larger", group_lines=False, box_pad=(0.0, 0.0))
-CURRENT = Config(scales=(1.0, 0.5, 0.25), close_size=(3, 9), first_close_size=None, features="paper", nms=True, nms_contain="larger",
-                 group_lines=False, box_pad=(0.0, 0.0))
+PAPER = Config(scales=(1.0,), min_height=1, min_width=1, max_height_fraction=1.0, close_size=(3, 9),
+               first_close_size=None, features="paper", nms=True, nms_contain="larger", group_lines=False,
+               box_pad=(0.0, 0.0))
+CURRENT = Config(scales=(1.0, 0.5, 0.25), close_size=(3, 9), first_close_size=None, features="paper", nms=True,
+                 nms_contain="larger", group_lines=False, box_pad=(0.0, 0.0))
 
 
 @dataclasses.dataclass
@@ -279,7 +280,8 @@ def validate(loc, val_items):
 
 def run_row(row, sets, ops):
     t = dict(positive=training.POSITIVE_COVER, negative=training.NEGATIVE_COVER, max_per_class=1000,
-             synthetic=400, synthetic_share=0.2, hard_negative_share=0.0, min_extent=0.0, max_extent=0.0, c_grid=training.C_GRID, gamma_grid=training.GAMMA_GRID)
+             synthetic=400, synthetic_share=0.2, hard_negative_share=0.0, min_extent=0.0, max_extent=0.0,
+             c_grid=training.C_GRID, gamma_grid=training.GAMMA_GRID)
     t.update(row.train)
     train_items = [it for name in ("msra", "au", "icdar") for it in sets[name][0]]
     t0 = time.monotonic()
