@@ -87,14 +87,12 @@ def region_rules(stats: np.ndarray, config: Config, height: int) -> np.ndarray:
     """
     w = stats[:, 2].astype(np.float64)
     h = stats[:, 3].astype(np.float64)
-    area = stats[:, 4].astype(np.float64)
-    return (
-        (w > config.min_aspect * h)
-        & (area > config.min_density * w * h)
-        & (h >= config.min_height)
-        & (w >= config.min_width)
-        & (h <= config.max_height_fraction * height)
-    )
+    ok = w > config.min_aspect * h
+    ok &= stats[:, 4] > config.min_density * w * h
+    ok &= h >= config.min_height
+    ok &= w >= config.min_width
+    ok &= h <= config.max_height_fraction * height
+    return ok
 
 
 def _component_rect(mask: np.ndarray, x: int, y: int, w: int, h: int):
@@ -103,8 +101,10 @@ def _component_rect(mask: np.ndarray, x: int, y: int, w: int, h: int):
     whole crop (8-connected ``cv2.findContours``; the rectangle of a pixel set is that of its
     outer boundary, so this equals ``minAreaRect`` of all its pixels at a tenth of the cost)."""
     contours, _ = cv2.findContours(mask[y : y + h, x : x + w], cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    if len(contours) == 1:  # (the component always has one: a lone contour is its)
+        return cv2.minAreaRect(contours[0])
     whole = [c for c in contours if cv2.boundingRect(c) == (0, 0, w, h)]
-    return cv2.minAreaRect((whole[0] if whole else np.concatenate(contours)).reshape(-1, 2).astype(np.float32))
+    return cv2.minAreaRect(whole[0] if whole else np.concatenate(contours))
 
 
 def oriented_rules(mask: np.ndarray, stats: np.ndarray, kept: np.ndarray, config: Config, height: int) -> np.ndarray:
@@ -183,7 +183,7 @@ def _group_image(imgs, gap: int):
         return imgs[0], [0]
     h = max(g.shape[0] for g in imgs)
     w = sum(g.shape[1] for g in imgs) + gap * (len(imgs) - 1)
-    out = np.full((h, w), int(imgs[0].mean()), np.uint8)
+    out = np.full((h, w), int(cv2.mean(imgs[0])[0]), np.uint8)  # (cv2.mean: np.mean's value, 4x faster)
     offsets, x = [], 0
     for g in imgs:
         out[: g.shape[0], x : x + g.shape[1]] = g
@@ -245,19 +245,20 @@ def extract_candidates(gray: np.ndarray, config: Config, ops, *, keep_masks: boo
                 li = len(levels) - 1
             else:
                 levels[li] = level
-            inside = (st[:, 0] >= ox) & (st[:, 0] + st[:, 2] <= ox + ws) & (st[:, 1] + st[:, 3] <= hs)
-            sl = st[inside]
-            if ox:
-                sl = sl.copy()
-                sl[:, 0] -= ox
+            if len(group) == 1:
+                sl = st
+            else:
+                sl = st[(st[:, 0] >= ox) & (st[:, 0] + st[:, 2] <= ox + ws) & (st[:, 1] + st[:, 3] <= hs)]
+                sl[:, 0] -= ox  # (boolean indexing made a copy)
             keep = region_rules(sl, config, hs)
             if config.oriented_rules:
                 keep |= oriented_rules(mask[:hs, ox : ox + ws], sl, keep, config, hs)
             sl = sl[keep]
             if len(sl) == 0:
                 continue
-            x, y, w, h = (sl[:, i].astype(np.float64) for i in range(4))
-            boxes.append(np.stack([x / sx, y / sy, (x + w) / sx, (y + h) / sy], axis=1))
+            b = sl[:, :4].astype(np.float64)
+            b[:, 2:] += b[:, :2]
+            boxes.append(b / (sx, sy, sx, sy))
             lev.append(np.full(len(sl), li, np.int64))
             stats_all.append(sl)
     if not boxes:
@@ -285,11 +286,14 @@ def pixel_rects(boxes: np.ndarray, width: int, height: int) -> np.ndarray:
     >>> pixel_rects(np.array([[0.5, 1.0, 4.2, 3.0]]), 4, 4).tolist()
     [[0, 1, 4, 2]]
     """
-    x0 = np.clip(np.floor(boxes[:, 0] + 1e-9), 0, width - 1)
-    y0 = np.clip(np.floor(boxes[:, 1] + 1e-9), 0, height - 1)
-    x1 = np.clip(np.ceil(boxes[:, 2] - 1e-9), x0 + 1, width)
-    y1 = np.clip(np.ceil(boxes[:, 3] - 1e-9), y0 + 1, height)
-    return np.ascontiguousarray(np.stack([x0, y0, x1 - x0, y1 - y0], axis=1).astype(np.int32))
+    lo = np.floor(boxes[:, :2] + 1e-9)
+    np.clip(lo, 0, (width - 1, height - 1), out=lo)
+    hi = np.ceil(boxes[:, 2:] - 1e-9)
+    np.clip(hi, lo + 1, (width, height), out=hi)
+    out = np.empty((len(boxes), 4), np.int32)
+    out[:, :2] = lo
+    out[:, 2:] = hi - lo
+    return out
 
 
 def clockwise_corners(corners) -> np.ndarray:

@@ -73,15 +73,16 @@ def extra_features(moments: np.ndarray, stats: np.ndarray, level_heights: np.nda
     moments = np.asarray(moments, np.float64).reshape(-1, 18)
     n = len(moments)
     out = np.empty((n, 12), np.float64)
-    for b in range(3):
-        mu, var, m3 = (moments[:, 9 + 3 * b + k] for k in range(3))
-        # A float reference computes exact zeros as ~1e-17 (the kernel's integer sums give exact
-        # 0): values within rounding noise of 0 are 0, or the cube root would magnify the noise
-        # to ~1e-6 and make the backends disagree.
-        e2 = var + mu * mu
-        out[:, 3 * b] = mu
-        out[:, 3 * b + 1] = np.sqrt(np.where(var <= 1e-12 * e2, 0.0, var))
-        out[:, 3 * b + 2] = np.cbrt(np.where(np.abs(m3) <= 1e-10 * e2 ** 1.5, 0.0, m3))
+    bands = out[:, :9].reshape(n, 3, 3)  # (candidate, band, statistic), a view of out
+    m = moments[:, 9:18].reshape(n, 3, 3)
+    mu, var, m3 = m[:, :, 0], m[:, :, 1], m[:, :, 2]
+    # A float reference computes exact zeros as ~1e-17 (the kernel's integer sums give exact
+    # 0): values within rounding noise of 0 are 0, or the cube root would magnify the noise
+    # to ~1e-6 and make the backends disagree.
+    e2 = var + mu * mu
+    bands[:, :, 0] = mu
+    bands[:, :, 1] = np.sqrt(np.where(var <= 1e-12 * e2, 0.0, var))
+    bands[:, :, 2] = np.cbrt(np.where(np.abs(m3) <= 1e-10 * e2 ** 1.5, 0.0, m3))
     st = np.asarray(stats, np.float64).reshape(-1, 5)
     out[:, 9] = np.log(st[:, 2] / st[:, 3])
     out[:, 10] = st[:, 4] / (st[:, 2] * st[:, 3])

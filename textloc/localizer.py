@@ -72,21 +72,22 @@ def nms(boxes: np.ndarray, scores: np.ndarray, iou: float, *, inside: float = 0.
     >>> nms(b, np.array([0.9, 0.8, 0.6, 0.7]), 0.5).tolist()
     [0, 2]
     """
-    n = len(boxes)
+    if len(boxes) < 2:
+        return np.arange(len(boxes), dtype=np.int64)
     order = np.argsort(-scores, kind="stable")
     area = (boxes[:, 2] - boxes[:, 0]) * (boxes[:, 3] - boxes[:, 1])
     iw = np.clip(np.minimum(boxes[:, None, 2], boxes[None, :, 2]) - np.maximum(boxes[:, None, 0], boxes[None, :, 0]), 0, None)
     ih = np.clip(np.minimum(boxes[:, None, 3], boxes[None, :, 3]) - np.maximum(boxes[:, None, 1], boxes[None, :, 1]), 0, None)
     inter = iw * ih
     overlap = (inter >= iou * (area[:, None] + area[None, :] - inter)).tolist()
-    # contained[i][k]: box i lies for >= `inside` of its area in the larger box k
-    contained = ((inter >= inside * area[:, None]) & (area[None, :] > area[:, None])).tolist()
     keep = []
     for i in order.tolist():
         if not any(overlap[i][k] for k in keep):
             keep.append(i)
     if contain == "off":
         return np.asarray(keep, np.int64).reshape(-1)
+    # contained[i][k]: box i lies for >= `inside` of its area in the larger box k
+    contained = ((inter >= inside * area[:, None]) & (area[None, :] > area[:, None])).tolist()
     if contain == "score":
         final = [i for i in keep if not any(contained[i][k] for k in keep if scores[k] > scores[i])]
     else:
