@@ -139,7 +139,7 @@ def quality_target_lines(r):
         ("`default` DetEval F >= 0.45 (stretch 0.60), MSRA-TD500 test at 640", f"{r.deteval.f:.3f}", r.deteval.f >= 0.45),
         ("`default` IoU >= 0.5 F >= 0.40", f"{r.iou.f:.3f}", r.iou.f >= 0.40),
         ("`default` duplicate rate <= 2%", f"{100 * r.duplicate_rate:.1f}%", r.duplicate_rate <= 0.02),
-        ("`default` median ms/image <= 5 (evaluation run)", f"{r.ms_median:.1f} ms", r.ms_median <= 5.0),
+        ("`default` median ms/image <= 5 (evaluation run)", f"{r.ms_median:.2f} ms", r.ms_median <= 5.0),
     ):
         rows.append(f"| {target} | {value} | {'yes' if ok else '**no**'} |")
     return rows
