@@ -147,16 +147,18 @@ def _masks(sample, shape, scale):
     text = np.zeros(shape, np.uint8)
     dc = np.zeros(shape, np.uint8)
     height = np.zeros((2,) + tuple(shape), np.float32)
+    polys = []
     for quad, care in zip(sample.quads, sample.dont_care):
         q = np.asarray(quad, np.float64) * scale
         pts = np.round(q).astype(np.int32)
         cv2.fillPoly(dc if care else text, [pts], 1)
         if not care:
             e = np.linalg.norm(q - np.roll(q, -1, axis=0), axis=1)
-            one = np.zeros(shape, np.uint8)
-            cv2.fillPoly(one, [pts], 1)
-            np.maximum(height[0], one * np.float32(min(e[0] + e[2], e[1] + e[3]) / 2), out=height[0])
-            np.maximum(height[1], one * np.float32(q[:, 1].max() - q[:, 1].min()), out=height[1])
+            polys.append((pts, float(np.float32(min(e[0] + e[2], e[1] + e[3]) / 2)),
+                          float(np.float32(q[:, 1].max() - q[:, 1].min()))))
+    for k in (0, 1):  # painted in increasing height: where quads overlap the larger height stays
+        for pts, *hs in sorted(polys, key=lambda p: p[1 + k]):
+            cv2.fillPoly(height[k], [pts], hs[k])
     return text, dc, height
 
 
