@@ -1,8 +1,11 @@
 """How training labels candidates (textloc.training.label_candidates), against counts worked out by hand."""
 
+import argparse
+
 import numpy as np
 import pytest
 
+from textloc.cli import _fraction
 from textloc.datasets import Sample
 from textloc.training import MIN_EXTENT, _masks, label_candidates
 
@@ -54,8 +57,5 @@ def test_max_extent_makes_boxes_across_lines_non_text():
 
 @pytest.mark.parametrize("bad", ["-0.1", "1.5", "abc", "nan"])
 def test_cli_min_extent_must_be_a_fraction(bad):
-    from textloc.cli import _fraction
-    import argparse
-
     with pytest.raises(argparse.ArgumentTypeError, match=f"expected a number in \\[0, 1\\], got '{bad}'"):
         _fraction(bad)

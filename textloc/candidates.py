@@ -87,9 +87,15 @@ def region_rules(stats: np.ndarray, config: Config, height: int) -> np.ndarray:
     """
     w = stats[:, 2].astype(np.float64)
     h = stats[:, 3].astype(np.float64)
-    ok = w > config.min_aspect * h
+    ok = _size_rules(w, h, config, height)
+    ok &= w > config.min_aspect * h
     ok &= stats[:, 4] > config.min_density * w * h
-    ok &= h >= config.min_height
+    return ok
+
+
+def _size_rules(w: np.ndarray, h: np.ndarray, config: Config, height: int) -> np.ndarray:
+    """``H >= min_height``, ``W >= min_width`` and ``H <= max_height_fraction * height``."""
+    ok = h >= config.min_height
     ok &= w >= config.min_width
     ok &= h <= config.max_height_fraction * height
     return ok
@@ -132,8 +138,7 @@ def oriented_rules(mask: np.ndarray, stats: np.ndarray, kept: np.ndarray, config
     >>> oriented_rules(m, st, np.array([False]), Config(), 50).tolist()
     [False]
     """
-    w, h = stats[:, 2], stats[:, 3]
-    todo = ~kept & (h >= config.min_height) & (w >= config.min_width) & (h <= config.max_height_fraction * height)
+    todo = ~kept & _size_rules(stats[:, 2], stats[:, 3], config, height)
     out = np.zeros(len(stats), bool)
     for i in np.flatnonzero(todo).tolist():
         x, y, wi, hi, area = stats[i].tolist()
