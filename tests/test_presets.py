@@ -13,7 +13,8 @@ import pytest
 from textloc import Config, TextLocalizer
 from textloc.cli import PRESET_NAMES
 from textloc.model import SVMModel
-from textloc.presets import PRESETS, get_preset, load_preset_model
+from textloc.presets import PRESETS, TRAINING_OPTIONS, get_preset, load_preset_model
+from textloc.training import MIN_EXTENT
 from _synth import text_scene, write_icdar_dataset
 
 REPO = Path(__file__).resolve().parents[1]
@@ -27,7 +28,7 @@ def run(*args):
 
 
 def test_names_and_files():
-    assert tuple(PRESETS) == PRESET_NAMES == ("default", "paper")
+    assert tuple(PRESETS) == PRESET_NAMES == ("default", "paper") == tuple(TRAINING_OPTIONS)
     for name in PRESETS:
         config, path = get_preset(name)
         assert isinstance(config, Config) and path.is_file()
@@ -65,6 +66,7 @@ def test_shipped_models_were_trained_with_their_preset(name):
     assert Config.from_dict(model.metadata["config"]).training_dict() == config.training_dict()
     assert set(model.metadata["config"]) <= set(config.to_dict())
     assert model.metadata["preset"] == name
+    assert model.metadata["min_extent"] == TRAINING_OPTIONS[name].get("min_extent", MIN_EXTENT)
     assert model.feature_set == config.features
     assert load_preset_model(name) is load_preset_model(name)
 

@@ -261,7 +261,7 @@ def _cmd_detect(args) -> int:
 
 def _cmd_train(args) -> int:
     from .datasets import read_dataset
-    from .presets import get_preset
+    from .presets import TRAINING_OPTIONS, get_preset
     from .training import MIN_EXTENT, collect, collect_synthetic, train
 
     samples = []
@@ -270,7 +270,9 @@ def _cmd_train(args) -> int:
     print(f"training images: {len(samples)} from {', '.join(args.data)}", file=sys.stderr)
     config = get_preset(args.preset)[0]
     t0 = time.monotonic()
-    min_extent = args.min_extent if args.min_extent is not None else (MIN_EXTENT if args.preset == "default" else 0.0)
+    min_extent = args.min_extent
+    if min_extent is None:
+        min_extent = TRAINING_OPTIONS[args.preset].get("min_extent", MIN_EXTENT)
     ts = collect(samples, config, max_side=args.max_side, min_extent=min_extent, show_progress=not args.quiet)
     syn = collect_synthetic(args.synthetic, config, seed=args.seed + 1)
     meta = {

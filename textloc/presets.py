@@ -48,13 +48,17 @@ from pathlib import Path
 from .config import Config
 from .errors import ConfigError
 
-__all__ = ["PRESETS", "get_preset", "load_preset_model"]
+__all__ = ["PRESETS", "TRAINING_OPTIONS", "get_preset", "load_preset_model"]
 
 #: name -> (Config, model file name inside ``textloc/models``)
 PRESETS = {
     "default": (Config(), "textloc_svm.npz"),
     "paper": (Config.paper(), "textloc_paper_svm.npz"),
 }
+
+#: name -> options of ``textloc.training.collect`` its shipped model was trained with, where they
+#: differ from the defaults: the paper model keeps the plain cover labels (no fragment rule).
+TRAINING_OPTIONS = {"default": {}, "paper": {"min_extent": 0.0}}
 
 
 def _check(name) -> str:
