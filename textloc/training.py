@@ -19,7 +19,7 @@
    line) is non-text too: validation DetEval F / IoU F 0.456 / 0.281 ->
    0.478 / 0.319 (``label_candidates``).  ``textloc train --preset paper``
    uses the plain cover rule (``--min-extent 0``), as its shipped model was
-   trained.
+   trained (``textloc.presets.TRAINING_OPTIONS``).
 3. Classes are balanced by sampling the larger class down to the smaller one
    (seeded), capped at ``max_per_class`` samples each: the number of support
    vectors, hence the cost of ``detect``, grows with the training set.
