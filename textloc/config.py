@@ -140,6 +140,17 @@ class Config:
         0.253, 3x15 0.412 / 0.258 (8.1 / 6.8 / 5.1 detections per image
         against 4.0); adding only pieces inside components the region rules
         rejected was worse (1x9 0.391 / 0.243).  Off (None) by default.
+        Also tried and not kept: splitting a component (taller than twice
+        ``min_height``) at the rows whose mean grey gradient (|dx| + |dy|
+        over its mask pixels) is below a factor of the median over its
+        rows, each run of text rows >= ``min_height`` becoming a candidate.
+        MSRA-TD500 validation candidate recall rose from 0.498 to 0.549
+        (factor 0.4; 15.6 -> 18.6 candidates per image) and the SVM of the
+        shipped default matched 103 lines instead of 96, but the pieces of
+        plates, frames and two-line blocks added false detections (4.7
+        instead of 4.0 per image): validation DetEval F / IoU F with the
+        SVM retrained, shipped default 0.487 / 0.333, factor 0.3 0.469 /
+        0.316, 0.4 0.475 / 0.315, 0.5 0.479 / 0.320.
     min_aspect : float
         Keep a region if W/H > ``min_aspect`` (eq. 8, 1.5).
     min_density : float
