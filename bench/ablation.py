@@ -59,8 +59,8 @@ MAX_SIDE = 640
 PAPER = Config(scales=(1.0,), min_height=1, min_width=1, max_height_fraction=1.0, close_size=(3, 9),
                first_close_size=None, features="paper", nms=True, nms_contain="larger", group_lines=False,
                box_pad=(0.0, 0.0))
-CURRENT = Config(scales=(1.0, 0.5, 0.25), close_size=(3, 9), first_close_size=None, features="paper", nms=True,
-                 nms_contain="larger", group_lines=False, box_pad=(0.0, 0.0))
+CURRENT = Config(scales=(1.0, 0.5, 0.25), min_height=6, min_width=12, close_size=(3, 9), first_close_size=None,
+                 features="paper", nms=True, nms_contain="larger", group_lines=False, box_pad=(0.0, 0.0))
 
 
 @dataclasses.dataclass
@@ -197,6 +197,8 @@ def rows():
         ("coarse-level closing 5x21", {"close_size": (5, 21)}, {}),
         ("hard negatives 50%", {}, {"hard_negative_share": 0.5}),
         ("labels: negative cover 0.1", {}, {"negative": 0.1}))]
+    # chosen by the 5-fold check of bench/folds.py
+    out += [Row("shipped default + size rule h>=7, w>=14 = new shipped default", r(S, min_height=7, min_width=14), vs, fl)]
     return out
 
 
@@ -389,7 +391,8 @@ PREAMBLE = [
     "detections with IoU >= 0.8 to an earlier one. `val` = MSRA + AU pooled. Each row changes the row named in `vs`",
     "(`paper` = row 0; `current default` = the default before this study; `B` = pyramid + extended + close 5x15;",
     "`default` = row 43, the shipped default before box padding; row 58 the padded default, shipped before",
-    "fragment labels; row 65 adds those; row 80 is the shipped default). ms/img: median time",
+    "fragment labels; row 65 adds those; row 80 the default of stop 12; row 101 the shipped default, chosen by",
+    "the 5-fold check of `bench/folds.py`). ms/img: median time",
     "of `detect` on the 640-px grey image, one run per image",
     "on a shared 2-core machine while other jobs ran: rough (see timing.md for a careful measurement).",
     "With 85 images, F differences below ~0.02 are noise.",

@@ -165,7 +165,22 @@ class Config:
         text); off by default.
     min_height, min_width : int
         Size rule any user needs (not in the paper): components smaller than
-        this (in pixels of the scale they were found at) are noise.
+        this (in pixels of the scale they were found at) are noise.  Chosen
+        by 5-fold cross-validation over the 421 MSRA-TD500 + AU-MSTR
+        training images (``bench/folds.py``; the fixed validation split
+        alone cannot tell differences below ~0.02): DetEval F / IoU F,
+        pooled (std of the five folds' own F ~0.03 / 0.02): h >= 6, w >= 12
+        0.484 / 0.319; 7, 14 0.497 / 0.333 (MSRA-TD500 0.467 -> 0.471 /
+        0.398 -> 0.411, AU-MSTR 0.494 -> 0.521 / 0.206 -> 0.222; DetEval F
+        higher in all five folds, IoU F in four); 8, 12 0.487 / 0.327; 8, 16
+        0.491 / 0.334; 8, 20 0.487 / 0.329; 10, 20 0.493 / 0.333.  Default
+        7, 14 (3.5 instead of 3.7 detections per image); the paper preset:
+        1, 1.  The final report on MSRA-TD500 test, which did not take part
+        in the choice, measured 7, 14 at 0.419 / 0.374 against 0.437 /
+        0.381 for 6, 12 (``bench/RESULTS.md`` of 2026-12-14T04:32 and
+        T05:33, each with its own retrained SVM): on MSRA-TD500 the folds'
+        gain was within their noise (+0.004 / +0.013), most of it came from
+        AU-MSTR.
     max_height_fraction : float
         Drop regions taller than this fraction of the image height.
     connectivity : {4, 8}
@@ -248,8 +263,8 @@ class Config:
     min_aspect: float = 1.5
     min_density: float = 0.1
     oriented_rules: bool = False
-    min_height: int = 6
-    min_width: int = 12
+    min_height: int = 7
+    min_width: int = 14
     max_height_fraction: float = 0.8
     connectivity: int = 8
     features: str = "extended"

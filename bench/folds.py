@@ -1,0 +1,202 @@
+"""5-fold check of ablation rows over all the training data, where the fixed validation split is too small.
+
+Usage::
+
+    nice .venv/bin/python bench/folds.py [--rows NAME ...] [--out bench/out/folds.md]
+
+``bench/ablation.py`` scores each row on one fixed validation split (85
+images), so its F differences below ~0.02 are noise.  Here a row is
+cross-validated over the 421 images of MSRA-TD500 ``train`` and AU-MSTR
+latin ``train``: fold k holds out the images whose sorted index % 5 == k in
+each (fold 0 is ``textloc.training.validation_split``), the SVM is trained
+exactly as in ``bench/ablation.py`` on the other four folds and all ICDAR
+2013 born-digital images, and the held-out detections of the five folds are
+pooled and scored with :func:`textloc.evaluate.evaluate`.  The spread is
+the standard deviation of the five folds' own F.  MSRA-TD500 ``test`` is
+never read.  Rows that change only :data:`textloc.config.OUTPUT_FIELDS`
+reuse the fold models of the row they change.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
+
+import ablation as A  # noqa: E402  (also puts the repository on sys.path)
+
+from textloc import Config, TextLocalizer, training  # noqa: E402
+from textloc._ops import get_ops  # noqa: E402
+from textloc.datasets import _natural_key, read_dataset  # noqa: E402
+from textloc.evaluate import evaluate  # noqa: E402
+
+FOLDS = training.VALIDATION_EVERY
+FL = {"min_extent": training.MIN_EXTENT}  # the shipped default's labelling rule
+
+
+def rows():
+    S = Config(min_height=6, min_width=12)  # the shipped default of stop 12 (spelled out: defaults change)
+    r = dataclasses.replace
+    return [
+        A.Row("stop-12 default (h>=6, w>=12)", S, "", FL),
+        A.Row("size rule h>=8, w>=16", r(S, min_height=8, min_width=16), "stop-12 default (h>=6, w>=12)", FL),
+        A.Row("size rule h>=8, w>=12", r(S, min_height=8, min_width=12), "stop-12 default (h>=6, w>=12)", FL),
+        A.Row("size rule h>=7, w>=14 = shipped default", r(S, min_height=7, min_width=14), "stop-12 default (h>=6, w>=12)", FL),
+        A.Row("size rule h>=8, w>=20", r(S, min_height=8, min_width=20), "stop-12 default (h>=6, w>=12)", FL),
+        A.Row("size rule h>=10, w>=20", r(S, min_height=10, min_width=20), "stop-12 default (h>=6, w>=12)", FL),
+        A.Row("box padding 0.3 along, 0.05 across", r(S, box_pad=(0.3, 0.05)), "stop-12 default (h>=6, w>=12)", FL),
+        A.Row("box padding 0.2 along, 0.1 across", r(S, box_pad=(0.2, 0.1)), "stop-12 default (h>=6, w>=12)", FL),
+        A.Row("no synthetic negatives", S, "stop-12 default (h>=6, w>=12)", {**FL, "synthetic": 0}),
+        A.Row("2000 samples per class", S, "stop-12 default (h>=6, w>=12)", {**FL, "max_per_class": 2000}),
+        A.Row("NMS IoU 0.4", r(S, nms_iou=0.4), "stop-12 default (h>=6, w>=12)", FL),
+    ]
+
+
+def load_all():
+    """``(items, fold)``: (sample, (grey, scale)) of MSRA-TD500 train, AU-MSTR train, ICDAR 2013, and
+    each item's fold (-1 = ICDAR, training only) and source name."""
+    items, fold, source = [], [], []
+    for name, rel in (("msra", "msra-td500/train"), ("au", "au-mstr-latin/train"),
+                      ("icdar", "icdar2013-born-digital")):
+        samples = read_dataset(A.DATA / rel)
+        grays = A._load_grays(name, samples)
+        by_name = {s.name: g for s, g in zip(samples, grays)}
+        for i, s in enumerate(sorted(samples, key=lambda s: _natural_key(s.name))):
+            items.append((s, by_name[s.name]))
+            fold.append(-1 if name == "icdar" else i % FOLDS)
+            source.append(name)
+    return items, np.array(fold), np.array(source)
+
+
+def _options(row):
+    t = dict(positive=training.POSITIVE_COVER, negative=training.NEGATIVE_COVER, max_per_class=1000,
+             synthetic=400, synthetic_share=0.2, hard_negative_share=0.0, min_extent=0.0, max_extent=0.0,
+             c_grid=training.C_GRID, gamma_grid=training.GAMMA_GRID)
+    t.update(row.train)
+    return t
+
+
+def training_set(config, items, t, ops):
+    """Labelled candidates of all ``items`` (groups = index into ``items``), cached like ``bench/ablation.py``'s."""
+    extra = ["all folds", t["positive"], t["negative"], t["min_extent"], t["max_extent"]]
+    path = A.CACHE / f"tsall_{A._key(config, extra)}.npz"
+    if path.exists():
+        with np.load(path) as z:
+            return training.TrainingSet(z["X"], z["y"], z["groups"], int(z["n"][0]), int(z["n"][1]))
+    ts = training.collect_images([s for s, _ in items], (g for _, g in items), config, ops, positive=t["positive"],
+                                 negative=t["negative"], min_extent=t["min_extent"], max_extent=t["max_extent"])
+    A.CACHE.mkdir(parents=True, exist_ok=True)
+    np.savez(path, X=ts.X, y=ts.y, groups=ts.groups, n=np.array([ts.n_images, ts.n_ambiguous]))
+    return ts
+
+
+_MODELS = {}
+
+
+def fold_models(row, items, fold, ops):
+    """The row's five SVMs (fold k's trained without fold k), cached per training configuration."""
+    t = _options(row)
+    key = json.dumps([row.config.training_dict(), {k: list(v) if isinstance(v, tuple) else v for k, v in t.items()}],
+                     sort_keys=True)
+    if key not in _MODELS:
+        ts = training_set(row.config, items, t, ops)
+        syn = A.synthetic_set(row.config, t["synthetic"], ops)
+        models = []
+        for k in range(FOLDS):
+            keep = fold[ts.groups] != k
+            sub = training.TrainingSet(ts.X[keep], ts.y[keep], ts.groups[keep], int(np.sum(fold != k)), 0)
+            model, _ = training.train(sub, synthetic=syn, max_per_class=t["max_per_class"],
+                                      synthetic_share=t["synthetic_share"], c_grid=t["c_grid"],
+                                      gamma_grid=t["gamma_grid"], show_progress=False,
+                                      hard_negative_share=t["hard_negative_share"])
+            models.append(model)
+        _MODELS[key] = models
+    return _MODELS[key]
+
+
+def run_row(row, items, fold, source, ops):
+    t0 = time.monotonic()
+    models = fold_models(row, items, fold, ops)
+    per = {"msra": ([], []), "au": ([], [])}
+    fold_f = []
+    for k, model in enumerate(models):
+        loc = TextLocalizer(row.config, model, backend=ops.name)
+        ks, kd = [], []
+        for name in per:
+            held = [items[i] for i in np.flatnonzero((fold == k) & (source == name))]
+            s, d = A.validate(loc, held)
+            per[name][0].extend(s)
+            per[name][1].extend(d)
+            ks += s
+            kd += d
+        e = evaluate(ks, kd)
+        fold_f.append((e.deteval.f, e.iou.f))
+    res = {name: evaluate(*v) for name, v in per.items()}
+    res["all"] = evaluate(per["msra"][0] + per["au"][0], per["msra"][1] + per["au"][1])
+    ff = np.array(fold_f)
+    return {
+        "name": row.name, "vs": row.vs,
+        "deteval_f": res["all"].deteval.f, "iou_f": res["all"].iou.f,
+        "deteval_f_std": float(ff[:, 0].std()), "iou_f_std": float(ff[:, 1].std()),
+        "msra_deteval_f": res["msra"].deteval.f, "msra_iou_f": res["msra"].iou.f,
+        "au_deteval_f": res["au"].deteval.f, "au_iou_f": res["au"].iou.f,
+        "det_per_image": res["all"].n_det / res["all"].n_images, "ms_median": res["all"].ms_median,
+        "fold_f": fold_f, "seconds": time.monotonic() - t0,
+    }
+
+
+HEADER = ("| change | vs | DetEval F (fold std) | IoU F (fold std) | folds up vs `vs` (DetEval, IoU) | MSRA DetEval F "
+          "| MSRA IoU F | AU DetEval F | AU IoU F | det/img | ms/img |")
+
+
+def fmt(r, base=None):
+    """A table row; ``base`` is the result of the row ``r`` changes (for the count of folds it beats)."""
+    up = ""
+    if base is not None:
+        d = np.array(r["fold_f"]) - np.array(base["fold_f"])
+        up = f"{int(np.sum(d[:, 0] > 0))}, {int(np.sum(d[:, 1] > 0))} of {len(d)}"
+    return (f"| {r['name']} | {r['vs']} | {r['deteval_f']:.3f} ({r['deteval_f_std']:.3f}) | {r['iou_f']:.3f} "
+            f"({r['iou_f_std']:.3f}) | {up} | {r['msra_deteval_f']:.3f} | {r['msra_iou_f']:.3f} | "
+            f"{r['au_deteval_f']:.3f} | {r['au_iou_f']:.3f} | {r['det_per_image']:.1f} | {r['ms_median']:.1f} |")
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--rows", nargs="*", help="substrings of row names to run (default: all)")
+    ap.add_argument("--out", default=str(HERE / "out" / "folds.md"))
+    ap.add_argument("--json", default=str(HERE / "out" / "folds.json"))
+    args = ap.parse_args(argv)
+    ops = get_ops("taichi")
+    items, fold, source = load_all()
+    chosen = [r for r in rows() if not args.rows or any(k in r.name for k in args.rows)]
+    jp = Path(args.json)
+    prev = {r["name"]: r for r in json.loads(jp.read_text())} if jp.exists() else {}
+    print(HEADER)
+    print("|" + "---|" * (HEADER.count("|") - 1))
+    for row in chosen:
+        r = run_row(row, items, fold, source, ops)
+        prev[row.name] = r
+        print(fmt(r, prev.get(row.vs)), flush=True)
+    results = [prev[r.name] for r in rows() if r.name in prev]
+    jp.parent.mkdir(parents=True, exist_ok=True)
+    jp.write_text(json.dumps(results, indent=1))
+    n = int(np.sum(fold >= 0))
+    lines = [f"{FOLDS}-fold cross-validation over the {n} MSRA-TD500 + AU-MSTR training images "
+             f"(`bench/folds.py`; fold k = sorted index % {FOLDS} == k of each, fold 0 = the fixed validation "
+             "split; each fold's SVM trained on the other folds + ICDAR 2013 born-digital; held-out detections "
+             "pooled; fold std = standard deviation of the folds' own F). MSRA-TD500 test is never used.", "",
+             HEADER, "|" + "---|" * (HEADER.count("|") - 1)] + [fmt(r, prev.get(r["vs"])) for r in results]
+    Path(args.out).write_text("\n".join(lines) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
