@@ -151,6 +151,7 @@ EXTRA_SECTIONS = (
      "bench/ablation.py  (validation = every 5th image of MSRA-TD500 train and AU-MSTR train, "
      "`textloc.training.validation_split`; models trained on the rest)"),
     ("folds.md", "5-fold check over all the training data", "bench/folds.py"),
+    ("calibration.md", "Calibrated score (validation split)", "bench/calibration.py"),
     ("importance.md", "Permutation importance of the features (validation split)", "bench/ablation.py --importance ROW"),
     ("timing.md", "Preset timing on the validation split", "bench/ablation.py --timing ROW..."),
     ("tracking.md", "Tracking across frames", "bench/tracking.py"),

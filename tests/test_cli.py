@@ -101,6 +101,8 @@ def test_train_is_deterministic_and_its_model_is_usable(tmp_path):
         outs.append(out)
     assert "cross-validation" in p.stdout and "support vectors" in p.stdout
     assert SVMModel.load(outs[0]).metadata["min_extent"] == 0.4  # training.MIN_EXTENT for the default preset
+    assert "calibrated score: Platt" in p.stdout
+    assert SVMModel.load(outs[0]).metadata["calibration"] == SVMModel.load(outs[1]).metadata["calibration"]
     with np.load(outs[0]) as a, np.load(outs[1]) as b:
         for k in a.files:
             if k != "metadata":

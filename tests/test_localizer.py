@@ -2,6 +2,7 @@
 
 import concurrent.futures
 import json
+import math
 from pathlib import Path
 
 import cv2
@@ -9,7 +10,7 @@ import numpy as np
 import pytest
 
 import textloc
-from textloc import Config, TextLocalizer, TextRegion
+from textloc import Config, SVMModel, TextLocalizer, TextRegion
 from _synth import blank, found, grille, noise, stripes, text_scene
 
 REPO = Path(__file__).resolve().parents[1]
@@ -96,6 +97,21 @@ def test_regions_are_json_ready(taichi_loc):
         assert poly[:, 1].min() >= r.y - 2 and poly[:, 1].max() <= r.y + r.h + 2
     with pytest.raises(Exception):
         regions[0].x = 5
+
+
+def test_regions_carry_the_calibrated_probability_of_their_score(taichi_loc):
+    img, _ = text_scene(3, dark_text=True)
+    regions = taichi_loc.detect(img)
+    assert regions
+    probs = [r.probability for r in regions]
+    np.testing.assert_allclose(probs, taichi_loc.model.probability([r.score for r in regions]), rtol=0, atol=0)
+    assert all(0.0 < p < 1.0 for p in probs) and probs == sorted(probs, reverse=True)
+    uncal = SVMModel(**{k: getattr(taichi_loc.model, k) for k in ("scaler_mean", "scaler_scale", "support_vectors",
+                                                                 "dual_coef", "intercept", "gamma")},
+                     metadata={k: v for k, v in taichi_loc.model.metadata.items() if k != "calibration"})
+    plain = TextLocalizer(taichi_loc.config, uncal).detect(img)
+    assert [r.score for r in plain] == [r.score for r in regions]
+    assert all(math.isnan(r.probability) for r in plain)
 
 
 def test_oriented_box_follows_rotated_text(taichi_loc):

@@ -150,3 +150,46 @@ def test_feature_set_must_be_known_and_match_the_support_vectors(train_features)
         clf.to_model({"feature_set": "hog"})
     with pytest.raises(ModelError, match=r"support_vectors must have shape \(n, 21\)"):
         clf.to_model({"feature_set": "extended"})
+
+
+# -- calibrated score ------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("a, b, n, seed", [(1.7, -0.4, 2000, 0), (0.5, 1.0, 300, 1), (4.0, 0.0, 50, 2)])
+def test_platt_scaling_equals_scikit_learns(a, b, n, seed):
+    from sklearn.calibration import _sigmoid_calibration  # the reference (private, stable since 0.16)
+
+    from textloc.training import platt_scaling
+
+    rng = np.random.default_rng(seed)
+    s = rng.normal(size=n) * 2
+    y = (rng.random(n) < 1 / (1 + np.exp(-(a * s + b)))).astype(int)
+    ra, rb = _sigmoid_calibration(s, y)  # its convention: P = 1 / (1 + exp(A s + B))
+    got = platt_scaling(s, y)
+    np.testing.assert_allclose(got, (-ra, -rb), rtol=1e-6, atol=1e-6)
+
+
+@pytest.mark.parametrize("s, y", [([], []), ([0.0, 1.0], [1]), ([np.nan, 1.0], [0, 1])])
+def test_platt_scaling_refuses_bad_input(s, y):
+    from textloc.training import platt_scaling
+
+    with pytest.raises(ValueError, match="decision and y must be"):
+        platt_scaling(s, y)
+
+
+@pytest.mark.parametrize("preset", ["default", "paper"])
+def test_shipped_models_are_calibrated(preset):
+    from textloc.presets import load_preset_model
+
+    m = load_preset_model(preset)
+    cal = m.metadata["calibration"]
+    s = np.linspace(-3, 3, 13)
+    np.testing.assert_allclose(m.probability(s), 1 / (1 + np.exp(-(cal["a"] * s + cal["b"]))), rtol=1e-12)
+    assert cal["a"] > 0 and 0 < cal["prior"] < 1
+
+
+def test_uncalibrated_model_has_no_probability(train_features):
+    X, y = train_features
+    m = TextClassifier(C=1.0, gamma=0.1).fit(X, y).to_model()
+    assert not m.calibrated
+    with pytest.raises(ModelError, match="no calibration"):
+        m.probability([0.0])

@@ -102,7 +102,8 @@ def _with_valid_digest(arrays):
     """``arrays`` with its metadata's SHA-256 recomputed, so that only the content check can refuse it."""
     try:
         meta = json.loads(str(arrays["metadata"]))
-        meta["sha256"] = SVMModel._digest({k: v for k, v in arrays.items() if k != "metadata"})
+        meta["sha256"] = SVMModel._digest({k: v for k, v in arrays.items() if k != "metadata"},
+                                          meta.get("calibration"))
     except Exception:  # metadata or arrays that are themselves the defect: leave them
         return arrays
     return dict(arrays, metadata=np.array(json.dumps(meta)))
@@ -154,6 +155,10 @@ def _drop(key):
         (_meta_edit(feature_version=999), r"feature_version 999 does not match"),
         (_meta_edit(format="pickle"), r"is not a textloc-svm v1 model"),
         (_meta_edit(format_version=2), r"is not a textloc-svm v1 model"),
+        (_meta_edit(calibration={"method": "platt", "a": -1.0, "b": 0.0}), r"calibration must be"),
+        (_meta_edit(calibration={"method": "isotonic", "a": 1.0, "b": 0.0}), r"calibration must be"),
+        (_meta_edit(calibration={"method": "platt", "a": 1.0, "b": "x"}), r"calibration must be"),
+        (_meta_edit(calibration=[1.0, 0.0]), r"calibration must be"),
         (lambda a: dict(a, metadata=np.array([1.0, 2.0])), r"metadata must be a JSON string"),
         (lambda a: dict(a, metadata=np.array("[1, 2]")), r"unreadable metadata"),
         (lambda a: dict(a, metadata=np.array("{not json")), r"unreadable metadata"),
@@ -169,6 +174,15 @@ def test_malformed_models_are_refused_naming_the_file(tmp_path, edit, match):
         TextLocalizer(model=p)
 
 
+def test_an_edited_calibration_fails_the_checksum(tmp_path):
+    arrays = _shipped_arrays()
+    meta = json.loads(str(arrays["metadata"]))
+    meta["calibration"]["b"] += 1.0  # a valid calibration, but not the one the checksum covers
+    p = _save(tmp_path / "edited.npz", dict(arrays, metadata=np.array(json.dumps(meta))))
+    with pytest.raises(ModelError, match=r"edited.npz.*fails its SHA-256 check"):
+        SVMModel.load(p)
+
+
 def test_the_shipped_model_and_a_resave_load(tmp_path):
     m = SVMModel.load(default_model_path())
     p = tmp_path / "copy.npz"
@@ -176,6 +190,7 @@ def test_the_shipped_model_and_a_resave_load(tmp_path):
     m2 = SVMModel.load(p)
     X = np.random.default_rng(0).normal(size=(5, m.n_features)) * 10
     np.testing.assert_array_equal(m.decision_function(X), m2.decision_function(X))
+    assert m2.metadata["calibration"] == m.metadata["calibration"]
     with zipfile.ZipFile(p) as z:  # saved as plain numeric arrays + a JSON string
         for name in z.namelist():
             header = z.read(name)[:128]

@@ -297,6 +297,9 @@ def _cmd_train(args) -> int:
         print(f"  C={r['C']:<6g} gamma={r['gamma']:<6g} F1 {r['f1_mean']:.3f} +- {r['f1_std']:.3f}{mark}")
     print(f"model: {summary.n_support} support vectors, training accuracy {summary.train_accuracy:.3f}, "
           f"written to {args.out}")
+    cal = summary.calibration
+    print(f"calibrated score: Platt P(text) = 1 / (1 + exp(-({cal['a']:.4f} score {cal['b']:+.4f}))), "
+          f"text prior {cal['prior']:.3f}")
     print(f"time: {total:.1f} s (features {total - summary.seconds:.1f} s, SVM {summary.seconds:.1f} s)")
     return 0
 

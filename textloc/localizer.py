@@ -30,6 +30,11 @@ class TextRegion:
     polygon : tuple of 4 (x, y) float pairs
         Minimum-area rectangle of the component's pixels, clockwise from the
         top-left corner, in continuous coordinates (a pixel is a unit square).
+    probability : float
+        Calibrated probability that the region is text
+        (:meth:`textloc.model.SVMModel.probability` of ``score``; NaN with a
+        model that has no calibration).  Not in :meth:`to_dict`, whose keys
+        are the CLI's JSON schema.
     """
 
     x: int
@@ -38,6 +43,7 @@ class TextRegion:
     h: int
     score: float
     polygon: tuple
+    probability: float = math.nan
 
     def to_dict(self) -> dict:
         """JSON-ready built-in types.
@@ -249,6 +255,7 @@ class TextLocalizer:
         Hw, Ww = gray.shape
         fx, fy = W0 / Ww, H0 / Hw
         along, across = self.config.box_pad
+        prob = self.model.probability(scores) if groups and self.model.calibrated else None
         out = []
         for members in groups:
             if len(members) == 1:
@@ -271,8 +278,9 @@ class TextLocalizer:
             if along or across:
                 corners = pad_quad(corners, along, across, Ww, Hw)
             poly = np.round(corners * (fx, fy), 2)
-            score = float(scores[members].max())
-            out.append(TextRegion(x, y, x2 - x, y2 - y, score, tuple(map(tuple, poly.tolist()))))
+            best = members[int(np.argmax(scores[members]))] if len(members) > 1 else members[0]
+            p = math.nan if prob is None else float(prob[best])
+            out.append(TextRegion(x, y, x2 - x, y2 - y, float(scores[best]), tuple(map(tuple, poly.tolist())), p))
         return out
 
     def verified(self, gray: np.ndarray):

@@ -7,8 +7,9 @@
   plain NumPy from the scaler's mean/scale, the support vectors, dual
   coefficients, intercept and gamma.  Stored as ``.npz`` of plain numeric
   arrays plus a JSON metadata string (``np.load(allow_pickle=False)``; no
-  pickle, no scikit-learn version coupling), with a SHA-256 of the arrays so
-  a truncated or tampered file is refused with an error naming it.
+  pickle, no scikit-learn version coupling), with a SHA-256 of the arrays
+  (and of the score calibration in the metadata) so a truncated or tampered
+  file is refused with an error naming it.
 
 Model files are data, never code: :meth:`SVMModel.load` opens them with
 ``allow_pickle=False`` (a pickle, or an ``.npz`` holding object arrays, is
@@ -112,6 +113,13 @@ class SVMModel:
             )
         if self.feature_set not in FEATURE_SETS:
             problems.append(f"unknown feature_set {self.feature_set!r} (accepted: {sorted(FEATURE_SETS)})")
+        cal = self.metadata.get("calibration")
+        if cal is not None:
+            ok = (isinstance(cal, dict) and cal.get("method") == "platt"
+                  and all(isinstance(cal.get(k), (int, float)) and not isinstance(cal.get(k), bool)
+                          and np.isfinite(cal.get(k)) for k in ("a", "b")) and cal["a"] > 0)
+            if not ok:
+                problems.append(f"calibration must be {{'method': 'platt', 'a': > 0, 'b': finite}}, got {cal!r}")
         if problems:
             raise ModelError(f"invalid model {source}: " + "; ".join(problems))
 
@@ -138,6 +146,33 @@ class SVMModel:
         # cv2.exp: within 1e-15 (relative) of np.exp and ~4x faster (vectorised for float64 on AVX2)
         return cv2.exp(-self.gamma * sq) @ self.dual_coef + self.intercept
 
+    @property
+    def calibrated(self) -> bool:
+        """Whether the model holds a calibration of its score (models trained since stop 13 do)."""
+        return self.metadata.get("calibration") is not None
+
+    def probability(self, scores) -> np.ndarray:
+        """Calibrated probability that a candidate with decision value ``scores`` is text.
+
+        ``1 / (1 + exp(-(a s + b)))`` with the Platt parameters ``a, b`` of
+        the model's ``calibration`` (fitted by ``textloc train``: see
+        :mod:`textloc.training`, step 5).  Monotone in the score, so it
+        ranks regions exactly as the score does.
+
+        Examples
+        --------
+        >>> m = load_default_model()
+        >>> p = m.probability([-1.0, 0.0, 1.0])
+        >>> bool(np.all(np.diff(p) > 0)) and bool(np.all((p > 0) & (p < 1)))
+        True
+        """
+        cal = self.metadata.get("calibration")
+        if cal is None:
+            raise ModelError("this model has no calibration (trained before calibrated scores); retrain it with "
+                             "textloc train")
+        s = np.asarray(scores, np.float64)
+        return 0.5 * (1.0 + np.tanh(0.5 * (cal["a"] * s + cal["b"])))  # the logistic function, without overflow
+
     # -- persistence ---------------------------------------------------------------------------
     def _arrays(self) -> dict:
         return {
@@ -149,19 +184,23 @@ class SVMModel:
         }
 
     @staticmethod
-    def _digest(arrays: dict) -> str:
+    def _digest(arrays: dict, calibration=None) -> str:
+        """SHA-256 of the arrays, and of the calibration when there is one (it changes every score)."""
         h = hashlib.sha256()
         for k in _ARRAYS:
             a = np.ascontiguousarray(arrays[k], np.float64)
             h.update(k.encode())
             h.update(str(a.shape).encode())
             h.update(a.tobytes())
+        if calibration is not None:
+            h.update(json.dumps(calibration, sort_keys=True).encode())
         return h.hexdigest()
 
     def save(self, path) -> None:
         """Write the model as ``.npz`` (numeric arrays + JSON metadata, no pickle)."""
         arrays = self._arrays()
-        meta = dict(self.metadata, format=FORMAT, format_version=FORMAT_VERSION, sha256=self._digest(arrays))
+        meta = dict(self.metadata, format=FORMAT, format_version=FORMAT_VERSION,
+                    sha256=self._digest(arrays, self.metadata.get("calibration")))
         with open(path, "wb") as f:
             np.savez(f, metadata=np.array(json.dumps(meta, sort_keys=True)), **arrays)
 
@@ -207,7 +246,7 @@ class SVMModel:
         for k in _ARRAYS:
             if data[k].dtype != np.float64:
                 raise ModelError(f"model file {path!r}: array {k} has dtype {data[k].dtype}, expected float64")
-        if cls._digest(data) != meta.get("sha256"):
+        if cls._digest(data, meta.get("calibration")) != meta.get("sha256"):
             raise ModelError(f"model file {path!r} fails its SHA-256 check (truncated or modified)")
         if data["intercept"].shape != (2,):
             raise ModelError(f"model file {path!r}: intercept array must hold [intercept, gamma]")

@@ -31,6 +31,15 @@
 4. ``C`` and ``gamma`` are chosen by grouped, stratified k-fold
    cross-validation (folds never split an image's candidates) on F1, and the
    best setting is refitted on all balanced samples.
+5. A calibrated score: Platt scaling (:func:`platt_scaling`) of the
+   out-of-fold decision values of the balanced samples (the same folds),
+   its intercept then moved from their prior (one half) to the text share
+   of the real labelled candidates (``(n_text + 1) / (n + 2)``), is stored in the model
+   (:meth:`textloc.model.SVMModel.probability`, ``TextRegion.probability``).
+   On the validation split's candidates (``bench/calibration.py``, model
+   trained on the rest) the expected calibration error (10 bins) was 0.030
+   with the prior moved, 0.053 without, 0.117 for a plain sigmoid of the
+   decision value.
 
 Measured on the fixed validation split (:func:`validation_split`,
 ``bench/ablation.py``, DetEval F / IoU F; paper preset unless said): the
@@ -46,6 +55,7 @@ samples replaced by the highest-scoring unused ones, default preset) 0.382 /
 from __future__ import annotations
 
 import dataclasses
+import math
 import time
 
 import cv2
@@ -60,7 +70,8 @@ from .features import FEATURE_SETS, FEATURE_VERSION, feature_names
 from .classifier import TextClassifier
 
 __all__ = ["POSITIVE_COVER", "NEGATIVE_COVER", "MIN_EXTENT", "VALIDATION_EVERY", "TrainingSet", "TrainingSummary",
-           "label_candidates", "validation_split", "collect", "collect_images", "synthetic_negatives", "collect_synthetic", "train"]
+           "label_candidates", "validation_split", "collect", "collect_images", "synthetic_negatives", "collect_synthetic",
+           "platt_scaling", "train"]
 
 POSITIVE_COVER = 0.5
 NEGATIVE_COVER = 0.25
@@ -101,6 +112,7 @@ class TrainingSummary:
     n_support: int
     train_accuracy: float
     seconds: float
+    calibration: "dict | None" = None
 
     def to_dict(self) -> dict:
         d = dataclasses.asdict(self)
@@ -333,6 +345,57 @@ def _balance(ts: TrainingSet, max_per_class: int, rng, synthetic_share: float):
     return np.sort(idx), n
 
 
+def platt_scaling(decision, y, *, max_iter: int = 100) -> "tuple[float, float]":
+    """Platt's sigmoid ``P(text | s) = 1 / (1 + exp(-(a s + b)))`` fitted to decision values ``s``.
+
+    Maximum likelihood with Platt's smoothed targets (``(N+ + 1) / (N+ + 2)``
+    for text, ``1 / (N- + 2)`` for non-text) by Newton's method with a
+    backtracking line search (Lin, Lin & Weng 2007), started at ``a = 0``
+    and ``b`` = the log prior odds.  Returns ``(a, b)``.
+
+    Examples
+    --------
+    >>> a, b = platt_scaling(np.array([-2.0, -1.0, -0.5, 0.5, 1.0, 2.0]), np.array([0, 0, 1, 0, 1, 1]))
+    >>> round(a, 3), round(b, 3)
+    (0.63, 0.0)
+    """
+    s = np.asarray(decision, np.float64).reshape(-1)
+    y = np.asarray(y).reshape(-1)
+    if len(s) != len(y) or len(s) == 0 or not np.all(np.isfinite(s)):
+        raise ValueError(f"decision and y must be non-empty and of one length with finite decisions, got {len(s)} "
+                         f"and {len(y)}")
+    n1 = float(np.sum(y == 1))
+    n0 = float(len(y) - n1)
+    t = np.where(y == 1, (n1 + 1.0) / (n1 + 2.0), 1.0 / (n0 + 2.0))
+
+    def loss(a, b):
+        z = a * s + b
+        return float(np.sum(np.logaddexp(0.0, z) - t * z))
+
+    a, b = 0.0, math.log((n1 + 1.0) / (n0 + 1.0))
+    f = loss(a, b)
+    for _ in range(max_iter):
+        p = 0.5 * (1.0 + np.tanh(0.5 * (a * s + b)))  # the logistic function, without overflow
+        r = p - t
+        ga, gb = float(r @ s), float(r.sum())
+        w = p * (1.0 - p)
+        haa, hab, hbb = float(w @ (s * s)) + 1e-12, float(w @ s), float(w.sum()) + 1e-12
+        det = haa * hbb - hab * hab
+        da, db = -(hbb * ga - hab * gb) / det, -(haa * gb - hab * ga) / det
+        step = 1.0
+        while step > 1e-10:
+            fn = loss(a + step * da, b + step * db)
+            if fn <= f + 1e-4 * step * (ga * da + gb * db):
+                break
+            step /= 2.0
+        else:
+            break
+        a, b, f = a + step * da, b + step * db, fn
+        if abs(step * da) < 1e-10 and abs(step * db) < 1e-10:
+            break
+    return float(a), float(b)
+
+
 def train(ts: TrainingSet, *, synthetic: "np.ndarray | None" = None, seed: int = 0, folds: int = 5,
           max_per_class: int = 1000, synthetic_share: float = 0.2, c_grid=C_GRID, gamma_grid=GAMMA_GRID,
           metadata: "dict | None" = None, show_progress: bool = True, n_jobs: int = 1,
@@ -353,7 +416,7 @@ def train(ts: TrainingSet, *, synthetic: "np.ndarray | None" = None, seed: int =
             y=np.concatenate([ts.y, np.zeros(len(synthetic), ts.y.dtype)]),
             groups=np.concatenate([ts.groups, syn_groups]),
         )
-    from sklearn.model_selection import StratifiedGroupKFold, cross_val_score
+    from sklearn.model_selection import StratifiedGroupKFold, cross_val_predict, cross_val_score
 
     t0 = time.monotonic()
     rng = np.random.default_rng(seed)
@@ -376,8 +439,18 @@ def train(ts: TrainingSet, *, synthetic: "np.ndarray | None" = None, seed: int =
             used_neg = idx[ts.y[idx] == 0]
             drop = rng.choice(used_neg, n_hard, replace=False)
             idx = np.sort(np.concatenate([np.setdiff1d(idx, drop), hard]))
-            X, y = ts.X[idx], ts.y[idx]
+            X, y, g = ts.X[idx], ts.y[idx], ts.groups[idx]
             clf = TextClassifier(C=best["C"], gamma=best["gamma"]).fit(X, y)
+    # calibrated score (module docstring, step 5): Platt on out-of-fold decisions, prior moved to the
+    # text share of the real labelled candidates
+    oof = cross_val_predict(TextClassifier(C=best["C"], gamma=best["gamma"]), X, y, groups=g, cv=cv,
+                            method="decision_function", n_jobs=n_jobs)
+    pa, pb = platt_scaling(oof, y)
+    real = ts.groups >= 0
+    prior = (float(np.sum(ts.y[real] == 1)) + 1.0) / (float(np.sum(real)) + 2.0)  # (smoothed: never 0 or 1)
+    sample_prior = float(np.mean(y == 1))
+    pb += math.log(prior / (1.0 - prior)) - math.log(sample_prior / (1.0 - sample_prior))
+    calibration = {"method": "platt", "a": pa, "b": pb, "prior": prior}
     meta = dict(metadata or {})
     feature_set = (meta.get("config") or {}).get("features")
     if feature_set is None:  # by the number of columns
@@ -394,6 +467,7 @@ def train(ts: TrainingSet, *, synthetic: "np.ndarray | None" = None, seed: int =
         gamma_param=best["gamma"],
         cv_f1_mean=best["f1_mean"],
         n_per_class=int(n),
+        calibration=calibration,
     )
     model = clf.to_model(meta)
     summary = TrainingSummary(
@@ -411,5 +485,6 @@ def train(ts: TrainingSet, *, synthetic: "np.ndarray | None" = None, seed: int =
         n_support=model.n_support,
         train_accuracy=float(clf.score(X, y)),
         seconds=time.monotonic() - t0,
+        calibration=calibration,
     )
     return model, summary
