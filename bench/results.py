@@ -152,6 +152,7 @@ EXTRA_SECTIONS = (
      "`textloc.training.validation_split`; models trained on the rest)"),
     ("folds.md", "5-fold check over all the training data", "bench/folds.py"),
     ("calibration.md", "Calibrated score (validation split)", "bench/calibration.py"),
+    ("orientation.md", "Recall by text-line angle (validation split)", "bench/orientation.py"),
     ("importance.md", "Permutation importance of the features (validation split)", "bench/ablation.py --importance ROW"),
     ("timing.md", "Preset timing on the validation split", "bench/ablation.py --timing ROW..."),
     ("tracking.md", "Tracking across frames", "bench/tracking.py"),

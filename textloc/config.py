@@ -119,6 +119,13 @@ class Config:
         boxes, none found): they were found at 1/2 but seldom (detection
         recall on them 0.17), and validation DetEval F / IoU F fell from
         0.487 / 0.333 to 0.467 / 0.318 (1/4) and 0.479 / 0.324 (1/2).
+        Structuring elements at other angles were not built: tilted lines
+        (10-60 degrees) are found as often as flat ones (MSRA-TD500
+        validation, ``bench/orientation.py``: candidate recall 0.545 for 66
+        tilted lines against 0.538 for 143 flat ones, detection recall
+        0.439 against 0.448; the 1x5 element still sees their strokes and
+        the closing still joins their characters); only vertical columns
+        are missed (the transposed-level study above).
     pack_levels : bool
         Pack the levels after the first side by side into one image that
         gets one candidate map (one threshold) and one labelling: two kernel
