@@ -21,6 +21,10 @@ magnitude inside the box to that in the box grown by its height (a whole
 line stands out of its surroundings, a piece of one does not).  Validation
 DetEval F / IoU F with the shipped default: 0.487 / 0.333 without, 0.469 /
 0.322 with (grown on all sides), 0.479 / 0.325 (grown along the text only).
+Nor the index of the candidate's pyramid level as a 22nd feature (fragments
+are mostly found at full resolution): 5-fold DetEval F / IoU F over the
+training data (``bench/folds.py``) 0.498 / 0.332 with it, 0.497 / 0.333
+without.
 
 The order is fixed by :data:`FEATURE_SETS`; :data:`FEATURE_VERSION` is stored
 in model files so a model trained on other features is refused.
