@@ -45,19 +45,17 @@ FL = {"min_extent": training.MIN_EXTENT}  # the shipped default's labelling rule
 def rows():
     S = Config(min_height=6, min_width=12)  # the shipped default of stop 12 (spelled out: defaults change)
     r = dataclasses.replace
-    return [
-        A.Row("stop-12 default (h>=6, w>=12)", S, "", FL),
-        A.Row("size rule h>=8, w>=16", r(S, min_height=8, min_width=16), "stop-12 default (h>=6, w>=12)", FL),
-        A.Row("size rule h>=8, w>=12", r(S, min_height=8, min_width=12), "stop-12 default (h>=6, w>=12)", FL),
-        A.Row("size rule h>=7, w>=14 = shipped default", r(S, min_height=7, min_width=14), "stop-12 default (h>=6, w>=12)", FL),
-        A.Row("size rule h>=8, w>=20", r(S, min_height=8, min_width=20), "stop-12 default (h>=6, w>=12)", FL),
-        A.Row("size rule h>=10, w>=20", r(S, min_height=10, min_width=20), "stop-12 default (h>=6, w>=12)", FL),
-        A.Row("box padding 0.3 along, 0.05 across", r(S, box_pad=(0.3, 0.05)), "stop-12 default (h>=6, w>=12)", FL),
-        A.Row("box padding 0.2 along, 0.1 across", r(S, box_pad=(0.2, 0.1)), "stop-12 default (h>=6, w>=12)", FL),
-        A.Row("no synthetic negatives", S, "stop-12 default (h>=6, w>=12)", {**FL, "synthetic": 0}),
-        A.Row("2000 samples per class", S, "stop-12 default (h>=6, w>=12)", {**FL, "max_per_class": 2000}),
-        A.Row("NMS IoU 0.4", r(S, nms_iou=0.4), "stop-12 default (h>=6, w>=12)", FL),
-    ]
+    base = "stop-12 default (h>=6, w>=12)"
+    out = [A.Row(base, S, "", FL)]
+    out += [A.Row(f"size rule h>={h}, w>={w}" + (" = shipped default" if (h, w) == (7, 14) else ""),
+                  r(S, min_height=h, min_width=w), base, FL) for h, w in ((8, 16), (8, 12), (7, 14), (8, 20), (10, 20))]
+    out += [A.Row(name, r(S, **kw), base, {**FL, **tr}) for name, kw, tr in (
+        ("box padding 0.3 along, 0.05 across", {"box_pad": (0.3, 0.05)}, {}),
+        ("box padding 0.2 along, 0.1 across", {"box_pad": (0.2, 0.1)}, {}),
+        ("no synthetic negatives", {}, {"synthetic": 0}),
+        ("2000 samples per class", {}, {"max_per_class": 2000}),
+        ("NMS IoU 0.4", {"nms_iou": 0.4}, {}))]
+    return out
 
 
 def load_all():

@@ -156,7 +156,7 @@ class Config:
         shipped default matched 103 lines instead of 96, but the pieces of
         plates, frames and two-line blocks added false detections (4.7
         instead of 4.0 per image): validation DetEval F / IoU F with the
-        SVM retrained, shipped default 0.487 / 0.333, factor 0.3 0.469 /
+        SVM retrained, the default then (``min_height`` 6) 0.487 / 0.333, factor 0.3 0.469 /
         0.316, 0.4 0.475 / 0.315, 0.5 0.479 / 0.320.
     min_aspect : float
         Keep a region if W/H > ``min_aspect`` (eq. 8, 1.5).
@@ -187,7 +187,8 @@ class Config:
         0.381 for 6, 12 (``bench/RESULTS.md`` of 2026-12-14T04:32 and
         T05:33, each with its own retrained SVM): on MSRA-TD500 the folds'
         gain was within their noise (+0.004 / +0.013), most of it came from
-        AU-MSTR.
+        AU-MSTR, the training source closest to the robot's door and name
+        plates (``../shared/data/README.md``); kept.
     max_height_fraction : float
         Drop regions taller than this fraction of the image height.
     connectivity : {4, 8}

@@ -148,7 +148,7 @@ class SVMModel:
 
     @property
     def calibrated(self) -> bool:
-        """Whether the model holds a calibration of its score (models trained since stop 13 do)."""
+        """Whether the model holds a calibration of its score (``textloc train`` stores one; older files may not)."""
         return self.metadata.get("calibration") is not None
 
     def probability(self, scores) -> np.ndarray:

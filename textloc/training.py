@@ -70,8 +70,8 @@ from .features import FEATURE_SETS, FEATURE_VERSION, feature_names
 from .classifier import TextClassifier
 
 __all__ = ["POSITIVE_COVER", "NEGATIVE_COVER", "MIN_EXTENT", "VALIDATION_EVERY", "TrainingSet", "TrainingSummary",
-           "label_candidates", "validation_split", "collect", "collect_images", "synthetic_negatives", "collect_synthetic",
-           "platt_scaling", "train"]
+           "label_candidates", "validation_split", "collect", "collect_images", "synthetic_negatives",
+           "collect_synthetic", "platt_scaling", "train"]
 
 POSITIVE_COVER = 0.5
 NEGATIVE_COVER = 0.25
