@@ -266,6 +266,23 @@ def synthetic_set(config, n, ops):
     return X
 
 
+def emit(lines, out):
+    """Print the report ``lines`` and write them to the file ``out``."""
+    text = "\n".join(lines)
+    print(text)
+    Path(out).parent.mkdir(parents=True, exist_ok=True)
+    Path(out).write_text(text + "\n")
+
+
+def shipped_model(config, sets, ops):
+    """The SVM for ``config`` trained as the shipped default is (its labelling rule, synthetic
+    negatives, CV grid) on the training part of the split."""
+    train_items = [it for name in ("msra", "au", "icdar") for it in sets[name][0]]
+    ts = training_set(config, train_items, training.POSITIVE_COVER, training.NEGATIVE_COVER, ops,
+                      training.MIN_EXTENT)
+    return training.train(ts, synthetic=synthetic_set(config, 400, ops), show_progress=False)[0]
+
+
 def validate(loc, val_items):
     dets, samples = [], []
     loc.warmup()

@@ -63,10 +63,7 @@ def main(argv=None) -> int:
     ops = get_ops("taichi")
     sets = A.load_data()
     config = Config()
-    train_items = [it for name in ("msra", "au", "icdar") for it in sets[name][0]]
-    ts = A.training_set(config, train_items, training.POSITIVE_COVER, training.NEGATIVE_COVER, ops,
-                        training.MIN_EXTENT)
-    model, _ = training.train(ts, synthetic=A.synthetic_set(config, 400, ops), show_progress=False)
+    model = A.shipped_model(config, sets, ops)
     cal = model.metadata["calibration"]
     val = sets["msra"][1] + sets["au"][1]
 
@@ -111,10 +108,7 @@ def main(argv=None) -> int:
               "credit |", "|---|---|---|---|---|"]
     lines += [f"| {BINS[k]:.1f}-{BINS[k + 1]:.1f} | {int(np.sum(b == k))} | {probs[b == k].mean():.3f} | "
               f"{iou_hit[b == k].mean():.3f} | {det_hit[b == k].mean():.3f} |" for k in range(10) if np.any(b == k)]
-    text = "\n".join(lines)
-    print(text)
-    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-    Path(args.out).write_text(text + "\n")
+    A.emit(lines, args.out)
     return 0
 
 

@@ -31,7 +31,7 @@ sys.path.insert(0, str(HERE))
 
 import ablation as A  # noqa: E402  (also puts the repository on sys.path)
 
-from textloc import Config, TextLocalizer, training  # noqa: E402
+from textloc import Config, TextLocalizer  # noqa: E402
 from textloc._ops import get_ops  # noqa: E402
 from textloc.candidates import extract_candidates  # noqa: E402
 from textloc.evaluate import iou_matrix  # noqa: E402
@@ -55,10 +55,7 @@ def main(argv=None) -> int:
     ops = get_ops("taichi")
     sets = A.load_data()
     config = Config()
-    train_items = [it for name in ("msra", "au", "icdar") for it in sets[name][0]]
-    ts = A.training_set(config, train_items, training.POSITIVE_COVER, training.NEGATIVE_COVER, ops,
-                        training.MIN_EXTENT)
-    model, _ = training.train(ts, synthetic=A.synthetic_set(config, 400, ops), show_progress=False)
+    model = A.shipped_model(config, sets, ops)
     loc = TextLocalizer(config, model, backend=ops.name)
     count = {c[0]: [0, 0, 0] for c in CLASSES}  # lines, candidate hits, detection hits
     for s, (g, scale) in sets["msra"][1]:
@@ -82,10 +79,7 @@ def main(argv=None) -> int:
              "| lines | n | candidate recall (IoU >= 0.5) | detection recall (IoU >= 0.5) |", "|---|---|---|---|"]
     for name, (n, c, d) in count.items():
         lines.append(f"| {name} | {n} | {c / max(n, 1):.3f} | {d / max(n, 1):.3f} |")
-    text = "\n".join(lines)
-    print(text)
-    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-    Path(args.out).write_text(text + "\n")
+    A.emit(lines, args.out)
     return 0
 
 
