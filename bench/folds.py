@@ -55,6 +55,10 @@ def rows():
         ("no synthetic negatives", {}, {"synthetic": 0}),
         ("2000 samples per class", {}, {"max_per_class": 2000}),
         ("NMS IoU 0.4", {"nms_iou": 0.4}, {}))]
+    D = r(S, min_height=7, min_width=14)
+    shipped = "size rule h>=7, w>=14 = shipped default"
+    out += [A.Row(f"shipped default + max height fraction {f:g}", r(D, max_height_fraction=f), shipped, FL)
+            for f in (0.5, 0.3)]
     return out
 
 

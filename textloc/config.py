@@ -190,7 +190,10 @@ class Config:
         AU-MSTR, the training source closest to the robot's door and name
         plates (``../shared/data/README.md``); kept.
     max_height_fraction : float
-        Drop regions taller than this fraction of the image height.
+        Drop regions taller than this fraction of the image height.  5-fold
+        check (``bench/folds.py``, DetEval F / IoU F): 0.8 0.497 / 0.333,
+        0.5 0.479 / 0.320, 0.3 0.475 / 0.321 (tall components are also
+        large text: both lower in every fold for 0.5).  Default 0.8.
     connectivity : {4, 8}
         Connected-component connectivity for labelling.
     features : {"paper", "extended"}
