@@ -157,7 +157,9 @@ class Config:
         plates, frames and two-line blocks added false detections (4.7
         instead of 4.0 per image): validation DetEval F / IoU F with the
         SVM retrained, the default then (``min_height`` 6) 0.487 / 0.333, factor 0.3 0.469 /
-        0.316, 0.4 0.475 / 0.315, 0.5 0.479 / 0.320.
+        0.316, 0.4 0.475 / 0.315, 0.5 0.479 / 0.320.  Splitting only the
+        verified regions that way (same SVM) was no better: 0.484 / 0.334
+        (factor 0.3), 0.480 / 0.329 (0.4), 0.473 / 0.324 (0.5).
     min_aspect : float
         Keep a region if W/H > ``min_aspect`` (eq. 8, 1.5).
     min_density : float
