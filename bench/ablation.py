@@ -241,8 +241,11 @@ def _key(config, extra):
     return hashlib.sha1(blob).hexdigest()[:16]
 
 
-def training_set(config, train_items, positive, negative, ops, min_extent=0.0, max_extent=0.0):
-    extra = [positive, negative] + ([min_extent] if min_extent else []) + ([max_extent] if max_extent else [])
+def training_set(config, train_items, positive, negative, ops, min_extent=0.0, max_extent=0.0, *, tag=""):
+    """Labelled candidates of ``train_items`` (groups = index into them), cached per configuration; ``tag``
+    names an item list other than the split's training part (``bench/folds.py``: all the images)."""
+    extra = ([tag] if tag else []) + [positive, negative] + ([min_extent] if min_extent else []) + \
+        ([max_extent] if max_extent else [])
     path = CACHE / f"ts_{_key(config, extra)}.npz"
     if path.exists():
         with np.load(path) as z:

@@ -86,20 +86,6 @@ def _options(row):
     return t
 
 
-def training_set(config, items, t, ops):
-    """Labelled candidates of all ``items`` (groups = index into ``items``), cached like ``bench/ablation.py``'s."""
-    extra = ["all folds", t["positive"], t["negative"], t["min_extent"], t["max_extent"]]
-    path = A.CACHE / f"tsall_{A._key(config, extra)}.npz"
-    if path.exists():
-        with np.load(path) as z:
-            return training.TrainingSet(z["X"], z["y"], z["groups"], int(z["n"][0]), int(z["n"][1]))
-    ts = training.collect_images([s for s, _ in items], (g for _, g in items), config, ops, positive=t["positive"],
-                                 negative=t["negative"], min_extent=t["min_extent"], max_extent=t["max_extent"])
-    A.CACHE.mkdir(parents=True, exist_ok=True)
-    np.savez(path, X=ts.X, y=ts.y, groups=ts.groups, n=np.array([ts.n_images, ts.n_ambiguous]))
-    return ts
-
-
 _MODELS = {}
 
 
@@ -109,7 +95,8 @@ def fold_models(row, items, fold, ops):
     key = json.dumps([row.config.training_dict(), {k: list(v) if isinstance(v, tuple) else v for k, v in t.items()}],
                      sort_keys=True)
     if key not in _MODELS:
-        ts = training_set(row.config, items, t, ops)
+        ts = A.training_set(row.config, items, t["positive"], t["negative"], ops, t["min_extent"], t["max_extent"],
+                            tag="all folds")
         syn = A.synthetic_set(row.config, t["synthetic"], ops)
         models = []
         for k in range(FOLDS):
