@@ -300,11 +300,17 @@ def validate(loc, val_items):
     return samples, dets
 
 
-def run_row(row, sets, ops):
+def train_options(row):
+    """How a row's SVM is trained: ``textloc train``'s defaults (plain cover labels) updated by ``row.train``."""
     t = dict(positive=training.POSITIVE_COVER, negative=training.NEGATIVE_COVER, max_per_class=1000,
              synthetic=400, synthetic_share=0.2, hard_negative_share=0.0, min_extent=0.0, max_extent=0.0,
              c_grid=training.C_GRID, gamma_grid=training.GAMMA_GRID)
     t.update(row.train)
+    return t
+
+
+def run_row(row, sets, ops):
+    t = train_options(row)
     train_items = [it for name in ("msra", "au", "icdar") for it in sets[name][0]]
     t0 = time.monotonic()
     ts = training_set(row.config, train_items, t["positive"], t["negative"], ops, t["min_extent"],

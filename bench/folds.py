@@ -63,8 +63,8 @@ def rows():
 
 
 def load_all():
-    """``(items, fold)``: (sample, (grey, scale)) of MSRA-TD500 train, AU-MSTR train, ICDAR 2013, and
-    each item's fold (-1 = ICDAR, training only) and source name."""
+    """``(items, fold, source)``: (sample, (grey, scale)) of MSRA-TD500 train, AU-MSTR train and ICDAR
+    2013, each item's fold (-1 = ICDAR, training only) and its source's name."""
     items, fold, source = [], [], []
     for name, rel in (("msra", "msra-td500/train"), ("au", "au-mstr-latin/train"),
                       ("icdar", "icdar2013-born-digital")):
@@ -78,20 +78,12 @@ def load_all():
     return items, np.array(fold), np.array(source)
 
 
-def _options(row):
-    t = dict(positive=training.POSITIVE_COVER, negative=training.NEGATIVE_COVER, max_per_class=1000,
-             synthetic=400, synthetic_share=0.2, hard_negative_share=0.0, min_extent=0.0, max_extent=0.0,
-             c_grid=training.C_GRID, gamma_grid=training.GAMMA_GRID)
-    t.update(row.train)
-    return t
-
-
 _MODELS = {}
 
 
 def fold_models(row, items, fold, ops):
     """The row's five SVMs (fold k's trained without fold k), cached per training configuration."""
-    t = _options(row)
+    t = A.train_options(row)
     key = json.dumps([row.config.training_dict(), {k: list(v) if isinstance(v, tuple) else v for k, v in t.items()}],
                      sort_keys=True)
     if key not in _MODELS:
