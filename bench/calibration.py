@@ -42,6 +42,7 @@ import ablation as A  # noqa: E402  (also puts the repository on sys.path)
 from textloc import Config, TextLocalizer, training  # noqa: E402
 from textloc._ops import get_ops  # noqa: E402
 from textloc.evaluate import deteval, match_iou  # noqa: E402
+from textloc.model import logistic  # noqa: E402
 
 BINS = np.linspace(0.0, 1.0, 11)
 
@@ -72,8 +73,8 @@ def main(argv=None) -> int:
     s, y = model.decision_function(vs.X), vs.y.astype(np.float64)
     shift = math.log(cal["prior"] / (1 - cal["prior"]))  # the balanced samples' prior is one half
     maps = {"stored (Platt, prior moved)": model.probability(s),
-            "Platt, prior not moved": 1 / (1 + np.exp(-(cal["a"] * s + cal["b"] - shift))),
-            "plain 1 / (1 + exp(-score))": 1 / (1 + np.exp(-s))}
+            "Platt, prior not moved": logistic(cal["a"] * s + cal["b"] - shift),
+            "plain 1 / (1 + exp(-score))": logistic(s)}
     lines = [f"Calibration of the default preset's score on the validation split (`bench/calibration.py`): "
              f"SVM trained on the rest of the training data, calibration a = {cal['a']:.4f}, b = {cal['b']:.4f}, "
              f"text prior {cal['prior']:.3f}.", "",

@@ -34,13 +34,22 @@ import numpy as np
 from .errors import ModelError
 from .features import FEATURE_SETS, FEATURE_VERSION, N_FEATURES
 
-__all__ = ["SVMModel", "ModelError", "signed_log1p", "default_model_path", "load_default_model"]
+__all__ = ["SVMModel", "ModelError", "signed_log1p", "logistic", "default_model_path", "load_default_model"]
 
 FORMAT = "textloc-svm"
 FORMAT_VERSION = 1
 _ARRAYS = ("scaler_mean", "scaler_scale", "support_vectors", "dual_coef", "intercept")
 #: Largest total uncompressed size of a model file's arrays (the shipped model: ~90 kB).
 MAX_MODEL_BYTES = 64 << 20
+
+
+def logistic(z):
+    """``1 / (1 + exp(-z))``, as ``(1 + tanh(z / 2)) / 2``: no overflow for any finite ``z``.
+
+    >>> logistic(np.array([0.0, 1000.0, -1000.0])).tolist()
+    [0.5, 1.0, 0.0]
+    """
+    return 0.5 * (1.0 + np.tanh(0.5 * np.asarray(z, np.float64)))
 
 
 def signed_log1p(X):
@@ -170,8 +179,7 @@ class SVMModel:
         if cal is None:
             raise ModelError("this model has no calibration (trained before calibrated scores); retrain it with "
                              "textloc train")
-        s = np.asarray(scores, np.float64)
-        return 0.5 * (1.0 + np.tanh(0.5 * (cal["a"] * s + cal["b"])))  # the logistic function, without overflow
+        return logistic(cal["a"] * np.asarray(scores, np.float64) + cal["b"])
 
     # -- persistence ---------------------------------------------------------------------------
     def _arrays(self) -> dict:

@@ -68,6 +68,7 @@ from .candidates import extract_candidates
 from .config import Config
 from .features import FEATURE_SETS, FEATURE_VERSION, feature_names
 from .classifier import TextClassifier
+from .model import logistic
 
 __all__ = ["POSITIVE_COVER", "NEGATIVE_COVER", "MIN_EXTENT", "VALIDATION_EVERY", "TrainingSet", "TrainingSummary",
            "label_candidates", "validation_split", "collect", "collect_images", "synthetic_negatives",
@@ -375,7 +376,7 @@ def platt_scaling(decision, y, *, max_iter: int = 100) -> "tuple[float, float]":
     a, b = 0.0, math.log((n1 + 1.0) / (n0 + 1.0))
     f = loss(a, b)
     for _ in range(max_iter):
-        p = 0.5 * (1.0 + np.tanh(0.5 * (a * s + b)))  # the logistic function, without overflow
+        p = logistic(a * s + b)
         r = p - t
         ga, gb = float(r @ s), float(r.sum())
         w = p * (1.0 - p)

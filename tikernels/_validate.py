@@ -69,9 +69,14 @@ def as_u8_image(image, name: str = "image") -> np.ndarray:
     raise TypeError(f"{name} has unsupported dtype {dt}; expected {_ACCEPTED}")
 
 
+def _is_int(value) -> bool:
+    """An integer that is not a bool (``type(v) is int`` first: the common case, without the slow ABC check)."""
+    return type(value) is int or (not isinstance(value, (bool, np.bool_)) and isinstance(value, numbers.Integral))
+
+
 def as_int(value, name: str, *, lo: int | None = None, hi: int | None = None) -> int:
     """Return ``value`` as a Python int in ``[lo, hi]`` or raise (bools are refused)."""
-    if type(value) is not int and (isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Integral)):
+    if not _is_int(value):
         raise TypeError(f"{name} must be an int, got {value!r}")
     value = int(value)
     if (lo is not None and value < lo) or (hi is not None and value > hi):
@@ -96,8 +101,8 @@ def as_ksize(ksize, name: str = "ksize", *, max_side: int = 255) -> tuple[int, i
         rows, cols = ksize
     except (TypeError, ValueError):
         raise TypeError(f"{name} must be a pair (rows, cols) of ints, got {ksize!r}") from None
-    for v in (rows, cols):  # (type(v) is int: the common case, without the slow ABC checks)
-        if type(v) is not int and (isinstance(v, (bool, np.bool_)) or not isinstance(v, numbers.Integral)):
+    for v in (rows, cols):
+        if not _is_int(v):
             raise TypeError(f"{name} must be a pair (rows, cols) of ints, got {ksize!r}")
     rows, cols = int(rows), int(cols)
     if not (1 <= rows <= max_side and 1 <= cols <= max_side):
