@@ -233,6 +233,11 @@ def load_data():
     return sets
 
 
+def training_items(sets):
+    """The training part of the split: MSRA-TD500 and AU-MSTR minus validation, and all ICDAR 2013."""
+    return [it for name in ("msra", "au", "icdar") for it in sets[name][0]]
+
+
 # -- one row ---------------------------------------------------------------------------------------
 
 def _key(config, extra):
@@ -280,7 +285,7 @@ def emit(lines, out):
 def shipped_model(config, sets, ops):
     """The SVM for ``config`` trained as the shipped default is (its labelling rule, synthetic
     negatives, CV grid) on the training part of the split."""
-    train_items = [it for name in ("msra", "au", "icdar") for it in sets[name][0]]
+    train_items = training_items(sets)
     ts = training_set(config, train_items, training.POSITIVE_COVER, training.NEGATIVE_COVER, ops,
                       training.MIN_EXTENT)
     return training.train(ts, synthetic=synthetic_set(config, 400, ops), show_progress=False)[0]
@@ -311,7 +316,7 @@ def train_options(row):
 
 def run_row(row, sets, ops):
     t = train_options(row)
-    train_items = [it for name in ("msra", "au", "icdar") for it in sets[name][0]]
+    train_items = training_items(sets)
     t0 = time.monotonic()
     ts = training_set(row.config, train_items, t["positive"], t["negative"], ops, t["min_extent"],
                       t["max_extent"])
@@ -349,7 +354,7 @@ def importance(row, sets, ops, repeats=5):
 
     t = dict(synthetic=400)
     t.update(row.train)
-    train_items = [it for name in ("msra", "au", "icdar") for it in sets[name][0]]
+    train_items = training_items(sets)
     ts = training_set(row.config, train_items, training.POSITIVE_COVER, training.NEGATIVE_COVER, ops)
     model, _ = training.train(ts, synthetic=synthetic_set(row.config, t["synthetic"], ops), show_progress=False)
     val_items = sets["msra"][1] + sets["au"][1]
@@ -382,7 +387,7 @@ def timing(names, sets, ops, repeats=5):
     """Median ms/image of ``detect`` for the rows ``names`` (shipped-style models trained on the train part),
     alternating rows image by image, ``repeats`` runs each; an image's time is its median."""
     locs = []
-    train_items = [it for name in ("msra", "au", "icdar") for it in sets[name][0]]
+    train_items = training_items(sets)
     for n in names:
         row = next(r for r in rows() if r.name == n)
         ts = training_set(row.config, train_items, training.POSITIVE_COVER, training.NEGATIVE_COVER, ops)
