@@ -323,3 +323,117 @@ def test_otsu_near_ties_fall_back_to_the_exact_level(monkeypatch, rng):
             for se in [(1, 2), (1, 3), (2, 2)]:
                 check(img, smooth=smooth, se_size=se, threshold_mode="otsu")
     assert calls, "no near-tie fallback was exercised"
+
+
+# ------------------------------------------------------------------ candidate_regions
+def _sorted_rows(a):
+    return a[np.lexsort(a.T[::-1])] if len(a) else a
+
+
+def check_regions(images, close_sizes, connectivity=8, **kw):
+    """candidate_regions against, per image, the reference chain and labelling (and tikernels.label's
+    raster numbering); returns its result."""
+    got = tikernels.candidate_regions(images, close_sizes=close_sizes, connectivity=connectivity, **kw)
+    assert len(got) == len(images)
+    for i, (img, cs, (mask, t, stats)) in enumerate(zip(images, close_sizes, got)):
+        rmask, rt = ref.candidate_map(img, close_size=cs, **kw)
+        where = f"image {i} of {len(images)}, shape {img.shape}, close {cs}, {kw}"
+        assert t == rt and isinstance(t, int), where
+        assert mask.dtype == np.uint8 and mask.shape == img.shape, where
+        assert_array_equal(mask, rmask, err_msg=where)
+        assert stats.dtype == np.int32 and stats.shape[1:] == (5,), where
+        assert_array_equal(_sorted_rows(stats), _sorted_rows(ref.label(rmask, connectivity=connectivity)[0]),
+                           err_msg=where)
+        assert_array_equal(stats, tikernels.label(rmask, connectivity=connectivity)[0], err_msg=where)
+    return got
+
+
+@pytest.mark.parametrize("smooth", ["box", "morph", "none"])
+@pytest.mark.parametrize("mode", [m for m in MODES if m.get("threshold_factor", 1.0) != 0.5])
+def test_candidate_regions_match_per_image_reference(smooth, mode, rng):
+    for _ in range(3):
+        n = int(rng.integers(1, 5))
+        images = [text_like((int(rng.integers(1, 90)), int(rng.integers(1, 200))), rng) for _ in range(n)]
+        closes = [tuple(int(v) for v in rng.integers(1, 16, 2)) for _ in range(n)]
+        check_regions(images, closes, connectivity=int(rng.choice([4, 8])), smooth=smooth, **mode)
+
+
+def test_candidate_regions_as_detect_calls_them(rng):
+    # the default configuration's two passes: a 640x427 image and its packed coarse levels
+    img = text_like((427, 640), rng)
+    packed = np.full((213, 526), 170, np.uint8)
+    packed[:, :320] = cv2.resize(img, (320, 213), interpolation=cv2.INTER_AREA)
+    packed[:107, 366:526] = cv2.resize(img, (160, 107), interpolation=cv2.INTER_AREA)
+    got = check_regions([img, packed], [(3, 15), (5, 15)], smooth="box", threshold_mode="otsu",
+                        threshold_factor=0.8)
+    assert all(len(st) > 0 for _, _, st in got)
+
+
+def test_candidate_regions_eight_images_and_one(rng):
+    images = [rng.integers(0, 256, (int(rng.integers(5, 40)), int(rng.integers(5, 130))), dtype=np.uint8)
+              for _ in range(tikernels.MAX_SEGMENTS)]
+    check_regions(images, [(3, 9)] * len(images), threshold_mode="otsu")
+    check_regions(images[:1], [(3, 9)], threshold_mode="otsu")
+
+
+def test_candidate_regions_near_ties_fall_back_to_the_exact_level(monkeypatch, rng):
+    # as test_otsu_near_ties_fall_back_to_the_exact_level: tiny three-level images whose D histogram
+    # has exactly tied partitions (found with candidate_map), launched beside untied images
+    import tikernels._candidates as cand
+
+    calls = []
+    real = cand.otsu_level
+    monkeypatch.setattr(cand, "otsu_level", lambda h: calls.append(1) or real(h))
+    kw = dict(smooth="none", se_size=(1, 3), threshold_mode="otsu")
+    tied = []
+    for _ in range(400):
+        img = (rng.integers(0, 3, tuple(int(v) for v in rng.integers(1, 12, 2))) * 100).astype(np.uint8)
+        n = len(calls)
+        tikernels.candidate_map(img, **kw)
+        if len(calls) > n:
+            tied.append(img)
+    assert len(tied) >= 4, "no near-tie image found"
+    calls.clear()
+    for k in range(0, len(tied) - 1, 2):
+        images = [text_like((30, 70), rng), tied[k], text_like((9, 20), rng), tied[k + 1]]
+        check_regions(images, [(3, 9), (1, 1), (3, 3), (2, 5)], **kw)
+    assert calls, "no near-tie fallback was exercised"
+
+
+def test_candidate_regions_in_threads_equal_serial(rng):
+    groups = [[text_like((int(rng.integers(10, 120)), int(rng.integers(10, 300))), rng) for _ in range(2)]
+              for _ in range(12)]
+
+    def job(images):
+        return tikernels.candidate_regions(images, close_sizes=[(3, 15), (5, 15)], smooth="box",
+                                           threshold_mode="otsu", threshold_factor=0.8)
+
+    serial = [job(g) for g in groups]
+    with concurrent.futures.ThreadPoolExecutor(max_workers=6) as pool:
+        threaded = list(pool.map(job, groups))
+    for a, b in zip(serial, threaded):
+        for (ma, ta, sa), (mb, tb, sb) in zip(a, b):
+            assert ta == tb
+            assert_array_equal(ma, mb)
+            assert_array_equal(sa, sb)
+
+
+@pytest.mark.parametrize(
+    "images, kwargs, exc, match",
+    [
+        (np.zeros((2, 4, 4), np.uint8), {}, TypeError, "images must be a list or tuple of 2-D arrays, got ndarray"),
+        ([], {}, ValueError, "images must hold 1 to 8 images, got 0"),
+        ([np.zeros((4, 4), np.uint8)] * 9, {"close_sizes": [(1, 1)] * 9}, ValueError, "got 9"),
+        ([np.zeros((4, 4), np.uint8)] * 2, {"close_sizes": [(1, 1)]}, ValueError,
+         r"close_sizes must be a list or tuple of one \(rows, cols\) per image \(2\)"),
+        ([np.zeros((4, 4), np.uint8), np.zeros(4, np.uint8)], {}, ValueError, r"images\[1\] must be a 2-D array"),
+        ([np.zeros((4, 4), np.uint8)], {"close_sizes": [(0, 3)]}, ValueError, r"close_sizes\[0\]"),
+        ([np.zeros((4, 4), np.uint8)], {"connectivity": 6}, ValueError, "connectivity must be 4 or 8, got 6"),
+        ([np.zeros((4, 4), np.uint8)], {"smooth": "x"}, ValueError, "unsupported smooth, got 'x'"),
+        ([np.zeros((4, 4), np.uint8)], {"threshold_mode": "fixed"}, ValueError, "threshold_value is required"),
+    ],
+)
+def test_candidate_regions_errors(images, kwargs, exc, match):
+    kwargs = {"close_sizes": [(3, 9)] * (len(images) if isinstance(images, list) else 1), **kwargs}
+    with pytest.raises(exc, match=match):
+        tikernels.candidate_regions(images, **kwargs)

@@ -220,6 +220,37 @@ def test_fuzz_candidate_map(image, data):
     np.testing.assert_array_equal(mask, ref_mask)
 
 
+_grey = st.builds(lambda h, w, seed: np.random.default_rng(seed).integers(0, 256, (h, w), dtype=np.uint8),
+                  st.integers(1, 40), st.integers(1, 70), st.integers(0, 2**16))
+
+
+@target(st.lists(st.one_of(_grey, _grey, _grey, arrays(max_dims=3, max_side=40)), min_size=1, max_size=3), st.data(),
+        max_examples=60)
+def test_fuzz_candidate_regions(images, data):
+    CASES["tikernels.candidate_regions"] += 1
+    good = st.lists(st.tuples(st.integers(1, 9), st.integers(1, 13)), min_size=len(images), max_size=len(images))
+    closes = data.draw(st.one_of(good, good, st.lists(ksizes, min_size=len(images), max_size=len(images)),
+                                 st.sampled_from([None, [(3, 9)], "3x9"])))
+    connectivity = data.draw(st.sampled_from([8, 4, 8, 6, True, None]))
+    kw = {"threshold_mode": data.draw(st.sampled_from(["otsu", "mean", "fixed", "x"]))}
+    if kw["threshold_mode"] == "fixed" and data.draw(st.booleans()):
+        kw["threshold_value"] = data.draw(st.integers(-1, 256))
+    as_list = data.draw(st.sampled_from([list, tuple, list, list, list, np.array]))
+    try:
+        arg = as_list(images) if as_list is not np.array else np.zeros((2, 4, 4), np.uint8)
+        got = tikernels.candidate_regions(arg, close_sizes=closes, connectivity=connectivity, **kw)
+    except Exception as exc:
+        _refuses(exc, TypeError, ValueError)
+        return
+    u8s = [lossless_u8(g) for g in images]
+    assert all(u is not None for u in u8s) and connectivity in (4, 8) and connectivity is not True
+    for u8, cs, (mask, t, stats) in zip(u8s, closes, got):
+        ref_mask, ref_t = reference.candidate_map(u8, close_size=cs, **kw)
+        assert t == ref_t
+        np.testing.assert_array_equal(mask, ref_mask)
+        np.testing.assert_array_equal(stats, tikernels.label(ref_mask, connectivity=connectivity)[0])
+
+
 def _same_partition(a, b):
     pairs = set(zip(a.ravel().tolist(), b.ravel().tolist()))
     fwd, bwd = {}, {}
@@ -445,8 +476,9 @@ def test_fuzz_image_bytes(data):
 
 
 def test_every_tikernels_entry_point_is_fuzzed():
-    fuzzed = set(MORPH) | {"box_filter", "threshold", "absdiff", "candidate_map", "label", "haar_dwt", "dwt_moments"}
-    runtime = {"RuntimeInfo", "init", "is_initialized", "runtime_info"}  # no array arguments: checked below
+    fuzzed = set(MORPH) | {"box_filter", "threshold", "absdiff", "candidate_map", "candidate_regions", "label",
+                           "haar_dwt", "dwt_moments"}
+    runtime = {"RuntimeInfo", "init", "is_initialized", "runtime_info", "MAX_SEGMENTS"}  # not functions of arrays
     assert set(tikernels.__all__) - runtime <= fuzzed, set(tikernels.__all__) - runtime - fuzzed
     assert isinstance(tikernels.is_initialized(), bool)
     for bad in ({"num_threads": 0}, {"num_threads": "2"}, {"num_threads": True}, {"cache_dir": 5}):

@@ -16,11 +16,12 @@ BACKENDS = ("taichi", "reference")
 
 
 def get_ops(backend: str):
-    """A namespace with ``candidate_map``, ``label`` and ``dwt_moments`` for ``backend``."""
+    """A namespace with ``candidate_map``, ``candidate_regions``, ``label`` and ``dwt_moments`` for ``backend``."""
     if backend == "taichi":
         import tikernels as k
     elif backend == "reference":
         from tikernels import reference as k
     else:
         raise ValueError(f"unsupported backend, got {backend!r} (accepted: {', '.join(map(repr, BACKENDS))})")
-    return types.SimpleNamespace(name=backend, candidate_map=k.candidate_map, label=k.label, dwt_moments=k.dwt_moments)
+    return types.SimpleNamespace(name=backend, candidate_map=k.candidate_map, candidate_regions=k.candidate_regions,
+                                 label=k.label, dwt_moments=k.dwt_moments)

@@ -20,6 +20,7 @@ import math
 
 import cv2
 import numpy as np
+from tikernels import MAX_SEGMENTS
 
 from ._image import resize_to
 from .config import Config
@@ -205,7 +206,8 @@ def extract_candidates(gray: np.ndarray, config: Config, ops, *, keep_masks: boo
     With ``config.pack_levels`` the levels after the first are packed side by
     side into one image (separated by a constant-grey gap wider than every
     structuring element can reach) that gets one candidate map, hence one
-    threshold, and one labelling: two kernel launches fewer per image.
+    threshold, and one labelling.  The maps and labellings of all passes
+    are one call of ``ops.candidate_regions`` (one kernel launch).
     The features of all candidates are computed in one call on ``gray``
     itself (the paper's "original image"), inside each candidate's box
     mapped to ``gray``'s pixels.
@@ -227,19 +229,21 @@ def extract_candidates(gray: np.ndarray, config: Config, ops, *, keep_masks: boo
     passes = [(group, first if gi == 0 else config.close_size) for gi, group in enumerate(groups)]
     if config.split_close is not None:
         passes.append(([0], config.split_close))  # Config.split_close: scale 1 again, a smaller closing
-    for pi, (group, close_size) in enumerate(passes):
-        img, offsets = _group_image([made[i][0] for i in group], gap)
-        mask, t = ops.candidate_map(
-            img,
+    packed = [_group_image([made[i][0] for i in group], gap) for group, _ in passes]
+    maps = []
+    for k in range(0, len(passes), MAX_SEGMENTS):  # (one launch for up to MAX_SEGMENTS passes)
+        maps += ops.candidate_regions(
+            [img for img, _ in packed[k : k + MAX_SEGMENTS]],
+            close_sizes=[close_size for _, close_size in passes[k : k + MAX_SEGMENTS]],
+            connectivity=config.connectivity,
             smooth=config.smooth,
             smooth_size=config.smooth_size,
             se_size=config.se_size,
-            close_size=close_size,
             threshold_mode=config.threshold_mode,
             threshold_factor=config.threshold_factor,
             threshold_value=config.threshold_value,
         )
-        st, _ = ops.label(mask, connectivity=config.connectivity)
+    for pi, ((group, _), (_, offsets), (mask, t, st)) in enumerate(zip(passes, packed, maps)):
         extra = pi >= len(groups)
         for li, ox in zip(group, offsets):
             g, sx, sy = made[li]

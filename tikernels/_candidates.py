@@ -4,17 +4,27 @@
 smoothing ``S`` (opening then closing with S(3,4), a box mean, or nothing),
 ``A = opening(S, se)``, ``B = closing(S, se)``, ``D = |A - B|`` (eq. 5), a
 threshold ``t`` from ``D`` (fixed / ``floor(factor * mean)`` / ``floor(factor
-* Otsu)``) and ``mask = closing(D, close) > t``.
+* Otsu)``) and ``mask = closing(D, close) > t``.  ``candidate_regions`` does
+that for up to ``MAX_SEGMENTS`` images at once and labels the masks
+(:func:`tikernels.label`) in the same launch.
 
 How the kernel works
 --------------------
+* The images ("segments") lie in one buffer, one row apart, each with its own
+  height, width, closing size and threshold; every band of rows belongs to
+  one segment and clips its windows to that segment's rows, so each is
+  processed as an image of its own.
 * One launch, two top-level loops (Taichi puts a barrier between them), one
-  band of rows per thread in each (``bands * 512`` iterations, because Taichi
-  hands out chunks of at least 512).  Pass 1 takes the band through the grey
+  band of rows per thread and segment in each (``segments * bands * 512``
+  iterations, because Taichi hands out chunks of at least 512; a thread that
+  finishes a band takes the next).  Pass 1 takes the band through the grey
   chain in per-band scratch (recomputing the few halo rows it needs from its
   neighbours' rows), writes ``D`` and the band's integer statistic (sum, or
-  histogram for Otsu).  Between the passes ``t`` is computed once from all
-  bands' statistics; pass 2 makes the band's mask.  Integer statistics:
+  histogram for Otsu).  Between the passes each segment's ``t`` is computed
+  once from its bands' statistics (and the row after the segment is cleared);
+  pass 2 makes the band's mask.  With labelling, the three parallel
+  passes of :mod:`tikernels._labeling` follow on the whole buffer: no
+  component crosses a background row.  Integer statistics:
   results do not depend on the thread count.
 * Grey rows are ``LANES``-pixel ``u8`` vectors whose max LLVM turns into SSE
   byte max; erosions are complemented dilations; windows grow by one-pixel
@@ -48,14 +58,19 @@ import types
 import numpy as np
 
 from ._morphology import _as_pixels, _blur_simd_block, _elems, _nbands, _Output, _pad
+from ._labeling import _Scratch as _LabelScratch
+from ._labeling import _as_connectivity
+from ._labeling import label_kernels as _label_kernels
 from ._runtime import LOCK, launch, on_runtime_thread, ti_module
 from ._swar import HI, LANES, LO7, _macro, funcs
 from ._validate import as_int, as_ksize, as_u8_image
 
-__all__ = ["candidate_map", "otsu_level"]
+__all__ = ["candidate_map", "candidate_regions", "otsu_level", "MAX_SEGMENTS"]
 
 _SMOOTH = {"none": 0, "morph": 1, "box": 2}
 _MODES = {"fixed": 0, "mean": 1, "otsu": 2}
+MAX_SEGMENTS = 8  # images per launch of candidate_regions
+_MAX_BANDS = 16  # bands per launch, all segments together (rows of the sub-histogram field)
 _MIN_CAPACITY = (16 << 20) // LANES  # grey scratch elements (16 MiB): enough for 1920x1080; grows by doubling
 _NO_T = 1 << 62  # "this t is never reached" in the mean-mode table
 
@@ -165,13 +180,6 @@ def _halo(smooth, sr, er, cr):
     return reach + 1
 
 
-def _layout(h, w, nb, smooth, sr, er, cr):
-    """Grey scratch elements needed (mirrors the kernel's index arithmetic; v16 has a quarter as many)."""
-    ne = _elems(w)
-    rb = (h + nb - 1) // nb + 2 * _halo(smooth, sr, er, cr)
-    return max(nb * (4 * rb * ne + ne + _pad()), 4 * nb * (3 * ne + 2 * _pad()))
-
-
 @functools.lru_cache(maxsize=None)
 @on_runtime_thread  # builds fields: only on the runtime's thread
 def _kernels(vcap: int):
@@ -188,6 +196,9 @@ def _kernels(vcap: int):
     i64 = ti.i64
     nd2 = ti.types.ndarray(dtype=u64, ndim=2)  # (H, W64 / 8) output words
     px2 = ti.types.ndarray(dtype=ti.types.vector(L, u8), ndim=2)  # (H, W64 / L) grey elements
+    runs_t = ti.types.ndarray(dtype=ti.types.vector(8, i32), ndim=1)  # the labelling's scratch
+    i32_2d = ti.types.ndarray(dtype=i32, ndim=2)  # the labelling's output
+    label_all = _label_kernels().label_all
 
     fb = ti.FieldsBuilder()
     vf = ti.Vector.field(L, u8)  # grey rows: 4 regions + a row buffer per band
@@ -195,20 +206,20 @@ def _kernels(vcap: int):
     v16 = ti.Vector.field(L, ti.u16)  # box-filter sums, 3 * NE + 2 * PAD elements per band
     fb.dense(ti.i, vcap // 4).place(v16)
     hist = ti.field(i32)  # 8 interleaved sub-histograms per band (breaks store-to-load chains)
-    fb.dense(ti.ij, (16 * 8, 256)).place(hist)
-    hm = ti.field(i64)  # merged histogram (integer atomics: independent of the thread count)
-    fb.dense(ti.i, 256).place(hm)
-    total = ti.field(i64)  # sum of D
-    fb.dense(ti.i, 1).place(total)
-    tres = ti.field(i32)
-    fb.dense(ti.i, 1).place(tres)
+    fb.dense(ti.ij, (_MAX_BANDS * 8, 256)).place(hist)
+    hm = ti.field(i64)  # merged histogram of each segment (integer atomics: independent of the thread count)
+    fb.dense(ti.i, MAX_SEGMENTS * 256).place(hm)
+    total = ti.field(i64)  # sum of D, per segment
+    fb.dense(ti.i, MAX_SEGMENTS).place(total)
+    tres = ti.field(i32)  # t per segment, then the near-tie flag
+    fb.dense(ti.i, MAX_SEGMENTS + 1).place(tres)
     bf = ti.field(u64)  # bit rows (64 pixels a word): 2 regions + a row buffer per band
     fb.dense(ti.i, vcap).place(bf)
     fb.finalize()
 
     @ti.kernel
     def read_hist(out: ti.types.ndarray(dtype=i64, ndim=1)):
-        for v in range(256):
+        for v in range(out.shape[0]):
             out[v] = hm[v]
 
     @_macro
@@ -305,8 +316,9 @@ def _kernels(vcap: int):
             for e in range(NW):
                 bf[db + r * NW + e] = funnel(bf[pb + q + e], bf[pb + q + e + 1], sh)
 
-    def make_fused(BOX, MODE):
-        """The fused kernel for smoothing "box" (BOX) or "morph"/"none", threshold mode MODE (0, 1, 2).
+    def make_fused(BOX, MODE, LABEL):
+        """The fused kernel for smoothing "box" (BOX) or "morph"/"none", threshold mode MODE (0, 1, 2),
+        and (LABEL) the labelling of the whole output after the maps.
 
         Each combination is its own compiled kernel carrying only its code: a
         process's first call pays Python's AST transform and LLVM's code
@@ -314,38 +326,50 @@ def _kernels(vcap: int):
         """
 
         @ti.kernel
-        def fused(src: px2, dst: nd2, table: ti.types.ndarray(dtype=i64, ndim=1), c0: i64, c1: i64) -> i32:
-            # c0: W[0:20] NB[20:24] smooth[24:26] phase[28:30] tfix[30:39] wsimd[39:59]
-            # c1: sr[0:8] sc[8:16] er[16:24] ec[24:32] cr[32:40] cc[40:48]
-            H = src.shape[0]
-            W = fld(c0, 0, 20)
-            NB = fld(c0, 20, 4)
-            smooth = fld(c0, 24, 2)
-            phase = fld(c0, 28, 2)
+        def fused(src: px2, dst: nd2, table: ti.types.ndarray(dtype=i64, ndim=2),
+                  seg: ti.types.ndarray(dtype=i32, ndim=2), runs: runs_t, out: i32_2d, c0: i64, c1: i64) -> i32:
+            # c0: NB[0:4] NS[4:8] smooth[8:10] phase[10:12] d[12:13] RBX[16:32] NEX[32:48]
+            # c1: sr[0:8] sc[8:16] er[16:24] ec[24:32]
+            # seg[s]: Y, H, W, cr, cc, t (given: fixed, or the second launch's), wsimd, t (used; written)
+            NB = fld(c0, 0, 4)
+            NS = fld(c0, 4, 4)
+            smooth = fld(c0, 8, 2)
+            phase = fld(c0, 10, 2)
+            RBX = fld(c0, 16, 16)
+            NEX = fld(c0, 32, 16)
             sr = fld(c1, 0, 8)
             er = fld(c1, 16, 8)
-            cr = fld(c1, 32, 8)
-            NE = sw.elems(W)  # grey elements per row
-            # band layout (mirrors _layout): 4 regions of RB rows, then the row buffer
-            HALO = 2 * (er - 1) + 2 * (cr - 1) + 1
-            if ti.static(BOX):
-                HALO += sr - 1
-            elif smooth == 1:
-                HALO += 4 * (sr - 1)
-            RB = (H + NB - 1) // NB + 2 * HALO
-            BAND = 4 * RB * NE + NE + PAD
-            if ti.static(MODE != 0):
-                if (phase & 1) != 0:
-                    total[0] = 0
-                    for v in range(256):
-                        hm[v] = 0
+            # uniform band strides (every segment's band layout fits in them; mirrors _run)
+            BAND = 4 * RBX * NEX + NEX + PAD
+            NWX = (NEX * L + 63) >> 6
+            BB = 2 * RBX * NWX + NWX + 10  # bit words per band
+            tres[MAX_SEGMENTS] = 0  # "some segment's Otsu level is a near tie"
+            if (phase & 1) != 0:
+                if ti.static(MODE != 0):
+                    for q in range(NS * 256):
+                        hm[q] = 0
+                    for s in range(NS):
+                        total[s] = 0
 
             # ---------------------------------------------------------- pass 1
-            for it in range(NB * 512):
+            for it in range(NS * NB * 512):
                 if it % 512 == 0 and (phase & 1) != 0:
                     b = it // 512
-                    y0 = b * H // NB
-                    y1 = (b + 1) * H // NB
+                    s = b // NB
+                    bl = b % NB
+                    Y = seg[s, 0]
+                    H = seg[s, 1]
+                    W = seg[s, 2]
+                    cr = seg[s, 3]
+                    NE = sw.elems(W)  # grey elements per row
+                    HALO = 2 * (er - 1) + 2 * (cr - 1) + 1
+                    if ti.static(BOX):
+                        HALO += sr - 1
+                    elif smooth == 1:
+                        HALO += 4 * (sr - 1)
+                    RB = (H + NB - 1) // NB + 2 * HALO
+                    y0 = bl * H // NB
+                    y1 = (bl + 1) * H // NB
                     org = b * BAND - (y0 - HALO) * NE  # region k row r at org + k * RB * NE + r * NE
                     sc = fld(c1, 8, 8)
                     ec = fld(c1, 24, 8)
@@ -368,7 +392,7 @@ def _kernels(vcap: int):
                     q1 = ti.min(p1 + 2 * ad, H)
                     first = 3
                     if ti.static(BOX):
-                        sw.box_rows(src, s0, s1, H, W, sr, sc, fld(c0, 39, 20), v16, b * (3 * NE + 2 * PAD),
+                        sw.box_rows(src, Y, s0, s1, H, W, sr, sc, seg[s, 6], v16, b * (3 * NEX + 2 * PAD),
                                     vf, org + RB * NE, NE)
                     else:
                         c0r = s0
@@ -381,7 +405,7 @@ def _kernels(vcap: int):
                             first = 0
                         for r in range(c0r, c1r):
                             for e in range(NE):
-                                vf[org + creg * RB * NE + r * NE + e] = src[r, e]
+                                vf[org + creg * RB * NE + r * NE + e] = src[Y + r, e]
                     # per-op rectangle, anchor and output rows (op 1 is the merged dilation)
                     KR = ti.Vector([sr, 2 * sr - 1, sr, er, er, er, er, 1])
                     KC = ti.Vector([sc, 2 * sc - 1, sc, ec, ec, ec, ec, 1])
@@ -419,88 +443,106 @@ def _kernels(vcap: int):
                                         acc += ti.cast(d, i32)
                                     if ti.static(MODE == 2):
                                         if r >= y0 and r < y1:
-                                            if e < NE - 1:  # a whole element: unrolled (~3 % faster map)
-                                                for k in ti.static(range(L)):
-                                                    v = ti.cast(d[k], i32)
-                                                    hist[8 * b + (k & 7), v] = hist[8 * b + (k & 7), v] + 1
-                                            else:
-                                                for k in range(ti.min(L, W - L * e)):
-                                                    v = ti.cast(d[k], i32)
-                                                    hist[8 * b + (k & 7), v] = hist[8 * b + (k & 7), v] + 1
+                                            # (unrolled over whole elements: ~0.05 ms faster per 640x480
+                                            # map, 50 ms more first call; not worth the start-up)
+                                            for k in range(ti.min(L, W - L * e)):
+                                                v = ti.cast(d[k], i32)
+                                                hist[8 * b + (k & 7), v] = hist[8 * b + (k & 7), v] + 1
                                 if ti.static(MODE != 0):
                                     if r >= y0 and r < y1:
                                         tot += i64(sw.sum_lanes(acc))
                             if ti.static(MODE != 0):
-                                ti.atomic_add(total[0], tot)
+                                ti.atomic_add(total[s], tot)
                             if ti.static(MODE == 2):
                                 for v in range(256):
                                     c = 0
                                     for q in range(8):
                                         c += hist[8 * b + q, v]
                                     if c != 0:
-                                        ti.atomic_add(hm[v], i64(c))
+                                        ti.atomic_add(hm[s * 256 + v], i64(c))
 
-            # ------------------------------------------ threshold (serial, once)
-            t = fld(c0, 30, 9)
-            if (phase & 1) != 0:
-                if ti.static(MODE == 1):
-                    # t = #{k : table[k] <= sum} (table non-decreasing): a binary search
-                    s = total[0]
-                    lo = 0
-                    hi = 255
-                    while lo < hi:
-                        mid = (lo + hi) >> 1
-                        if table[mid] <= s:
-                            lo = mid + 1
-                        else:
-                            hi = mid
-                    t = lo
-                if ti.static(MODE == 2):
-                    # Otsu from the merged histogram: maximise (N s1 - S n1)^2 / (n1 (N - n1)) over
-                    # the first levels of runs of equal n1 (where h > 0).  float64 decides unless the
-                    # best two partitions are within 1e-9 (relative): then t = -1 and Python redoes
-                    # it exactly (otsu_level).  table[level] = clip(floor(factor * level)).
-                    N = i64(H) * i64(W)
-                    S = total[0]
-                    n1 = i64(0)
-                    s1 = i64(0)
-                    best = ti.f64(-1.0)  # f64: a bare -1.0 would declare f32 variables
-                    second = ti.f64(-1.0)
-                    level = 0
-                    for v in range(256):
-                        hv = hm[v]
-                        n1 += hv
-                        s1 += hv * v
-                        if hv > 0 and n1 > 0 and n1 < N:
-                            num = ti.cast(N * s1 - S * n1, ti.f64)
-                            sig = num * num / (ti.cast(n1, ti.f64) * ti.cast(N - n1, ti.f64))
-                            if sig > best:
-                                second = best
-                                best = sig
-                                level = v
-                            elif sig > second:
-                                second = sig
-                    t = ti.cast(table[level], i32)
-                    if second >= 0.0 and second >= best * ti.f64(1.0 - 1e-9):
-                        t = -1
-            tres[0] = t
+            # ------------------------------------- thresholds (serial, once per segment)
+            ti.loop_config(serialize=True)
+            for s in range(NS):
+                t = seg[s, 5]
+                if (phase & 1) != 0:
+                    if ti.static(MODE == 1):
+                        # t = #{k : table[s, k] <= sum} (table non-decreasing): a binary search
+                        S = total[s]
+                        lo = 0
+                        hi = 255
+                        while lo < hi:
+                            mid = (lo + hi) >> 1
+                            if table[s, mid] <= S:
+                                lo = mid + 1
+                            else:
+                                hi = mid
+                        t = lo
+                    if ti.static(MODE == 2):
+                        # Otsu from the merged histogram: maximise (N s1 - S n1)^2 / (n1 (N - n1)) over
+                        # the first levels of runs of equal n1 (where h > 0).  float64 decides unless the
+                        # best two partitions are within 1e-9 (relative): then t = -1 and Python redoes
+                        # it exactly (otsu_level).  table[s, level] = clip(floor(factor * level)).
+                        N = i64(seg[s, 1]) * i64(seg[s, 2])
+                        S = total[s]
+                        n1 = i64(0)
+                        s1 = i64(0)
+                        best = ti.f64(-1.0)  # f64: a bare -1.0 would declare f32 variables
+                        second = ti.f64(-1.0)
+                        level = 0
+                        for v in range(256):
+                            hv = hm[s * 256 + v]
+                            n1 += hv
+                            s1 += hv * v
+                            if hv > 0 and n1 > 0 and n1 < N:
+                                num = ti.cast(N * s1 - S * n1, ti.f64)
+                                sig = num * num / (ti.cast(n1, ti.f64) * ti.cast(N - n1, ti.f64))
+                                if sig > best:
+                                    second = best
+                                    best = sig
+                                    level = v
+                                elif sig > second:
+                                    second = sig
+                        t = ti.cast(table[s, level], i32)
+                        if second >= 0.0 and second >= best * ti.f64(1.0 - 1e-9):
+                            t = -1
+                            tres[MAX_SEGMENTS] = 1
+                tres[s] = t
+                seg[s, 7] = t
+                # the row after each segment (in no segment) is background
+                r = seg[s, 0] + seg[s, 1]
+                if tres[MAX_SEGMENTS] == 0 and r < dst.shape[0]:
+                    for k in range(dst.shape[1]):
+                        dst[r, k] = u64(0)
 
             # ---------------- pass 2: mask = closing(D, close) > t = binary closing of (D > t)
-            for it in range(NB * 512):
-                tb = tres[0]
-                if it % 512 == 0 and tb >= 0:  # (t < 0: Otsu near tie, Python relaunches with t)
+            for it in range(NS * NB * 512):
+                if it % 512 == 0 and tres[MAX_SEGMENTS] == 0:  # (a near tie: Python relaunches with the t)
                     b = it // 512
-                    y0 = b * H // NB
-                    y1 = (b + 1) * H // NB
+                    s = b // NB
+                    bl = b % NB
+                    tb = tres[s]
+                    Y = seg[s, 0]
+                    H = seg[s, 1]
+                    W = seg[s, 2]
+                    cr = seg[s, 3]
+                    cc = seg[s, 4]
+                    NE = sw.elems(W)
+                    HALO = 2 * (er - 1) + 2 * (cr - 1) + 1
+                    if ti.static(BOX):
+                        HALO += sr - 1
+                    elif smooth == 1:
+                        HALO += 4 * (sr - 1)
+                    RB = (H + NB - 1) // NB + 2 * HALO
+                    y0 = bl * H // NB
+                    y1 = (bl + 1) * H // NB
                     org = b * BAND - (y0 - HALO) * NE
-                    cc = fld(c1, 40, 8)
                     cu = cr // 2
                     m0 = ti.max(y0 - cu, 0)
                     m1 = ti.min(y1 + cr - 1 - cu, H)
                     g0 = ti.max(m0 - cu, 0)
                     g1 = ti.min(m1 + cr - 1 - cu, H)
                     NW = (W + 63) >> 6  # bit words per row
-                    BB = 2 * RB * NW + NW + 10  # bit words per band
                     borg = b * BB - (y0 - HALO) * NW  # bit region k row r at borg + k * RB * NW + r * NW
                     T1 = ti.cast(ti.min(tb + 1, 255), u64) * u64(0x0101010101010101)
                     on = u64(0) - ti.cast(tb < 255, u64)
@@ -517,24 +559,36 @@ def _kernels(vcap: int):
                     for op in range(2):  # dilation of region 0 rows m0..m1 -> 1, erosion of those -> 0
                         bit_rows(borg + op * RB * NW, borg + (1 - op) * RB * NW, NW, ti.select(op == 0, m0, y0),
                                  ti.select(op == 0, m1, y1), H, W, cr, cc, cu, cc // 2, op, b * BB + 2 * RB * NW)
+                    vb = ti.cast(W - 64 * (NW - 1), u64)  # valid bits of the last word, 1..64
+                    tail = ((u64(1) << (vb - u64(1))) << u64(1)) - u64(1)
                     for r in range(y0, y1):
-                        for k in range(NW):
-                            bits = bf[borg + r * NW + k]
+                        for k in range(dst.shape[1] // 8):  # (words past the segment's width: background)
+                            bits = u64(0)
+                            if k < NW - 1:
+                                bits = bf[borg + r * NW + k]
+                            elif k == NW - 1:
+                                bits = bf[borg + r * NW + k] & tail
                             for j in ti.static(range(8)):
-                                dst[r, 8 * k + j] = spread_bits((bits >> sw.k64(8 * j)) & sw.k64(0xFF))
-            return tres[0]
+                                dst[Y + r, 8 * k + j] = spread_bits((bits >> sw.k64(8 * j)) & sw.k64(0xFF))
+
+            ret = tres[0]
+            if ti.static(LABEL):
+                label_all(dst, runs, out, out, fld(c0, 12, 1), False)
+                ret = out[0, 0]
+            if tres[MAX_SEGMENTS] != 0:
+                ret = -1
+            return ret
 
         return fused
 
     @functools.lru_cache(maxsize=None)
-    def fused(box: bool, mode: int):
-        return make_fused(box, mode)
+    def fused(box: bool, mode: int, label: bool):
+        return make_fused(box, mode, label)
 
     return types.SimpleNamespace(fused=fused, read_hist=read_hist)
 
 
 _STATE = {"cap": 0, "kernels": None}
-_NO_TABLE = np.zeros(256, np.int64)  # the table argument of a fixed threshold (unused)
 
 
 def _kernels_for(need: int):
@@ -556,6 +610,78 @@ def _as_factor(value) -> float:
     if not math.isfinite(f) or f < 0:
         raise ValueError(f"threshold_factor must be finite and >= 0, got {value!r}")
     return f
+
+
+def _chain_options(smooth, smooth_size, se_size, threshold_mode, threshold_factor, threshold_value):
+    """Validated ``(sm, sr, sc, er, ec, mode, factor, tfix)`` of the chain's options (shared by both calls)."""
+    if not isinstance(smooth, str) or smooth not in _SMOOTH:
+        raise ValueError(f"unsupported smooth, got {smooth!r}; expected one of {sorted(_SMOOTH)}")
+    if not isinstance(threshold_mode, str) or threshold_mode not in _MODES:
+        raise ValueError(f"unsupported threshold_mode, got {threshold_mode!r}; expected one of {sorted(_MODES)}")
+    sr, sc = as_ksize(smooth_size, "smooth_size")
+    er, ec = as_ksize(se_size, "se_size")
+    if smooth == "box" and sr * sc > 256:
+        raise ValueError(f"smooth_size must have rows * cols <= 256 for smooth='box', got {smooth_size!r}")
+    factor = _as_factor(threshold_factor)
+    if threshold_mode == "fixed":
+        if threshold_value is None:
+            raise ValueError("threshold_value is required when threshold_mode='fixed'")
+        tfix = as_int(threshold_value, "threshold_value", lo=0, hi=255)
+    else:
+        if threshold_value is not None:
+            raise ValueError(
+                f"threshold_value is only used with threshold_mode='fixed', got {threshold_value!r} "
+                f"with threshold_mode={threshold_mode!r}"
+            )
+        tfix = 0
+    return _SMOOTH[smooth], sr, sc, er, ec, _MODES[threshold_mode], factor, tfix
+
+
+def _run(src, dst, shapes, closes, rows, opts, label_d):
+    """One launch of the fused kernel over the segments ``shapes`` (``(h, w)`` at rows ``rows`` of
+    ``src`` / ``dst``), closing sizes ``closes``; then, on an Otsu near tie, the exact levels and a
+    second launch.  ``label_d``: None (no labelling) or the labelling's ``d`` (1: 8-connected).
+    Returns ``(ts, count)``; call under LOCK."""
+    sm, sr, sc, er, ec, mode, factor, tfix = opts
+    ns = len(shapes)
+    nb = max(1, min(_nbands(), _MAX_BANDS // ns))
+    seg = np.zeros((ns, 8), np.int32)
+    table = np.empty((ns, 256), np.int64)
+    rbx = nex = 0
+    for s, ((h, w), (cr, cc), y) in enumerate(zip(shapes, closes, rows)):
+        wsimd = w - w % _blur_simd_block() if sm == 2 else 0
+        seg[s] = (y, h, w, cr, cc, tfix, wsimd, 0)
+        table[s] = _mean_table(factor, h * w) if mode == 1 else _otsu_table(factor) if mode == 2 else 0
+        rbx = max(rbx, (h + nb - 1) // nb + 2 * _halo(sm, sr, er, cr))
+        nex = max(nex, _elems(w))
+    bands = ns * nb
+    need = max(bands * (4 * rbx * nex + nex + _pad()), 4 * bands * (3 * nex + 2 * _pad()))
+    c1 = sr | sc << 8 | er << 16 | ec << 24
+
+    def c0(phase):
+        return nb | ns << 4 | sm << 8 | phase << 10 | (label_d or 0) << 12 | rbx << 16 | nex << 32
+
+    k = _kernels_for(need)
+    fused = k.fused(sm == 2, mode, label_d is not None)
+    if label_d is None:
+        runs, out = _NO_RUNS, _NO_OUT
+    else:
+        sc_ = _LabelScratch.fit(dst.shape[0], dst.shape[1] * 8)
+        runs, out = sc_.runs, sc_.out
+    count = int(launch(fused, src, dst, table, seg, runs, out, c0(1 | 2), c1))
+    if count < 0:  # an Otsu near tie: decide those levels exactly, then make the masks with them
+        hist = np.empty(ns * 256, np.int64)
+        launch(k.read_hist, hist)
+        for s in range(ns):
+            if seg[s, 7] < 0:
+                seg[s, 7] = min(max(math.floor(factor * otsu_level(hist[256 * s : 256 * (s + 1)])), 0), 255)
+        seg[:, 5] = seg[:, 7]
+        count = int(launch(fused, src, dst, table, seg, runs, out, c0(2), c1))
+    return [int(t) for t in seg[:, 7]], count
+
+
+_NO_RUNS = np.zeros((1, 8), np.int32)  # the labelling's arguments when it is not compiled in
+_NO_OUT = np.zeros((1, 5), np.int32)
 
 
 def candidate_map(
@@ -601,6 +727,10 @@ def candidate_map(
     mask : (H, W) uint8 ndarray of 0 / 255
     t : int
 
+    See Also
+    --------
+    candidate_regions : several images and their labelling in one launch.
+
     Examples
     --------
     >>> import numpy as np, tikernels
@@ -610,48 +740,93 @@ def candidate_map(
     (10, (8, 16), 255)
     """
     img = as_u8_image(gray, "gray")
-    if not isinstance(smooth, str) or smooth not in _SMOOTH:
-        raise ValueError(f"unsupported smooth, got {smooth!r}; expected one of {sorted(_SMOOTH)}")
-    if not isinstance(threshold_mode, str) or threshold_mode not in _MODES:
-        raise ValueError(f"unsupported threshold_mode, got {threshold_mode!r}; expected one of {sorted(_MODES)}")
-    sr, sc = as_ksize(smooth_size, "smooth_size")
-    er, ec = as_ksize(se_size, "se_size")
     cr, cc = as_ksize(close_size, "close_size")
-    if smooth == "box" and sr * sc > 256:
-        raise ValueError(f"smooth_size must have rows * cols <= 256 for smooth='box', got {smooth_size!r}")
-    factor = _as_factor(threshold_factor)
-    if threshold_mode == "fixed":
-        if threshold_value is None:
-            raise ValueError("threshold_value is required when threshold_mode='fixed'")
-        tfix = as_int(threshold_value, "threshold_value", lo=0, hi=255)
-    else:
-        if threshold_value is not None:
-            raise ValueError(
-                f"threshold_value is only used with threshold_mode='fixed', got {threshold_value!r} "
-                f"with threshold_mode={threshold_mode!r}"
-            )
-        tfix = 0
+    opts = _chain_options(smooth, smooth_size, se_size, threshold_mode, threshold_factor, threshold_value)
     h, w = img.shape
-    nb = _nbands()
-    sm = _SMOOTH[smooth]
-    mode = _MODES[threshold_mode]
     dst = _Output(None, (h, w), align=64)
     src = _as_pixels(img)
-    wsimd = w - w % _blur_simd_block() if sm == 2 else 0
-    c1 = sr | sc << 8 | er << 16 | ec << 24 | cr << 32 | cc << 40
-    need = _layout(h, w, nb, sm, sr, er, cr)
-
-    def c0(phase, t):
-        return w | nb << 20 | sm << 24 | phase << 28 | t << 30 | wsimd << 39
-
     with LOCK:
-        k = _kernels_for(need)
-        table = _mean_table(factor, h * w) if mode == 1 else _otsu_table(factor) if mode == 2 else _NO_TABLE
-        fused = k.fused(sm == 2, mode)
-        t = int(launch(fused, src, dst.words, table, c0(3, tfix), c1))
-        if t < 0:  # Otsu near-tie: decide exactly, then make the mask with that t
-            hist = np.empty(256, np.int64)
-            launch(k.read_hist, hist)
-            t = min(max(math.floor(factor * otsu_level(hist)), 0), 255)
-            launch(fused, src, dst.words, table, c0(2, t), c1)
+        (t,), _ = _run(src, dst.words, [(h, w)], [(cr, cc)], [0], opts, None)
     return dst.result(), t
+
+
+def candidate_regions(
+    images,
+    *,
+    close_sizes,
+    connectivity=8,
+    smooth="morph",
+    smooth_size=(3, 4),
+    se_size=(1, 5),
+    threshold_mode="mean",
+    threshold_factor=1.0,
+    threshold_value=None,
+):
+    """Candidate maps of several images and the connected components of each, in one kernel launch.
+
+    For image ``i``, exactly ``mask, t = candidate_map(images[i], close_size=close_sizes[i], ...)``
+    (the other options shared) and ``stats = label(mask, connectivity=connectivity)[0]``.  The images
+    are stacked in one buffer, one background row apart; each is processed as an image of its own
+    (its own borders, histogram and threshold), and the stacked masks are labelled together (no
+    component crosses a background row).  One launch instead of two per image: the fixed cost of a
+    launch and of its parallel loops (0.1-0.2 ms here) is paid once.
+
+    Parameters
+    ----------
+    images : sequence of (H, W) arrays
+        1 to ``MAX_SEGMENTS`` (8) images, uint8 or losslessly convertible.
+    close_sizes : sequence of (int, int)
+        The closing of each image's ``D``, as ``close_size`` of :func:`candidate_map`.
+    connectivity : {8, 4}
+    smooth, smooth_size, se_size, threshold_mode, threshold_factor, threshold_value
+        As for :func:`candidate_map`, shared by all images.
+
+    Returns
+    -------
+    list of (mask, t, stats)
+        Per image: its (H, W) uint8 0 / 255 mask (a view into one buffer, read-only use), its
+        threshold and the ``x, y, w, h, area`` int32 rows of its components in raster order of
+        their first pixel (as :func:`tikernels.label`).
+
+    Examples
+    --------
+    >>> import numpy as np, tikernels
+    >>> a = np.zeros((8, 16), np.uint8); a[2:6, 4:12:2] = 200
+    >>> (m, t, st), (m2, _, st2) = tikernels.candidate_regions([a, a[:5].copy()], close_sizes=[(1, 1), (3, 9)],
+    ...     smooth="none", threshold_mode="fixed", threshold_value=10)
+    >>> t, st.tolist(), m2.shape, st2.tolist()
+    (10, [[4, 2, 7, 4, 28]], (5, 16), [[0, 2, 11, 3, 33]])
+    """
+    if isinstance(images, np.ndarray) or not isinstance(images, (list, tuple)):
+        raise TypeError(f"images must be a list or tuple of 2-D arrays, got {type(images).__name__}")
+    if not 1 <= len(images) <= MAX_SEGMENTS:
+        raise ValueError(f"images must hold 1 to {MAX_SEGMENTS} images, got {len(images)}")
+    if not isinstance(close_sizes, (list, tuple)) or len(close_sizes) != len(images):
+        raise ValueError(f"close_sizes must be a list or tuple of one (rows, cols) per image ({len(images)}), "
+                         f"got {close_sizes!r}")
+    imgs = [as_u8_image(g, f"images[{i}]") for i, g in enumerate(images)]
+    closes = [as_ksize(c, f"close_sizes[{i}]") for i, c in enumerate(close_sizes)]
+    d = 1 if _as_connectivity(connectivity) == 8 else 0
+    opts = _chain_options(smooth, smooth_size, se_size, threshold_mode, threshold_factor, threshold_value)
+    rows, y = [], 0
+    for g in imgs:
+        rows.append(y)
+        y += g.shape[0] + 1  # one background row after each image
+    wp = -(-max(g.shape[1] for g in imgs) // 64) * 64
+    src = np.empty((y - 1, wp), np.uint8)
+    for g, r in zip(imgs, rows):
+        h, w = g.shape
+        src[r : r + h, :w] = g
+        src[r : r + h, w:] = 0
+    dst = np.empty((y - 1, wp), np.uint8)
+    shapes = [g.shape for g in imgs]
+    with LOCK:
+        ts, n = _run(src.reshape(y - 1, wp // LANES, LANES), dst.view(np.uint64), shapes, closes, rows, opts, d)
+        stats = _LabelScratch.out[1 : n + 1].copy()
+    cut = np.searchsorted(stats[:, 1], rows + [y])
+    result = []
+    for s, ((h, w), r) in enumerate(zip(shapes, rows)):
+        st = stats[cut[s] : cut[s + 1]]
+        st[:, 1] -= r
+        result.append((dst[r : r + h, :w], ts[s], st))
+    return result

@@ -45,6 +45,7 @@ import types
 import numpy as np
 
 from ._runtime import LOCK, launch, runtime_info, ti_module
+from ._swar import _macro, funcs
 from ._validate import as_u8_image
 
 __all__ = ["label"]
@@ -147,16 +148,20 @@ def _kernels(nthreads: int, min_block: int, blocks_per_thread: int) -> types.Sim
                 break
             a = old  # another thread linked a under old first: unite old with b
 
-    @ti.func
+    # plain functions run at compile time on Taichi expressions (see tikernels._swar._macro): no
+    # AST transform per call site (nz_bits has nine)
+    sw = funcs(8)
+
+    @_macro
     def nz_bits(v):
         # bit k set iff byte k of v is nonzero (little-endian: byte k = pixel k)
-        lo7 = ti.u64(0x7F7F7F7F7F7F7F7F)
+        lo7 = sw.k64(0x7F7F7F7F7F7F7F7F)
         hb = (((v & lo7) + lo7) | v) & ~lo7
-        return ((hb >> 7) * ti.u64(0x0102040810204080)) >> 56
+        return ((hb >> sw.k64(7)) * sw.k64(0x0102040810204080)) >> sw.k64(56)
 
-    @ti.func
+    @_macro
     def ctz(t):
-        return ti.cast(ti.math.popcnt((t & (~t + ti.u64(1))) - ti.u64(1)), ti.i32)
+        return ti.cast(ti.math.popcnt((t & (~t + sw.k64(1))) - sw.k64(1)), ti.i32)
 
     @ti.func
     def new_run(runs: ti.template(), r, y, x0, x1):
@@ -389,7 +394,14 @@ def _kernels(nthreads: int, min_block: int, blocks_per_thread: int) -> types.Sim
     def labels_kernel(words: words_t, runs: runs_t, out: i32_2d, labels: i64_2d, d: ti.i32):
         label_all(words, runs, out, labels, d, True)
 
-    return types.SimpleNamespace(stats=stats_kernel, labels=labels_kernel)
+    return types.SimpleNamespace(stats=stats_kernel, labels=labels_kernel, label_all=label_all)
+
+
+def label_kernels() -> types.SimpleNamespace:
+    """The kernels of :func:`_kernels` for this runtime, and ``label_all(words, runs, out, labels, d,
+    paint)``, the labelling as a ``ti.func`` for other kernels to end with (its loops are top-level
+    loops of the caller: call it at the top level of a kernel)."""
+    return _kernels(runtime_info().num_threads, _MIN_BLOCK, _BLOCKS_PER_THREAD)
 
 
 class _Scratch:
@@ -499,7 +511,7 @@ def label(mask, *, connectivity=8, return_labels=False):
         raise ValueError(f"mask is too large for int32 run ids, got shape {m.shape}")
     d = 1 if conn == 8 else 0
     with LOCK:
-        k = _kernels(runtime_info().num_threads, _MIN_BLOCK, _BLOCKS_PER_THREAD)  # starts the runtime if needed
+        k = label_kernels()  # starts the runtime if needed
         sc = _Scratch.fit(h, -(-w // 8) * 8)
         words = sc.words(m)
         if return_labels:

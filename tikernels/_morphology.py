@@ -229,7 +229,7 @@ def _kernels(capacity: int):
                 y0 = b * H // NB
                 y1 = (b + 1) * H // NB
                 ob = (b * ((H + NB - 1) // NB + 1) - y0) * NE  # output row r at ob + r * NE in vf
-                sw.box_rows(src, y0, y1, H, W, kr, kc, wsimd, v16, b * (3 * NE + 2 * PAD), vf, ob, NE)
+                sw.box_rows(src, 0, y0, y1, H, W, kr, kc, wsimd, v16, b * (3 * NE + 2 * PAD), vf, ob, NE)
                 for r in range(y0, y1):
                     store_words(dst, r, NE, ob + r * NE)
 

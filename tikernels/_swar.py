@@ -239,9 +239,10 @@ def funcs(n_lanes: int = LANES):
                 V[db + r * drs + e] = V[I0 + e] ^ xm
 
     @ti.func
-    def box_rows(src: ti.template(), r0, r1, H, W, kr, kc, wsimd, T: ti.template(), tb,
+    def box_rows(src: ti.template(), sy, r0, r1, H, W, kr, kc, wsimd, T: ti.template(), tb,
                  dst: ti.template(), db, drs):
-        """Rows r0..r1-1 of OpenCV's uint8 box mean (``cv2.blur``, BORDER_REPLICATE), rows*cols <= 256.
+        """Rows r0..r1-1 of OpenCV's uint8 box mean (``cv2.blur``, BORDER_REPLICATE), rows*cols <= 256,
+        of the H x W image in rows ``sy .. sy + H - 1`` of ``src``.
 
         OpenCV 5.1 ``ColumnSum<ushort, uchar>`` (box_filter.simd.hpp), used for
         ``n = kr * kc <= 256``: ``scale = floor(2^23 / n)``, ``delta = n // 2``;
@@ -284,7 +285,7 @@ def funcs(n_lanes: int = LANES):
             for e in range(NE):
                 acc = zeros(u16)
                 for i in range(kr):
-                    acc += ti.cast(src[ti.min(ti.max(r - ar + i, 0), H - 1), e], u16)
+                    acc += ti.cast(src[sy + ti.min(ti.max(r - ar + i, 0), H - 1), e], u16)
                 T[V0 + e] = acc
                 T[S0 + e] = acc
             first = T[V0][0]

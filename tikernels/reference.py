@@ -37,6 +37,7 @@ __all__ = [
     "absdiff",
     "threshold",
     "candidate_map",
+    "candidate_regions",
     "candidate_threshold",
     "label",
     "haar_dwt",
@@ -136,6 +137,16 @@ def candidate_map(
     d = absdiff(opening(s, se_size), closing(s, se_size))
     t = candidate_threshold(d, mode=threshold_mode, factor=threshold_factor, value=threshold_value)
     return threshold(closing(d, close_size), t), t
+
+
+def candidate_regions(images, *, close_sizes, connectivity=8, **options):
+    """``(mask, t, stats)`` of each image: :func:`candidate_map` with its ``close_sizes`` entry and the
+    other ``options``, then :func:`label` of the mask."""
+    out = []
+    for img, close_size in zip(images, close_sizes, strict=True):
+        mask, t = candidate_map(img, close_size=close_size, **options)
+        out.append((mask, t, label(mask, connectivity=connectivity)[0]))
+    return out
 
 
 def label(mask, *, connectivity=8, return_labels=False):
