@@ -326,11 +326,12 @@ def _kernels(vcap: int):
         """
 
         @ti.kernel
-        def fused(src: px2, dst: nd2, table: ti.types.ndarray(dtype=i64, ndim=2),
-                  seg: ti.types.ndarray(dtype=i32, ndim=2), runs: runs_t, out: i32_2d, c0: i64, c1: i64) -> i32:
+        def fused(src: px2, dst: nd2, seg: ti.types.ndarray(dtype=i64, ndim=2), runs: runs_t, out: i32_2d,
+                  c0: i64, c1: i64) -> i32:
             # c0: NB[0:4] NS[4:8] smooth[8:10] phase[10:12] d[12:13] RBX[16:32] NEX[32:48]
             # c1: sr[0:8] sc[8:16] er[16:24] ec[24:32]
-            # seg[s]: Y, H, W, cr, cc, t (given: fixed, or the second launch's), wsimd, t (used; written)
+            # seg[s]: the threshold table (256), then Y, H, W, cr, cc, t given (fixed, or the second
+            # launch's), wsimd, t used (written)
             NB = fld(c0, 0, 4)
             NS = fld(c0, 4, 4)
             smooth = fld(c0, 8, 2)
@@ -357,10 +358,10 @@ def _kernels(vcap: int):
                     b = it // 512
                     s = b // NB
                     bl = b % NB
-                    Y = seg[s, 0]
-                    H = seg[s, 1]
-                    W = seg[s, 2]
-                    cr = seg[s, 3]
+                    Y = ti.cast(seg[s, 256], i32)
+                    H = ti.cast(seg[s, 257], i32)
+                    W = ti.cast(seg[s, 258], i32)
+                    cr = ti.cast(seg[s, 259], i32)
                     NE = sw.elems(W)  # grey elements per row
                     HALO = 2 * (er - 1) + 2 * (cr - 1) + 1
                     if ti.static(BOX):
@@ -392,8 +393,9 @@ def _kernels(vcap: int):
                     q1 = ti.min(p1 + 2 * ad, H)
                     first = 3
                     if ti.static(BOX):
-                        sw.box_rows(src, Y, s0, s1, H, W, sr, sc, seg[s, 6], v16, b * (3 * NEX + 2 * PAD),
-                                    vf, org + RB * NE, NE)
+                        wsimd = ti.cast(seg[s, 262], i32)
+                        sw.box_rows(src, Y, s0, s1, H, W, sr, sc, wsimd, v16, b * (3 * NEX + 2 * PAD), vf,
+                                    org + RB * NE, NE)
                     else:
                         c0r = s0
                         c1r = s1
@@ -464,16 +466,16 @@ def _kernels(vcap: int):
             # ------------------------------------- thresholds (serial, once per segment)
             ti.loop_config(serialize=True)
             for s in range(NS):
-                t = seg[s, 5]
+                t = ti.cast(seg[s, 261], i32)
                 if (phase & 1) != 0:
                     if ti.static(MODE == 1):
-                        # t = #{k : table[s, k] <= sum} (table non-decreasing): a binary search
+                        # t = #{k : seg[s, k] <= sum} (the table is non-decreasing): a binary search
                         S = total[s]
                         lo = 0
                         hi = 255
                         while lo < hi:
                             mid = (lo + hi) >> 1
-                            if table[s, mid] <= S:
+                            if seg[s, mid] <= S:
                                 lo = mid + 1
                             else:
                                 hi = mid
@@ -482,8 +484,8 @@ def _kernels(vcap: int):
                         # Otsu from the merged histogram: maximise (N s1 - S n1)^2 / (n1 (N - n1)) over
                         # the first levels of runs of equal n1 (where h > 0).  float64 decides unless the
                         # best two partitions are within 1e-9 (relative): then t = -1 and Python redoes
-                        # it exactly (otsu_level).  table[s, level] = clip(floor(factor * level)).
-                        N = i64(seg[s, 1]) * i64(seg[s, 2])
+                        # it exactly (otsu_level).  seg[s, level] = clip(floor(factor * level)).
+                        N = seg[s, 257] * seg[s, 258]
                         S = total[s]
                         n1 = i64(0)
                         s1 = i64(0)
@@ -503,14 +505,14 @@ def _kernels(vcap: int):
                                     level = v
                                 elif sig > second:
                                     second = sig
-                        t = ti.cast(table[s, level], i32)
+                        t = ti.cast(seg[s, level], i32)
                         if second >= 0.0 and second >= best * ti.f64(1.0 - 1e-9):
                             t = -1
                             tres[MAX_SEGMENTS] = 1
                 tres[s] = t
-                seg[s, 7] = t
+                seg[s, 263] = i64(t)
                 # the row after each segment (in no segment) is background
-                r = seg[s, 0] + seg[s, 1]
+                r = ti.cast(seg[s, 256], i32) + ti.cast(seg[s, 257], i32)
                 if tres[MAX_SEGMENTS] == 0 and r < dst.shape[0]:
                     for k in range(dst.shape[1]):
                         dst[r, k] = u64(0)
@@ -522,11 +524,11 @@ def _kernels(vcap: int):
                     s = b // NB
                     bl = b % NB
                     tb = tres[s]
-                    Y = seg[s, 0]
-                    H = seg[s, 1]
-                    W = seg[s, 2]
-                    cr = seg[s, 3]
-                    cc = seg[s, 4]
+                    Y = ti.cast(seg[s, 256], i32)
+                    H = ti.cast(seg[s, 257], i32)
+                    W = ti.cast(seg[s, 258], i32)
+                    cr = ti.cast(seg[s, 259], i32)
+                    cc = ti.cast(seg[s, 260], i32)
                     NE = sw.elems(W)
                     HALO = 2 * (er - 1) + 2 * (cr - 1) + 1
                     if ti.static(BOX):
@@ -637,47 +639,54 @@ def _chain_options(smooth, smooth_size, se_size, threshold_mode, threshold_facto
     return _SMOOTH[smooth], sr, sc, er, ec, _MODES[threshold_mode], factor, tfix
 
 
+@functools.lru_cache(maxsize=256)
+def _plan(shapes, closes, rows, opts, label_d, nthreads):
+    """``(seg, need, c0 without the phase, c1)`` of a launch (see :func:`_run`); ``seg`` is the
+    template of the kernel's per-segment argument: per row the 256-entry threshold table, then
+    ``Y, H, W, cr, cc, t given, wsimd, t used``."""
+    sm, sr, sc, er, ec, mode, factor, tfix = opts
+    ns = len(shapes)
+    nb = max(1, min(nthreads, _MAX_BANDS // ns))
+    seg = np.zeros((ns, 256 + 8), np.int64)
+    rbx = nex = 0
+    for s, ((h, w), (cr, cc), y) in enumerate(zip(shapes, closes, rows)):
+        wsimd = w - w % _blur_simd_block() if sm == 2 else 0
+        seg[s, :256] = _mean_table(factor, h * w) if mode == 1 else _otsu_table(factor) if mode == 2 else 0
+        seg[s, 256:] = (y, h, w, cr, cc, tfix, wsimd, 0)
+        rbx = max(rbx, (h + nb - 1) // nb + 2 * _halo(sm, sr, er, cr))
+        nex = max(nex, _elems(w))
+    bands = ns * nb
+    need = max(bands * (4 * rbx * nex + nex + _pad()), 4 * bands * (3 * nex + 2 * _pad()))
+    c0 = nb | ns << 4 | sm << 8 | (label_d or 0) << 12 | rbx << 16 | nex << 32
+    seg.flags.writeable = False
+    return seg, need, c0, sr | sc << 8 | er << 16 | ec << 24
+
+
 def _run(src, dst, shapes, closes, rows, opts, label_d):
     """One launch of the fused kernel over the segments ``shapes`` (``(h, w)`` at rows ``rows`` of
     ``src`` / ``dst``), closing sizes ``closes``; then, on an Otsu near tie, the exact levels and a
     second launch.  ``label_d``: None (no labelling) or the labelling's ``d`` (1: 8-connected).
     Returns ``(ts, count)``; call under LOCK."""
-    sm, sr, sc, er, ec, mode, factor, tfix = opts
-    ns = len(shapes)
-    nb = max(1, min(_nbands(), _MAX_BANDS // ns))
-    seg = np.zeros((ns, 8), np.int32)
-    table = np.empty((ns, 256), np.int64)
-    rbx = nex = 0
-    for s, ((h, w), (cr, cc), y) in enumerate(zip(shapes, closes, rows)):
-        wsimd = w - w % _blur_simd_block() if sm == 2 else 0
-        seg[s] = (y, h, w, cr, cc, tfix, wsimd, 0)
-        table[s] = _mean_table(factor, h * w) if mode == 1 else _otsu_table(factor) if mode == 2 else 0
-        rbx = max(rbx, (h + nb - 1) // nb + 2 * _halo(sm, sr, er, cr))
-        nex = max(nex, _elems(w))
-    bands = ns * nb
-    need = max(bands * (4 * rbx * nex + nex + _pad()), 4 * bands * (3 * nex + 2 * _pad()))
-    c1 = sr | sc << 8 | er << 16 | ec << 24
-
-    def c0(phase):
-        return nb | ns << 4 | sm << 8 | phase << 10 | (label_d or 0) << 12 | rbx << 16 | nex << 32
-
+    template, need, c0, c1 = _plan(tuple(shapes), tuple(closes), tuple(rows), opts, label_d, _nbands())
+    seg = template.copy()
     k = _kernels_for(need)
-    fused = k.fused(sm == 2, mode, label_d is not None)
+    fused = k.fused(opts[0] == 2, opts[5], label_d is not None)
     if label_d is None:
         runs, out = _NO_RUNS, _NO_OUT
     else:
-        sc_ = _LabelScratch.fit(dst.shape[0], dst.shape[1] * 8)
-        runs, out = sc_.runs, sc_.out
-    count = int(launch(fused, src, dst, table, seg, runs, out, c0(1 | 2), c1))
+        sc = _LabelScratch.fit(dst.shape[0], dst.shape[1] * 8)
+        runs, out = sc.runs, sc.out
+    count = int(launch(fused, src, dst, seg, runs, out, c0 | 3 << 10, c1))
     if count < 0:  # an Otsu near tie: decide those levels exactly, then make the masks with them
-        hist = np.empty(ns * 256, np.int64)
+        hist = np.empty(len(shapes) * 256, np.int64)
         launch(k.read_hist, hist)
-        for s in range(ns):
-            if seg[s, 7] < 0:
-                seg[s, 7] = min(max(math.floor(factor * otsu_level(hist[256 * s : 256 * (s + 1)])), 0), 255)
-        seg[:, 5] = seg[:, 7]
-        count = int(launch(fused, src, dst, table, seg, runs, out, c0(2), c1))
-    return [int(t) for t in seg[:, 7]], count
+        factor = opts[6]
+        for s in range(len(shapes)):
+            if seg[s, 263] < 0:
+                seg[s, 263] = min(max(math.floor(factor * otsu_level(hist[256 * s : 256 * (s + 1)])), 0), 255)
+        seg[:, 261] = seg[:, 263]
+        count = int(launch(fused, src, dst, seg, runs, out, c0 | 2 << 10, c1))
+    return seg[:, 263].tolist(), count
 
 
 _NO_RUNS = np.zeros((1, 8), np.int32)  # the labelling's arguments when it is not compiled in

@@ -355,13 +355,14 @@ class _FastLaunch:
     range-checked here: every public function validates its inputs before launching.
     """
 
-    __slots__ = ("t_kernel", "kinds", "arrays", "ret")
+    __slots__ = ("t_kernel", "kinds", "arrays", "ret", "compiled")
 
     def __init__(self, t_kernel, kinds, arrays, ret):
         self.t_kernel = t_kernel
         self.kinds = kinds  # per argument: ("array", element_dims) or ("int" | "uint" | "float",)
         self.arrays = arrays  # per argument: (dtype, ndim, element shape) or None
         self.ret = ret  # None, "int" or "float"
+        self.compiled = None  # (program, its compiled kernel data), looked up at the first call
 
     @classmethod
     def build(cls, kernel, args):
@@ -421,22 +422,25 @@ class _FastLaunch:
         return True
 
     def __call__(self, args):
-        from taichi.lang import impl
+        if self.compiled is None:
+            from taichi.lang import impl
 
+            prog = impl.get_runtime().prog  # one program per process (see init): both stay valid
+            self.compiled = (prog, prog.compile_kernel(prog.config(), prog.get_device_caps(), self.t_kernel))
+        prog, compiled = self.compiled
         ctx = self.t_kernel.make_launch_context()
         for i, (a, kind) in enumerate(zip(args, self.kinds)):
             k = kind[0]
             if k == "array":
-                shape = a.shape[: a.ndim - kind[1]]
-                ctx.set_arg_external_array_with_shape((i,), a.__array_interface__["data"][0], a.nbytes, shape, 0)
+                shape = a.shape[: a.ndim - kind[1]] if kind[1] else a.shape
+                ctx.set_arg_external_array_with_shape((i,), a.ctypes.data, a.nbytes, shape, 0)
             elif k == "int":
                 ctx.set_arg_int((i,), a)
             elif k == "uint":
                 ctx.set_arg_uint((i,), a)
             else:
                 ctx.set_arg_float((i,), float(a))
-        prog = impl.get_runtime().prog
-        prog.launch_kernel(prog.compile_kernel(prog.config(), prog.get_device_caps(), self.t_kernel), ctx)
+        prog.launch_kernel(compiled, ctx)
         if self.ret is None:
             return None
         # (taichi's runtime_ops.sync() also re-materializes root fields: nothing to do after a launch)
