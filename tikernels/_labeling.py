@@ -186,12 +186,8 @@ def _kernels(nthreads: int, min_block: int, blocks_per_thread: int) -> types.Sim
         for c in range(nchunks):
             bits = ti.u64(0)
             w0 = c * 8
-            if w0 + 8 <= nw:
-                for q in ti.static(range(8)):
-                    bits |= nz_bits(words[y, w0 + q]) << ti.u64(8 * q)
-            else:
-                for q in range(nw - w0):
-                    bits |= nz_bits(words[y, w0 + q]) << ti.u64(8 * q)
+            for q in range(ti.min(8, nw - w0)):
+                bits |= nz_bits(words[y, w0 + q]) << ti.cast(8 * q, ti.u64)
             # bit j of t: pixel c * 64 + j differs from its left neighbour
             t = bits ^ ((bits << ti.u64(1)) | ti.cast(inrun, ti.u64))
             while t != 0:
