@@ -1,12 +1,16 @@
-"""Benchmark cases: morphology, box mean, absdiff, threshold and the fused candidate map.
+"""Benchmark cases: morphology, box mean, absdiff, threshold, the fused candidate map and
+``candidate_regions`` (maps and labelling of detect's two passes in one launch).
 
 Each case runs ``tikernels.<op>`` against the OpenCV chain of
 :mod:`tikernels.reference` on the same input; ``check`` compares the outputs
-bit-exactly (and the threshold ``t`` for the candidate map).
+bit-exactly (and the threshold ``t`` for the candidate map; the component
+stats as sets, OpenCV numbering them differently).  One more case compares
+``candidate_regions`` with the same work as four tikernels launches.
 """
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 
 import tikernels
@@ -66,4 +70,36 @@ def cases(gray: np.ndarray, size_name: str) -> list:
         "OpenCV chain",
         _same_map,
     )
+    # detect's two passes with the default Config: the image (closing 3x15) and its 1/2 and 1/4
+    # levels packed side by side, 46 grey columns apart (closing 5x15)
+    h, w = g.shape
+    l1 = cv2.resize(g, (w // 2, h // 2), interpolation=cv2.INTER_AREA)
+    l2 = cv2.resize(l1, (w // 4, h // 4), interpolation=cv2.INTER_AREA)
+    packed = np.full((l1.shape[0], l1.shape[1] + 46 + l2.shape[1]), int(g.mean()), np.uint8)
+    packed[:, : l1.shape[1]] = l1
+    packed[: l2.shape[0], l1.shape[1] + 46 :] = l2
+    images, closes = [g, packed], [(3, 15), (5, 15)]
+    opts = dict(smooth="box", smooth_size=(3, 4), se_size=(1, 5), threshold_mode="otsu", threshold_factor=0.8)
+
+    def separate():
+        res = []
+        for img, c in zip(images, closes):
+            m, t = tikernels.candidate_map(img, close_size=c, **opts)
+            res.append((m, t, tikernels.label(m)[0]))
+        return res
+
+    regions = lambda: tikernels.candidate_regions(images, close_sizes=closes, **opts)  # noqa: E731
+    add("maps + labels, 2 passes", regions,
+        lambda: ref.candidate_regions(images, close_sizes=closes, **opts), "OpenCV chain + CCL", _same_regions)
+    add("maps + labels, 2 passes", regions, separate, "tikernels, 4 launches", _same_regions)
     return out
+
+
+def _same_regions(a, b) -> "str | None":
+    for i, ((ma, ta, sa), (mb, tb, sb)) in enumerate(zip(a, b, strict=True)):
+        bad = _same_map((ma, ta), (mb, tb))
+        if bad:
+            return f"pass {i}: {bad}"
+        if sorted(map(tuple, sa.tolist())) != sorted(map(tuple, sb.tolist())):
+            return f"pass {i}: component stats differ ({len(sa)} vs {len(sb)} components)"
+    return None

@@ -89,7 +89,7 @@ def detect_breakdown(imgs, repeats):
                 t_call[name] += time.perf_counter() - t0
         return g
 
-    names = ("candidate_map", "label", "dwt_moments")
+    names = ("candidate_regions", "dwt_moments")
     for name in names:
         setattr(loc._ops, name, wrap(name, getattr(loc._ops, name)))
     _runtime._FastLaunch.__call__ = timed_launch
