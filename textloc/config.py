@@ -128,8 +128,9 @@ class Config:
         are missed (the transposed-level study above).
     pack_levels : bool
         Pack the levels after the first side by side into one image that
-        gets one candidate map (one threshold) and one labelling: two kernel
-        launches fewer (each costs ~0.2-0.4 ms of Python-side overhead).
+        gets one candidate map (one threshold) and one labelling: one
+        segment of ``tikernels.candidate_regions`` instead of two (less
+        fixed work per image; all passes share one launch either way).
         Candidate recall 0.378 / 0.414 packed vs 0.386 / 0.414 separate.
     split_close : (rows, cols) or None
         A second, smaller closing of D at scale 1 (the same threshold ``t``:
