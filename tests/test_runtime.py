@@ -135,3 +135,48 @@ def test_kernels_the_fast_path_does_not_cover_go_through_taichi():
     for k in (1, 2, 2):
         launch(add, a, k)
     assert add._tikernels_fast is False and a.tolist() == [5] * 4
+
+
+def _functions_in(module):
+    """Every function defined in ``module``'s source (nested ones too), as code objects."""
+    import inspect
+    import types
+
+    fns = [inspect.unwrap(v) for v in vars(module).values() if callable(v)]
+    todo = [f.__code__ for f in fns if isinstance(f, types.FunctionType) and f.__code__.co_filename == module.__file__]
+    seen = []
+    while todo:
+        code = todo.pop()
+        seen.append(code)
+        todo += [c for c in code.co_consts if isinstance(c, types.CodeType)]
+    return seen
+
+
+@pytest.mark.parametrize("name", ["_candidates", "_labeling", "_morphology", "_swar", "_wavelet", "_runtime"])
+def test_frontend_source_lookup_equals_inspect(name):
+    # the faster front end must hand Taichi the lines inspect would (tikernels._runtime._block_lines;
+    # inspect may add comment lines after the last statement, which no parse sees) and the
+    # textwrap.fill of each line (_fill)
+    import ast
+    import importlib
+    import inspect
+    import textwrap
+    import types
+
+    from tikernels import _runtime
+
+    module = importlib.import_module(f"tikernels.{name}")
+    codes = [c for c in _functions_in(module) if c.co_name not in ("<lambda>", "<genexpr>", "<listcomp>")
+             and not c.co_name.startswith("<")]
+    assert len(codes) > 8
+    lookup = _runtime._block_lines(lambda obj: pytest.fail(f"fallback used for {obj}"))
+    for code in codes:
+        lines, first = lookup(types.SimpleNamespace(__code__=code))
+        ref_lines, ref_first = inspect.getsourcelines(code)
+        assert first == ref_first, code.co_name
+        assert ref_lines[: len(lines)] == lines, code.co_name
+        assert all(not x.strip() or x.strip().startswith("#") for x in ref_lines[len(lines) :]), code.co_name
+        assert ast.dump(ast.parse(textwrap.dedent("".join(lines)))) == ast.dump(
+            ast.parse(textwrap.dedent("".join(ref_lines)))), code.co_name
+        for line in ref_lines + ["\t x\n", "x\r\n", "  \n", "x" * 10000 + "\n"]:
+            assert _runtime._fill(line, tabsize=4, width=9999) == textwrap.fill(line, tabsize=4, width=9999)
