@@ -15,9 +15,13 @@ How the kernel works
   one segment and clips its windows to that segment's rows, so each is
   processed as an image of its own.
 * One launch, two top-level loops (Taichi puts a barrier between them), one
-  band of rows per thread and segment in each (``segments * bands * 512``
-  iterations, because Taichi hands out chunks of at least 512; a thread that
-  finishes a band takes the next).  Pass 1 takes the band through the grey
+  band of rows per thread and segment in each: ``segments * bands * 512``
+  iterations, because Taichi cuts a loop into one contiguous chunk per thread
+  of at least 512; band ``b`` is band ``b // segments`` of segment ``b %
+  segments``, so that every thread's chunk holds one band of each segment
+  (segment-major bands gave one thread the whole first image: detect() at
+  640 ran 4.9 instead of 4.4 ms, at 1920x1280 17.7 instead of 14.9 ms).
+  Pass 1 takes the band through the grey
   chain in per-band scratch (recomputing the few halo rows it needs from its
   neighbours' rows), writes ``D`` and the band's integer statistic (sum, or
   histogram for Otsu).  Between the passes each segment's ``t`` is computed
@@ -356,8 +360,8 @@ def _kernels(vcap: int):
             for it in range(NS * NB * 512):
                 if it % 512 == 0 and (phase & 1) != 0:
                     b = it // 512
-                    s = b // NB
-                    bl = b % NB
+                    s = b % NS  # (thread k's chunk: bands k * NS .. k * NS + NS - 1, band k of each segment)
+                    bl = b // NS
                     Y = ti.cast(seg[s, 256], i32)
                     H = ti.cast(seg[s, 257], i32)
                     W = ti.cast(seg[s, 258], i32)
@@ -521,8 +525,8 @@ def _kernels(vcap: int):
             for it in range(NS * NB * 512):
                 if it % 512 == 0 and tres[MAX_SEGMENTS] == 0:  # (a near tie: Python relaunches with the t)
                     b = it // 512
-                    s = b // NB
-                    bl = b % NB
+                    s = b % NS
+                    bl = b // NS
                     tb = tres[s]
                     Y = ti.cast(seg[s, 256], i32)
                     H = ti.cast(seg[s, 257], i32)
