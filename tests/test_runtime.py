@@ -171,6 +171,9 @@ def test_frontend_source_lookup_equals_inspect(name):
     assert len(codes) > 8
     lookup = _runtime._block_lines(lambda obj: pytest.fail(f"fallback used for {obj}"))
     for code in codes:
+        # both ways of finding the last line (code positions on Python 3.11+, the syntax tree on 3.10)
+        last = _runtime._last_line(code)
+        assert last is None or last == _runtime._block_ends(code.co_filename)[code.co_firstlineno], code.co_name
         lines, first = lookup(types.SimpleNamespace(__code__=code))
         ref_lines, ref_first = inspect.getsourcelines(code)
         assert first == ref_first, code.co_name

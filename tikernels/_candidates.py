@@ -449,11 +449,14 @@ def _kernels(vcap: int):
                                         acc += ti.cast(d, i32)
                                     if ti.static(MODE == 2):
                                         if r >= y0 and r < y1:
-                                            # (unrolled over whole elements: ~0.05 ms faster per 640x480
-                                            # map, 50 ms more first call; not worth the start-up)
-                                            for k in range(ti.min(L, W - L * e)):
-                                                v = ti.cast(d[k], i32)
-                                                hist[8 * b + (k & 7), v] = hist[8 * b + (k & 7), v] + 1
+                                            if e < NE - 1:  # a whole element: unrolled (~3 % faster map)
+                                                for k in ti.static(range(L)):
+                                                    v = ti.cast(d[k], i32)
+                                                    hist[8 * b + (k & 7), v] = hist[8 * b + (k & 7), v] + 1
+                                            else:
+                                                for k in range(ti.min(L, W - L * e)):
+                                                    v = ti.cast(d[k], i32)
+                                                    hist[8 * b + (k & 7), v] = hist[8 * b + (k & 7), v] + 1
                                 if ti.static(MODE != 0):
                                     if r >= y0 and r < y1:
                                         tot += i64(sw.sum_lanes(acc))

@@ -236,6 +236,17 @@ def _fill(text, **kw):
 _FILL_KW = {"tabsize": 4, "width": 9999}
 
 
+def _last_line(code) -> "int | None":
+    """Last source line of a function's code: the largest line any of its instructions (or of the
+    functions defined in it) spans (``co_positions``, Python 3.11+; None before)."""
+    positions = getattr(code, "co_positions", None)
+    if positions is None:
+        return None
+    ends = [end for _, end, _, _ in positions() if end is not None]
+    ends += [_last_line(c) or 0 for c in code.co_consts if isinstance(c, types.CodeType)]
+    return max(ends, default=None)
+
+
 @functools.lru_cache(maxsize=None)
 def _block_ends(filename: str) -> dict:
     """First line (of its first decorator, as ``co_firstlineno``) -> last line of every function
@@ -259,17 +270,17 @@ def _block_ends(filename: str) -> dict:
 
 
 def _block_lines(fallback):
-    """``getsourcelines(function)`` as ``(lines, first line number)`` from the file's syntax tree
-    (:func:`_block_ends`): the lines ``inspect`` returns but for comment lines after the last
-    statement, which Taichi does not read (it parses the lines into a tree); ``fallback`` for
-    anything else."""
+    """``getsourcelines(function)`` as ``(lines, first line number)``, the last line from the code
+    object (:func:`_last_line`) or else the file's syntax tree (:func:`_block_ends`): the lines
+    ``inspect`` returns but for comment lines after the last statement, which Taichi does not
+    read (it parses the lines into a tree); ``fallback`` for anything else."""
 
     def getsourcelines(obj):
         code = getattr(obj, "__code__", None)
         if code is not None:
-            end = _block_ends(code.co_filename).get(code.co_firstlineno)
+            end = _last_line(code) or _block_ends(code.co_filename).get(code.co_firstlineno)
             lines = linecache.getlines(code.co_filename)
-            if end is not None and end <= len(lines):
+            if end is not None and code.co_firstlineno <= end <= len(lines):
                 return lines[code.co_firstlineno - 1 : end], code.co_firstlineno
         return fallback(obj)
 
