@@ -188,10 +188,11 @@ def _faster_frontend():
       caret-underlined, text-wrapped source excerpt; now file, line and function.
     * Taichi looks up a ``ti.func``'s source again at each call site through ``inspect`` (which
       scans ``sys.modules`` every time); the source of a code object does not change: memoised.
-      The lines of a function come from its file's syntax tree (:func:`_block_lines`) rather than
-      from ``inspect``'s tokenizer, and each line's ``textwrap.fill(line, tabsize=4,
-      width=9999)`` is its right-stripped self when it is shorter and holds no tab or other
-      special whitespace (:func:`_fill`): 35-50 ms less on the first ``detect()``.
+      A function's lines end where its code positions (or its file's syntax tree) say
+      (:func:`_block_lines`) rather than where ``inspect``'s tokenizer finds, and each line's
+      ``textwrap.fill(line, tabsize=4, width=9999)`` is its right-stripped self when it is
+      shorter and holds no tab or other special whitespace (:func:`_fill`): ~40 ms less on the
+      first ``detect()``.
     * Every ``@ti.kernel`` asks ``inspect.getframeinfo`` for the decorating frame's source line
       (is it a class body?), which scans ``sys.modules`` too; the line is read directly.
     """
