@@ -189,6 +189,8 @@ def _halo(smooth, sr, er, cr):
 def _kernels(vcap: int):
     """Scratch fields for ``vcap`` grey elements, and the fused kernels on them (each compiled on first use)."""
     ti = ti_module()
+    from taichi.lang.impl import subscript
+
     sw = funcs(LANES)
     L = LANES
     LW = LANES // 8
@@ -320,6 +322,31 @@ def _kernels(vcap: int):
             for e in range(NW):
                 bf[db + r * NW + e] = funnel(bf[pb + q + e], bf[pb + q + e + 1], sh)
 
+    @_macro
+    def band_rows(seg, b, NS, NB, BAND, sr, er, smooth, box):
+        """``s, Y, H, W, cr, NE, HALO, RB, y0, y1, org, m0, m1, g0, g1`` of band b: its segment and
+        that segment's row, size and closing height, its rows y0..y1 - 1, the rows m0..m1 - 1 of
+        the dilated D and g0..g1 - 1 of D it needs, its scratch layout (both passes)."""
+        s = b % NS  # (thread k's chunk: bands k * NS .. k * NS + NS - 1, band k of each segment)
+        bl = b // NS
+
+        def par(k):  # Y, H, W, cr of segment s (seg[s, 256 + k], as the AST transform writes it)
+            return ti.cast(subscript(None, seg, s, 256 + k), i32)
+
+        H = par(1)
+        W = par(2)
+        cr = par(3)
+        NE = sw.elems(W)
+        HALO = 2 * (er - 1) + 2 * (cr - 1) + 1
+        HALO = HALO + (sr - 1 if box else ti.select(smooth == 1, 4 * (sr - 1), 0))
+        y0 = bl * H // NB
+        y1 = (bl + 1) * H // NB
+        cu = cr // 2
+        m0 = ti.max(y0 - cu, 0)
+        m1 = ti.min(y1 + cr - 1 - cu, H)
+        return (s, par(0), H, W, cr, NE, HALO, (H + NB - 1) // NB + 2 * HALO, y0, y1, b * BAND - (y0 - HALO) * NE,
+                m0, m1, ti.max(m0 - cu, 0), ti.min(m1 + cr - 1 - cu, H))
+
     def make_fused(BOX, MODE, LABEL):
         """The fused kernel for smoothing "box" (BOX) or "morph"/"none", threshold mode MODE (0, 1, 2),
         and (LABEL) the labelling of the whole output after the maps.
@@ -360,30 +387,11 @@ def _kernels(vcap: int):
             for it in range(NS * NB * 512):
                 if it % 512 == 0 and (phase & 1) != 0:
                     b = it // 512
-                    s = b % NS  # (thread k's chunk: bands k * NS .. k * NS + NS - 1, band k of each segment)
-                    bl = b // NS
-                    Y = ti.cast(seg[s, 256], i32)
-                    H = ti.cast(seg[s, 257], i32)
-                    W = ti.cast(seg[s, 258], i32)
-                    cr = ti.cast(seg[s, 259], i32)
-                    NE = sw.elems(W)  # grey elements per row
-                    HALO = 2 * (er - 1) + 2 * (cr - 1) + 1
-                    if ti.static(BOX):
-                        HALO += sr - 1
-                    elif smooth == 1:
-                        HALO += 4 * (sr - 1)
-                    RB = (H + NB - 1) // NB + 2 * HALO
-                    y0 = bl * H // NB
-                    y1 = (bl + 1) * H // NB
-                    org = b * BAND - (y0 - HALO) * NE  # region k row r at org + k * RB * NE + r * NE
+                    s, Y, H, W, cr, NE, HALO, RB, y0, y1, org, m0, m1, g0, g1 = band_rows(
+                        seg, b, NS, NB, BAND, sr, er, smooth, BOX)  # region k row r at org + k * RB * NE + r * NE
                     sc = fld(c1, 8, 8)
                     ec = fld(c1, 24, 8)
                     # rows each step must produce, from the end of the chain backwards (clipped)
-                    cu = cr // 2
-                    m0 = ti.max(y0 - cu, 0)  # D(D)
-                    m1 = ti.min(y1 + cr - 1 - cu, H)
-                    g0 = ti.max(m0 - cu, 0)  # D, A, B
-                    g1 = ti.min(m1 + cr - 1 - cu, H)
                     ae = er // 2
                     a0 = ti.max(g0 - ae, 0)  # A1 = E(S), B1 = D(S)
                     a1 = ti.min(g1 + er - 1 - ae, H)
@@ -528,29 +536,11 @@ def _kernels(vcap: int):
             for it in range(NS * NB * 512):
                 if it % 512 == 0 and tres[MAX_SEGMENTS] == 0:  # (a near tie: Python relaunches with the t)
                     b = it // 512
-                    s = b % NS
-                    bl = b // NS
+                    s, Y, H, W, cr, NE, HALO, RB, y0, y1, org, m0, m1, g0, g1 = band_rows(
+                        seg, b, NS, NB, BAND, sr, er, smooth, BOX)
                     tb = tres[s]
-                    Y = ti.cast(seg[s, 256], i32)
-                    H = ti.cast(seg[s, 257], i32)
-                    W = ti.cast(seg[s, 258], i32)
-                    cr = ti.cast(seg[s, 259], i32)
                     cc = ti.cast(seg[s, 260], i32)
-                    NE = sw.elems(W)
-                    HALO = 2 * (er - 1) + 2 * (cr - 1) + 1
-                    if ti.static(BOX):
-                        HALO += sr - 1
-                    elif smooth == 1:
-                        HALO += 4 * (sr - 1)
-                    RB = (H + NB - 1) // NB + 2 * HALO
-                    y0 = bl * H // NB
-                    y1 = (bl + 1) * H // NB
-                    org = b * BAND - (y0 - HALO) * NE
                     cu = cr // 2
-                    m0 = ti.max(y0 - cu, 0)
-                    m1 = ti.min(y1 + cr - 1 - cu, H)
-                    g0 = ti.max(m0 - cu, 0)
-                    g1 = ti.min(m1 + cr - 1 - cu, H)
                     NW = (W + 63) >> 6  # bit words per row
                     borg = b * BB - (y0 - HALO) * NW  # bit region k row r at borg + k * RB * NW + r * NW
                     T1 = ti.cast(ti.min(tb + 1, 255), u64) * u64(0x0101010101010101)
