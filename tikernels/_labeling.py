@@ -149,7 +149,7 @@ def _kernels(nthreads: int, min_block: int, blocks_per_thread: int) -> types.Sim
             a = old  # another thread linked a under old first: unite old with b
 
     # plain functions run at compile time on Taichi expressions (see tikernels._swar._macro): no
-    # AST transform per call site (nz_bits has nine)
+    # AST transform at their call sites
     sw = funcs(8)
 
     @_macro
