@@ -217,8 +217,8 @@ def _kernels(vcap: int):
     fb.dense(ti.i, MAX_SEGMENTS * 256).place(hm)
     total = ti.field(i64)  # sum of D, per segment
     fb.dense(ti.i, MAX_SEGMENTS).place(total)
-    tres = ti.field(i32)  # t per segment, then the near-tie flag
-    fb.dense(ti.i, MAX_SEGMENTS + 1).place(tres)
+    tie = ti.field(i32)  # "some segment's Otsu level is a near tie" (the t's are in seg[:, 263])
+    fb.dense(ti.i, 1).place(tie)
     bf = ti.field(u64)  # bit rows (64 pixels a word): 2 regions + a row buffer per band
     fb.dense(ti.i, vcap).place(bf)
     fb.finalize()
@@ -375,7 +375,7 @@ def _kernels(vcap: int):
             BAND = 4 * RBX * NEX + NEX + PAD
             NWX = (NEX * L + 63) >> 6
             BB = 2 * RBX * NWX + NWX + 10  # bit words per band
-            tres[MAX_SEGMENTS] = 0  # "some segment's Otsu level is a near tie"
+            tie[0] = 0
             if (phase & 1) != 0:
                 if ti.static(MODE != 0):
                     for q in range(NS * 256):
@@ -523,22 +523,21 @@ def _kernels(vcap: int):
                         t = ti.cast(seg[s, level], i32)
                         if second >= 0.0 and second >= best * ti.f64(1.0 - 1e-9):
                             t = -1
-                            tres[MAX_SEGMENTS] = 1
-                tres[s] = t
+                            tie[0] = 1
                 seg[s, 263] = i64(t)
                 # the row after each segment (in no segment) is background
                 r = ti.cast(seg[s, 256], i32) + ti.cast(seg[s, 257], i32)
-                if tres[MAX_SEGMENTS] == 0 and r < dst.shape[0]:
+                if tie[0] == 0 and r < dst.shape[0]:
                     for k in range(dst.shape[1]):
                         dst[r, k] = u64(0)
 
             # ---------------- pass 2: mask = closing(D, close) > t = binary closing of (D > t)
             for it in range(NS * NB * 512):
-                if it % 512 == 0 and tres[MAX_SEGMENTS] == 0:  # (a near tie: Python relaunches with the t)
+                if it % 512 == 0 and tie[0] == 0:  # (a near tie: Python relaunches with the t)
                     b = it // 512
                     s, Y, H, W, cr, NE, HALO, RB, y0, y1, org, m0, m1, g0, g1 = band_rows(
                         seg, b, NS, NB, BAND, sr, er, smooth, BOX)
-                    tb = tres[s]
+                    tb = ti.cast(seg[s, 263], i32)
                     cc = ti.cast(seg[s, 260], i32)
                     cu = cr // 2
                     NW = (W + 63) >> 6  # bit words per row
@@ -570,11 +569,11 @@ def _kernels(vcap: int):
                             for j in ti.static(range(8)):
                                 dst[Y + r, 8 * k + j] = spread_bits((bits >> sw.k64(8 * j)) & sw.k64(0xFF))
 
-            ret = tres[0]
+            ret = 0  # the component count (with LABEL), -1 on a near tie
             if ti.static(LABEL):
                 label_all(dst, runs, out, out, fld(c0, 12, 1), False)
                 ret = out[0, 0]
-            if tres[MAX_SEGMENTS] != 0:
+            if tie[0] != 0:
                 ret = -1
             return ret
 
@@ -663,7 +662,8 @@ def _run(src, dst, shapes, closes, rows, opts, label_d):
     """One launch of the fused kernel over the segments ``shapes`` (``(h, w)`` at rows ``rows`` of
     ``src`` / ``dst``), closing sizes ``closes``; then, on an Otsu near tie, the exact levels and a
     second launch.  ``label_d``: None (no labelling) or the labelling's ``d`` (1: 8-connected).
-    Returns ``(ts, count)``; call under LOCK."""
+    Returns ``(ts, count)``: the thresholds used and the component count (0 without labelling);
+    call under LOCK."""
     template, need, c0, c1 = _plan(tuple(shapes), tuple(closes), tuple(rows), opts, label_d, _nbands())
     seg = template.copy()
     k = _kernels_for(need)
