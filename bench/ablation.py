@@ -199,12 +199,6 @@ def rows():
         ("labels: negative cover 0.1", {}, {"negative": 0.1}))]
     # chosen by the 5-fold check of bench/folds.py
     out += [Row("shipped default + size rule h>=7, w>=14 = new shipped default", r(S, min_height=7, min_width=14), vs, fl)]
-    N = r(S, min_height=7, min_width=14)
-    vn = "shipped default + size rule h>=7, w>=14 = new shipped default"
-    out += [Row(f"new default + {name}", r(N, **kw), vn, fl) for name, kw in (
-        ("spatial features (39: + strip energy ratios)", {"features": "spatial"}),
-        ("spatial features + split closing 1x9 at scale 1", {"features": "spatial", "split_close": (1, 9)}),
-        ("split closing 1x9 at scale 1", {"split_close": (1, 9)}))]
     return out
 
 

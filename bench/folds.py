@@ -59,8 +59,6 @@ def rows():
     shipped = "size rule h>=7, w>=14 = shipped default"
     out += [A.Row(f"shipped default + max height fraction {f:g}", r(D, max_height_fraction=f), shipped, FL)
             for f in (0.5, 0.3)]
-    out += [A.Row(f"shipped default + {name}", r(D, **kw), shipped, FL) for name, kw in (
-        ("spatial features (39: + strip energy ratios)", {"features": "spatial"}),)]
     return out
 
 

@@ -24,7 +24,7 @@ from tikernels import MAX_SEGMENTS
 
 from ._image import resize_to
 from .config import Config
-from .features import extra_features, feature_names, strip_features, strip_rects
+from .features import extra_features, feature_names
 
 __all__ = ["Candidates", "Level", "extract_candidates", "pixel_rects", "region_rules", "oriented_rules",
            "oriented_box", "clockwise_corners"]
@@ -277,17 +277,11 @@ def extract_candidates(gray: np.ndarray, config: Config, ops, *, keep_masks: boo
     lev = np.concatenate(lev)
     stats_all = np.concatenate(stats_all)
     rects = pixel_rects(boxes, W, H)
-    if config.features != "paper":
-        n = len(rects)
-        spatial = config.features == "spatial"
-        moments = ops.dwt_moments(gray, np.concatenate([rects, strip_rects(rects)]) if spatial else rects,
-                                  magnitudes=True)
+    if config.features == "extended":
+        moments = ops.dwt_moments(gray, rects, magnitudes=True)
         heights = np.array([made[i][0].shape[0] for i in range(len(made))] + [H] * (len(levels) - len(made)),
                            np.float64)[lev]
-        parts = [moments[:n, :9], extra_features(moments[:n], stats_all, heights)]
-        if spatial:
-            parts.append(strip_features(moments[:n], moments[n:]))
-        features = np.concatenate(parts, axis=1)
+        features = np.concatenate([moments[:, :9], extra_features(moments, stats_all, heights)], axis=1)
     else:
         features = ops.dwt_moments(gray, rects)
     return Candidates(boxes, features, lev, stats_all, tuple(levels))

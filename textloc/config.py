@@ -34,7 +34,7 @@ OUTPUT_FIELDS = ("score_threshold", "nms", "nms_iou", "nms_contain", "group_line
 
 _SMOOTH = ("box", "morph", "none")
 _MODES = ("otsu", "mean", "fixed")
-_FEATURES = ("paper", "extended", "spatial")
+_FEATURES = ("paper", "extended")
 _CONTAIN = ("larger", "score", "off")
 
 

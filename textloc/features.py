@@ -24,7 +24,15 @@ DetEval F / IoU F with the shipped default: 0.487 / 0.333 without, 0.469 /
 Nor the index of the candidate's pyramid level as a 22nd feature (fragments
 are mostly found at full resolution): 5-fold DetEval F / IoU F over the
 training data (``bench/folds.py``) 0.498 / 0.332 with it, 0.497 / 0.333
-without.
+without.  Nor 18 spatial features, per detail band
+``log((1 + mean |c| in a strip) / (1 + mean |c| in the box))`` for the
+top, middle and bottom thirds of the box's rows and the left, centre and
+right thirds of its columns (a line has its edge energy in its middle rows
+and spread over its columns; a piece of a character, a frame or two merged
+lines do not), from the same launch with 6 strip rectangles per box
+(commit 1aae37b): on the validation split 0.509 / 0.331 against 0.493 /
+0.326, but 5-fold 0.484 / 0.329 against 0.497 / 0.333 (DetEval F higher in
+1 fold of 5, IoU F in 2), 3.2 instead of 3.5 detections per image.
 
 The order is fixed by :data:`FEATURE_SETS`; :data:`FEATURE_VERSION` is stored
 in model files so a model trained on other features is refused.
@@ -34,17 +42,13 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["FEATURE_NAMES", "FEATURE_SETS", "FEATURE_VERSION", "N_FEATURES", "extra_features", "feature_names",
-           "strip_features", "strip_rects"]
+__all__ = ["FEATURE_NAMES", "FEATURE_SETS", "FEATURE_VERSION", "N_FEATURES", "extra_features", "feature_names"]
 
 FEATURE_NAMES = tuple(f"{band}_{stat}" for band in ("LH", "HL", "HH") for stat in ("mean", "m2", "m3"))
 N_FEATURES = len(FEATURE_NAMES)
 _ABS = tuple(f"{band}_abs_{stat}" for band in ("LH", "HL", "HH") for stat in ("mean", "std", "cbrt_m3"))
 _SHAPE = ("log_aspect", "density", "rel_height")
-_STRIPS = ("top", "middle", "bottom", "left", "centre", "right")
-_SPATIAL = tuple(f"{band}_{strip}" for strip in _STRIPS for band in ("LH", "HL", "HH"))
-FEATURE_SETS = {"paper": FEATURE_NAMES, "extended": FEATURE_NAMES + _ABS + _SHAPE,
-                "spatial": FEATURE_NAMES + _ABS + _SHAPE + _SPATIAL}
+FEATURE_SETS = {"paper": FEATURE_NAMES, "extended": FEATURE_NAMES + _ABS + _SHAPE}
 #: Bumped whenever the feature definition changes (2: named feature sets, "extended" added).
 FEATURE_VERSION = 2
 
@@ -96,40 +100,3 @@ def extra_features(moments: np.ndarray, stats: np.ndarray, level_heights: np.nda
     out[:, 10] = st[:, 4] / (st[:, 2] * st[:, 3])
     out[:, 11] = st[:, 3] / np.asarray(level_heights, np.float64)
     return out
-
-
-def strip_rects(rects: np.ndarray) -> np.ndarray:
-    """The 6 strips of each rectangle ``x, y, w, h``: 3 of its rows (top, middle, bottom thirds), then
-    3 of its columns (left, centre, right), each at least 1 pixel; (6 N, 4) int32, rectangle-major.
-
-    Examples
-    --------
-    >>> strip_rects(np.array([[0, 0, 6, 3]])).tolist()
-    [[0, 0, 6, 1], [0, 1, 6, 1], [0, 2, 6, 1], [0, 0, 2, 3], [2, 0, 2, 3], [4, 0, 2, 3]]
-    """
-    r = np.asarray(rects, np.int64).reshape(-1, 4)
-    out = np.empty((len(r), 6, 4), np.int64)
-    for k in range(3):
-        for axis, base in ((1, 0), (0, 3)):  # rows: y and h; columns: x and w
-            lo = r[:, axis] + (r[:, axis + 2] * k) // 3
-            hi = np.minimum(np.maximum(r[:, axis] + (r[:, axis + 2] * (k + 1)) // 3, lo + 1),
-                            r[:, axis] + r[:, axis + 2])
-            lo = np.minimum(lo, hi - 1)
-            o = out[:, base + k]
-            o[:] = r
-            o[:, axis] = lo
-            o[:, axis + 2] = hi - lo
-    return out.reshape(-1, 4).astype(np.int32)
-
-
-def strip_features(whole: np.ndarray, strips: np.ndarray) -> np.ndarray:
-    """The 18 features ``"spatial"`` adds: per strip of :func:`strip_rects` and detail band,
-    ``log((1 + mean |c| in the strip) / (1 + mean |c| in the box))``.
-
-    ``whole`` are the (N, 18) ``dwt_moments(..., magnitudes=True)`` of the boxes, ``strips`` the
-    (6 N, 18) ones of their strips.  A line of text has its edge energy in the middle rows and
-    spread over the columns; a piece of a character, a frame or two lines merged do not.
-    """
-    w = np.asarray(whole, np.float64).reshape(-1, 18)[:, 9::3]  # mean |LH|, |HL|, |HH|
-    s = np.asarray(strips, np.float64).reshape(len(w), 6, 18)[:, :, 9::3]
-    return np.log((1.0 + s) / (1.0 + w[:, None, :])).reshape(len(w), 18)
