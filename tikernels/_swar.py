@@ -56,6 +56,11 @@ row is:
 Only two shuffles (shift by one pixel each way) are compiled, so every size
 shares one kernel; the step count is linear in ``kc``, which for the small
 windows used here beats a logarithmic scheme needing more shuffle variants.
+The paper's S(1,5) (reach 2 each way) has a one-pass path instead: each output
+element is the max of its element and four shifts of it and its neighbours
+(fused map at 640x480 0.82-0.84 ms against 0.90 with the steps; first call
++30 ms).  The same path for the 3x4 box sum was slower and is not used.
+
 Nothing here imports taichi at module import time: :func:`funcs` builds
 everything on first use.
 """
@@ -108,6 +113,7 @@ def funcs(n_lanes: int = LANES):
     SH = L.bit_length() - 1  # log2(L)
     LW = L // 8  # u64 words per element
     PAD = 2 * ((255 + L - 1) // L) + 4  # row-buffer elements beyond elems(W) (see morph_rows / box_rows)
+    FAST = 2  # morph_rows' one-pass path: windows reaching this far each way (S(1,5), anchor centred)
 
     # ------------------------------------------- compile-time helpers (plain Python)
     @_macro
@@ -148,6 +154,16 @@ def funcs(n_lanes: int = LANES):
     def bwd1(a, p):
         """Element a seen one pixel to the left (lane k = pixel k - 1); p = previous element."""
         return make_matrix([at(p, L - 1)] + [at(a, k) for k in range(L - 1)])
+
+    @_macro
+    def fwd(a, n, j):
+        """Element a seen j pixels to the right (j a Python int, 1 <= j < L); n = next element."""
+        return make_matrix([at(a, k) for k in range(j, L)] + [at(n, k) for k in range(j)])
+
+    @_macro
+    def bwd(a, p, j):
+        """Element a seen j pixels to the left (j a Python int, 1 <= j < L); p = previous element."""
+        return make_matrix([at(p, k) for k in range(L - j, L)] + [at(a, k) for k in range(L - j)])
 
     @_macro
     def to64(v):
@@ -222,21 +238,33 @@ def funcs(n_lanes: int = LANES):
             V[I0 + NE - 1] = ti.select(lanes() < lastn, V[I0 + NE - 1], zeros(u8))
             for e in range(I0 + NE, I0 + NE + PR + 1):
                 V[e] = zeros(u8)
-            # forward steps (window grows to the right), left to right, in place; the right padding
-            # stays zero (it only sees padding), the left padding element is needed by later
-            # backward steps and is updated too
-            for _ in range(fw):
-                for e in range(e0, e1):
-                    a = V[e]
-                    V[e] = vmax(a, fwd1(a, V[e + 1]))
-            # backward steps (window grows to the left), right to left, in place
-            for _ in range(ac):
-                for i in range(e1 - e0):
-                    e = e1 - 1 - i
-                    a = V[e]
-                    V[e] = vmax(a, bwd1(a, V[e - 1]))
-            for e in range(NE):
-                V[db + r * drs + e] = V[I0 + e] ^ xm
+            if fw == FAST and ac == FAST:
+                # each output element from its row element and its two neighbours, the window's
+                # shifts unrolled: one pass (the zero padding frames the row)
+                for e in range(NE):
+                    a = V[I0 + e]
+                    nx = V[I0 + e + 1]
+                    pv = V[I0 + e - 1]
+                    m = a
+                    for j in ti.static(range(1, FAST + 1)):
+                        m = vmax(vmax(m, fwd(a, nx, j)), bwd(a, pv, j))
+                    V[db + r * drs + e] = m ^ xm
+            else:
+                # forward steps (window grows to the right), left to right, in place; the right
+                # padding stays zero (it only sees padding), the left padding element is needed by
+                # later backward steps and is updated too
+                for _ in range(fw):
+                    for e in range(e0, e1):
+                        a = V[e]
+                        V[e] = vmax(a, fwd1(a, V[e + 1]))
+                # backward steps (window grows to the left), right to left, in place
+                for _ in range(ac):
+                    for i in range(e1 - e0):
+                        e = e1 - 1 - i
+                        a = V[e]
+                        V[e] = vmax(a, bwd1(a, V[e - 1]))
+                for e in range(NE):
+                    V[db + r * drs + e] = V[I0 + e] ^ xm
 
     @ti.func
     def box_rows(src: ti.template(), sy, r0, r1, H, W, kr, kc, wsimd, T: ti.template(), tb,
