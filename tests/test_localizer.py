@@ -126,6 +126,22 @@ def test_oriented_box_follows_rotated_text(taichi_loc):
     assert -20 < angle < -5, f"top edge at {angle:.1f} deg"
 
 
+def test_box_corner_order_equals_the_sorting_rule():
+    """The oriented box orders cv2.boxPoints' corners without sorting; the result must be that of
+    clockwise_corners (sort by angle around the centre, start at the smallest x + y), ties included."""
+    from textloc.candidates import _cyclic_clockwise, clockwise_corners
+
+    rng = np.random.default_rng(5)
+    angles = [0.0, 90.0, -90.0, 45.0, -45.0, 30.0]
+    for _ in range(3000):
+        centre = (float(rng.uniform(0, 600)), float(rng.uniform(0, 400)))
+        size = (float(rng.integers(1, 200)), float(rng.integers(1, 60)))
+        angle = float(rng.choice(angles)) if rng.random() < 0.5 else float(rng.uniform(-90, 90))
+        s = float(rng.choice([1.0, 0.5, 0.25, 0.37]))
+        pts = [(px / s, py / s) for px, py in cv2.boxPoints((centre, size, angle)).tolist()]
+        assert _cyclic_clockwise(pts).tobytes() == clockwise_corners(pts).tobytes(), pts
+
+
 def test_color_inputs_equal_grey(taichi_loc):
     img, _ = text_scene(5, dark_text=False)
     bgr = cv2.cvtColor(img, cv2.COLOR_GRAY2BGR)

@@ -296,9 +296,11 @@ def pixel_rects(boxes: np.ndarray, width: int, height: int) -> np.ndarray:
     [[0, 1, 4, 2]]
     """
     lo = np.floor(boxes[:, :2] + 1e-9)
-    np.clip(lo, 0, (width - 1, height - 1), out=lo)
+    np.maximum(lo, 0.0, out=lo)  # (np.clip's value; minimum / maximum with arrays cost less here)
+    np.minimum(lo, np.array([width - 1.0, height - 1.0]), out=lo)
     hi = np.ceil(boxes[:, 2:] - 1e-9)
-    np.clip(hi, lo + 1, (width, height), out=hi)
+    np.maximum(hi, lo + 1.0, out=hi)
+    np.minimum(hi, np.array([float(width), float(height)]), out=hi)
     out = np.empty((len(boxes), 4), np.int32)
     out[:, :2] = lo
     out[:, 2:] = hi - lo
@@ -322,6 +324,22 @@ def clockwise_corners(corners) -> np.ndarray:
     return np.array(pts[start:] + pts[:start], np.float64)
 
 
+def _cyclic_clockwise(pts: list) -> np.ndarray:
+    """:func:`clockwise_corners` of a rectangle's 4 corners given in order around it (as
+    ``cv2.boxPoints`` gives them), without sorting: reversed if counter-clockwise on screen, then
+    rotated to start at the one with the smallest ``x + y`` (a tie goes to the general rule)."""
+    (x0, y0), (x1, y1), (x2, y2), _ = pts
+    cross = (x1 - x0) * (y2 - y1) - (y1 - y0) * (x2 - x1)  # > 0: clockwise on screen (y down)
+    if cross < 0:
+        pts = pts[::-1]
+    s = [px + py for px, py in pts]
+    m = min(s)
+    if cross == 0 or s.count(m) != 1:
+        return clockwise_corners(pts)
+    k = s.index(m)
+    return np.array(pts[k:] + pts[:k], np.float64)
+
+
 def oriented_box(cands: Candidates, i: int) -> np.ndarray:
     """Minimum-area rectangle of candidate ``i``'s pixels, as 4 corners in input pixels.
 
@@ -338,4 +356,4 @@ def oriented_box(cands: Candidates, i: int) -> np.ndarray:
     (cx, cy), (rw, rh), angle = _component_rect(level.mask, x, y, w, h)
     corners = cv2.boxPoints(((cx + x + 0.5, cy + y + 0.5), (rw + 1.0, rh + 1.0), angle)).tolist()
     sx, sy = level.scale_x, level.scale_y
-    return clockwise_corners([(px / sx, py / sy) for px, py in corners])
+    return _cyclic_clockwise([(px / sx, py / sy) for px, py in corners])

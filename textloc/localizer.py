@@ -278,7 +278,7 @@ class TextLocalizer:
             if along or across:
                 corners = pad_quad(corners, along, across, Ww, Hw)
             poly = np.round(corners * (fx, fy), 2)
-            best = members[int(np.argmax(scores[members]))]
+            best = members[0] if len(members) == 1 else members[int(np.argmax(scores[members]))]
             p = math.nan if prob is None else float(prob[best])
             out.append(TextRegion(x, y, x2 - x, y2 - y, float(scores[best]), tuple(map(tuple, poly.tolist())), p))
         return out

@@ -150,10 +150,15 @@ class SVMModel:
         zs = np.empty((z.shape[0], self._sv_t.shape[1]))
         for i in range(0, z.shape[0], 16):
             np.matmul(z[i : i + 16], self._sv_t, out=zs[i : i + 16])
-        sq = self._sv_sq[None, :] - 2.0 * zs + np.einsum("ij,ij->i", z, z)[:, None]
+        # |sv|^2 - 2 z.sv + |z|^2, clipped at 0, times -gamma: in place (the same roundings)
+        sq = zs
+        sq *= -2.0
+        sq += self._sv_sq
+        sq += np.einsum("ij,ij->i", z, z)[:, None]
         np.maximum(sq, 0.0, out=sq)
+        sq *= -self.gamma
         # cv2.exp: within 1e-15 (relative) of np.exp and ~4x faster (vectorised for float64 on AVX2)
-        return cv2.exp(-self.gamma * sq) @ self.dual_coef + self.intercept
+        return cv2.exp(sq, sq) @ self.dual_coef + self.intercept
 
     @property
     def calibrated(self) -> bool:
