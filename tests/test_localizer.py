@@ -139,7 +139,9 @@ def test_box_corner_order_equals_the_sorting_rule():
         angle = float(rng.choice(angles)) if rng.random() < 0.5 else float(rng.uniform(-90, 90))
         s = float(rng.choice([1.0, 0.5, 0.25, 0.37]))
         pts = [(px / s, py / s) for px, py in cv2.boxPoints((centre, size, angle)).tolist()]
-        assert _cyclic_clockwise(pts).tobytes() == clockwise_corners(pts).tobytes(), pts
+        for k in range(4):  # any start, either way round
+            for cyc in (pts[k:] + pts[:k], (pts[k:] + pts[:k])[::-1]):
+                assert _cyclic_clockwise(cyc).tobytes() == clockwise_corners(cyc).tobytes(), cyc
 
 
 def test_color_inputs_equal_grey(taichi_loc):
