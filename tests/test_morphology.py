@@ -107,6 +107,24 @@ def test_box_every_possible_sum_every_size(r):
         assert_array_equal(tikernels.box_filter(img, (r, c)), ref.box_filter(img, (r, c)), err_msg=f"ksize={(r, c)}")
 
 
+def test_box_magic_equals_opencv_fixed_point_for_every_size_and_sum():
+    # OpenCV 5.1's ColumnSum<ushort, uchar>: scale = floor(2^23 / n) (+1 when frac >= 0.5, else
+    # delta + 1), delta = n // 2, result (sum + delta) * scale >> 23; box_rows uses one 32-bit
+    # product (x * M) >> k instead
+    from tikernels._swar import box_magic
+
+    for n in range(1, 257):
+        scale, delta = (1 << 23) // n, n // 2
+        if (1 << 23) / n - scale < 0.5:
+            delta += 1
+        else:
+            scale += 1
+        x = np.arange(255 * n + 1, dtype=np.int64) + delta
+        m = box_magic(n)
+        assert 0 < (m & 0xFFFF) < 1 << 16 and (x.max() * (m & 0xFFFF)) < 1 << 32
+        assert_array_equal((x * (m & 0xFFFF)) >> (m >> 16), (x * scale) >> 23, err_msg=f"n={n}")
+
+
 @pytest.mark.parametrize("ksize", [(1, 2), (2, 1)])
 @pytest.mark.parametrize("w", [1, 7, 15, 16, 17, 31, 33, 64, 65, 100, 640])
 def test_box_two_pixel_overflow_matches_opencv_simd_and_tail(ksize, w):

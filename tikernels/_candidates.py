@@ -66,7 +66,7 @@ from ._labeling import _Scratch as _LabelScratch
 from ._labeling import _as_connectivity
 from ._labeling import label_kernels as _label_kernels
 from ._runtime import LOCK, launch, on_runtime_thread, ti_module
-from ._swar import HI, LANES, LO7, _macro, funcs
+from ._swar import HI, LANES, LO7, _macro, box_magic, funcs
 from ._validate import as_int, as_ksize, as_u8_image
 
 __all__ = ["candidate_map", "candidate_regions", "otsu_level", "MAX_SEGMENTS"]
@@ -360,7 +360,7 @@ def _kernels(vcap: int):
         def fused(src: px2, dst: nd2, seg: ti.types.ndarray(dtype=i64, ndim=2), runs: runs_t, out: i32_2d,
                   c0: i64, c1: i64) -> i32:
             # c0: NB[0:4] NS[4:8] smooth[8:10] phase[10:12] d[12:13] RBX[16:32] NEX[32:48]
-            # c1: sr[0:8] sc[8:16] er[16:24] ec[24:32]
+            # c1: sr[0:8] sc[8:16] er[16:24] ec[24:32] box_magic(sr * sc)[32:53]
             # seg[s]: the threshold table (256), then Y, H, W, cr, cc, t given (fixed, or the second
             # launch's), wsimd, t used (written)
             NB = fld(c0, 0, 4)
@@ -406,8 +406,8 @@ def _kernels(vcap: int):
                     first = 3
                     if ti.static(BOX):
                         wsimd = ti.cast(seg[s, 262], i32)
-                        sw.box_rows(src, Y, s0, s1, H, W, sr, sc, wsimd, v16, b * (3 * NEX + 2 * PAD), vf,
-                                    org + RB * NE, NE)
+                        sw.box_rows(src, Y, s0, s1, H, W, sr, sc, wsimd, c1 >> 32, v16, b * (3 * NEX + 2 * PAD),
+                                    vf, org + RB * NE, NE)
                     else:
                         c0r = s0
                         c1r = s1
@@ -655,7 +655,8 @@ def _plan(shapes, closes, rows, opts, label_d, nthreads):
     need = max(bands * (4 * rbx * nex + nex + _pad()), 4 * bands * (3 * nex + 2 * _pad()))
     c0 = nb | ns << 4 | sm << 8 | (label_d or 0) << 12 | rbx << 16 | nex << 32
     seg.flags.writeable = False
-    return seg, need, c0, sr | sc << 8 | er << 16 | ec << 24
+    magic = box_magic(sr * sc) if sm == 2 else 0
+    return seg, need, c0, sr | sc << 8 | er << 16 | ec << 24 | magic << 32
 
 
 def _run(src, dst, shapes, closes, rows, opts, label_d):

@@ -31,7 +31,7 @@ import types
 import numpy as np
 
 from ._runtime import LOCK, launch, on_runtime_thread, runtime_info, ti_module
-from ._swar import LANES, funcs
+from ._swar import LANES, box_magic, funcs
 from ._validate import as_int, as_ksize, as_u8_image
 
 __all__ = ["erode", "dilate", "opening", "closing", "box_filter", "absdiff", "threshold"]
@@ -214,8 +214,8 @@ def _kernels(capacity: int):
                     store_words(dst, r, NE, ob + r * NE)
 
     @ti.kernel
-    def box(src: px2, dst: nd2, c: i64):
-        # c: W[0:20] NB[20:24] kr[24:32] kc[32:40] wsimd[40:60]
+    def box(src: px2, dst: nd2, c: i64, magic: i64):
+        # c: W[0:20] NB[20:24] kr[24:32] kc[32:40] wsimd[40:60]; magic: box_magic(kr * kc)
         H = src.shape[0]
         W = field(c, 0, 20)
         NE = sw.elems(W)
@@ -229,7 +229,7 @@ def _kernels(capacity: int):
                 y0 = b * H // NB
                 y1 = (b + 1) * H // NB
                 ob = (b * ((H + NB - 1) // NB + 1) - y0) * NE  # output row r at ob + r * NE in vf
-                sw.box_rows(src, 0, y0, y1, H, W, kr, kc, wsimd, v16, b * (3 * NE + 2 * PAD), vf, ob, NE)
+                sw.box_rows(src, 0, y0, y1, H, W, kr, kc, wsimd, magic, v16, b * (3 * NE + 2 * PAD), vf, ob, NE)
                 for r in range(y0, y1):
                     store_words(dst, r, NE, ob + r * NE)
 
@@ -453,7 +453,7 @@ def box_filter(image, ksize, *, out=None):
     need = max(4 * nb * (3 * ne + 2 * _pad()), nb * (_band_rows(h, nb) + 1) * ne)  # v16: need // 4, vf: need
     with LOCK:
         k = _kernels_for(need)
-        launch(k.box, src, dst.words, c)
+        launch(k.box, src, dst.words, c, box_magic(kr * kc))
     return dst.result()
 
 

@@ -81,6 +81,44 @@ HI = 0x8080808080808080
 LO7 = 0x7F7F7F7F7F7F7F7F
 
 
+@functools.lru_cache(maxsize=None)
+def box_magic(n: int) -> int:
+    """``M | k << 16`` with ``(x * M) >> k == (x * scale) >> 23`` for every ``x`` a box of ``n``
+    (``1 <= n <= 256``) pixels can give :func:`box_rows` (``x = sum + delta``, ``sum <= 255 n``;
+    OpenCV's ``scale`` and ``delta``): one 32-bit multiply and a shift instead of OpenCV's 39-bit
+    product.  Searched and checked for all ``x`` here; one exists for every ``n`` in 1..256.
+
+    Examples
+    --------
+    >>> m = box_magic(12)
+    >>> m & 0xFFFF, m >> 16
+    (2731, 15)
+    """
+    import numpy as np
+
+    if not 1 <= n <= 256:
+        raise ValueError(f"n must be in [1, 256], got {n!r}")
+    scale, delta = _box_scale(n)
+    x = np.arange(delta, 255 * n + delta + 1, dtype=np.int64)
+    want = (x * scale) >> 23
+    for k in range(8, 32):
+        exact = scale << k  # M = scale * 2^k / 2^23, rounded each way
+        for m in sorted({exact >> 23, -(-exact >> 23)}):
+            if 0 < m < 1 << 16 and np.array_equal((x * m) >> k, want):
+                return m | k << 16
+    raise AssertionError(f"no 16-bit multiplier for a box of {n} pixels")  # (none: checked for 1..256)
+
+
+def _box_scale(n: int):
+    """OpenCV 5.1's ``scale, delta`` of a uint8 box mean of ``n <= 256`` pixels (see box_rows)."""
+    scale, delta = (1 << 23) // n, n // 2
+    if 2 * ((1 << 23) % n) < n:
+        delta += 1
+    else:
+        scale += 1
+    return scale, delta
+
+
 def _macro(fn):
     """Mark a plain Python helper that builds Taichi expressions when kernel code calls it.
 
@@ -267,7 +305,7 @@ def funcs(n_lanes: int = LANES):
                     V[db + r * drs + e] = V[I0 + e] ^ xm
 
     @ti.func
-    def box_rows(src: ti.template(), sy, r0, r1, H, W, kr, kc, wsimd, T: ti.template(), tb,
+    def box_rows(src: ti.template(), sy, r0, r1, H, W, kr, kc, wsimd, magic, T: ti.template(), tb,
                  dst: ti.template(), db, drs):
         """Rows r0..r1-1 of OpenCV's uint8 box mean (``cv2.blur``, BORDER_REPLICATE), rows*cols <= 256,
         of the H x W image in rows ``sy .. sy + H - 1`` of ``src``.
@@ -279,7 +317,8 @@ def funcs(n_lanes: int = LANES):
         exactly as ``2 * (2^23 mod n) < n`` (the double OpenCV computes cannot
         land on the other side of 0.5).  The only overflow (``n = 2``, sum 510,
         value 256) is saturated to 255 by OpenCV's SIMD body but wraps to 0 in
-        its scalar tail, the pixels ``x >= wsimd``.
+        its scalar tail, the pixels ``x >= wsimd``.  ``magic`` is
+        :func:`box_magic` of ``n``: the same result from one 32-bit multiply.
 
         Sums are L-lane u16 vectors: the vertical sum over the replicated rows
         goes to a row framed by replicated elements; the horizontal sum adds
@@ -294,20 +333,17 @@ def funcs(n_lanes: int = LANES):
         ac = kc // 2
         fw = kc - 1 - ac
         n = kr * kc
-        scale = ti.i64(1 << 23) // n
-        delta = ti.i64(n // 2)
+        delta = n // 2
         if 2 * (ti.i64(1 << 23) % n) < n:
             delta += 1
-        else:
-            scale += 1
         lastn = W - L * (NE - 1)
         PL = ti.max((ac + L - 1) >> SH, 1)
         PR = ti.max((fw + L - 1) >> SH, 1)
         V0 = tb + PL  # original row with PL / PR replicated elements around it
         X0 = tb + PL + NE + PR + PL  # working copy, same framing
         S0 = X0 + NE + PR  # accumulated sums (NE elements)
-        sh32 = ti.cast(scale >> 12, ti.u32)
-        sl32 = ti.cast(scale & 4095, ti.u32)
+        mul = ti.cast(magic & 0xFFFF, ti.u32)  # box_magic(n)
+        shift = ti.cast(magic >> 16, ti.u32)
         de32 = ti.cast(delta, ti.u32)
         for r in range(r0, r1):
             for e in range(NE):
@@ -343,10 +379,10 @@ def funcs(n_lanes: int = LANES):
                             T[X0 + e] = sft
                             T[S0 + e] = T[S0 + e] + sft  # not +=: that would be an atomic add
             for e in range(NE):
-                # (sum + delta) * scale >> 23 needs 39 bits: split scale = sh * 2^12 + sl so that
-                # floor((x * sh * 2^12 + x * sl) / 2^23) = (x * sh + (x * sl >> 12)) >> 11 in u32 lanes
+                # (sum + delta) * scale >> 23 needs 39 bits; (sum + delta) * mul >> shift, the same
+                # for every sum, needs 32 (box_magic)
                 xs = ti.cast(T[S0 + e], ti.u32) + de32
-                v = (xs * sh32 + ((xs * sl32) >> ti.u32(12))) >> ti.u32(11)
+                v = (xs * mul) >> shift
                 if n == 1:
                     v = ti.cast(T[S0 + e], ti.u32)
                 x = lanes() + L * e
