@@ -1,7 +1,15 @@
 """Connected-component labelling with per-component stats: run-length union-find in Taichi.
 
-One kernel launch (two serial and three parallel top-level loops, barriers
-between them) does everything:
+One kernel launch (a serial start, then one parallel loop whose first
+iteration per thread does that thread's part of every pass) does everything.
+Each pass hands out blocks of rows from a counter; a thread that runs out of
+blocks waits until every block of the pass is *done* (a second counter)
+before starting the next pass.  It only ever waits for blocks that running
+threads have taken, so a thread the OS wakes late is not waited for: it finds
+nothing left.  One parallel loop instead of three saves two thread-pool
+wake-ups (~20-40 us each here): ``label`` of a 16x64 mask 101 us instead of
+144, ``candidate_regions`` of one such image 200 us instead of 284 (medians
+of 3000 calls, one run each, ``/tmp`` script).  The passes:
 
 1. *Runs and merges*, per block of rows (blocks handed out dynamically, see
    below).  Each row is read 64 pixels at a time (8 little-endian uint64
@@ -23,8 +31,9 @@ between them) does everything:
 2. *Flatten*: ``parent[r] = root``; the roots of each row are counted and
    ranked, and every other run is added to its root's box and area (integer
    atomics, summed first over consecutive runs of a row with the same root).
-3. *Prefix sum* (serial over rows) of the root counts: component numbers
-   follow raster order of first pixels; the count goes to ``out[0, 0]``.
+3. *Prefix sum* (serial over rows, by the first thread there) of the root
+   counts: component numbers follow raster order of first pixels; the count
+   goes to ``out[0, 0]``.
 4. *Output*: ``x, y, w, h, area`` of each root to ``out[1 + number]`` and,
    with ``return_labels``, the label of each run into the (zeroed) label
    image, two pixels per int64 store.
@@ -54,7 +63,6 @@ _GRAIN = 1 << 16  # scratch entries are allocated in multiples of this
 _MAX_ENTRIES = 2**31 - 1  # ids are int32
 _MIN_BLOCK = 32  # rows per unit of parallel work: at least this, and
 _BLOCKS_PER_THREAD = 4  # about this many units per thread (measured: 8-row blocks were 15-25% slower)
-_PASSES = 3  # parallel passes, each with a block counter in the last row of out
 # The scratch ``runs`` is int32 x 8 per entry.  Entries 0..h-1 are the rows
 # (COUNT: number of runs; OFFSET: roots in the row, then roots before it);
 # entry h + y * cap + k is run k of row y: its pixels X0..X1, its union-find
@@ -78,27 +86,36 @@ def _kernels(nthreads: int, min_block: int, blocks_per_thread: int) -> types.Sim
 
     # Taichi 1.7 (make_cpu_multithreading_loop) cuts a parallel loop of n
     # iterations into one contiguous chunk of max(ceil(n / threads), 512)
-    # iterations per thread: a 480-row loop would run on one thread.  Each
-    # parallel pass therefore loops over 512 * threads iterations, so every
+    # iterations per thread: a 480-row loop would run on one thread.  The
+    # parallel loop therefore runs over 512 * threads iterations, so every
     # thread gets a chunk, and the first iteration of each chunk takes blocks
     # of rows, in order, from a shared counter until none is left (blocks of
-    # at least _MIN_BLOCK rows, about _BLOCKS_PER_THREAD per thread).  A
-    # thread that the OS wakes late (on this 2-vCPU VM often 0.1-1 ms) or
-    # holds up simply takes fewer blocks instead of keeping the other waiting
-    # at the barrier.  The counters are in the last row of ``out``, a plain
-    # int32 ndarray (a serial store and an atomic on one element of the
+    # at least _MIN_BLOCK rows, about _BLOCKS_PER_THREAD per thread), pass by
+    # pass.  A thread that the OS wakes late (on this 2-vCPU VM often 0.1-1 ms)
+    # or holds up simply takes fewer blocks instead of keeping the other
+    # waiting.  The counters (blocks taken per pass: the last row; blocks done
+    # per pass, the prefix's claim and end: the row before) are in ``out``, a
+    # plain int32 ndarray (a serial store and an atomic on one element of the
     # vector ndarray ``runs`` trip an assertion in Taichi 1.7.4's scalarize
     # pass and abort the process).
     niter = 512 * nthreads
 
     @ti.func
-    def take(out: ti.template(), h, block, counter, it):
-        # first row of the next free block of rows, or h when none is left;
-        # only the first iteration of each thread's chunk takes any
-        y0 = h
-        if it % 512 == 0:
-            y0 = ti.min(ti.atomic_add(out[out.shape[0] - 1, counter], 1) * block, h)
-        return y0
+    def take(out: ti.template(), h, block, counter):
+        # first row of the next free block of rows, or h when none is left
+        return ti.min(ti.atomic_add(out[out.shape[0] - 1, counter], 1) * block, h)
+
+    @ti.func
+    def done(out: ti.template(), counter):
+        # one more block of pass `counter` finished (its stores are visible before this atomic)
+        ti.atomic_add(out[out.shape[0] - 2, counter], 1)
+
+    @ti.func
+    def wait(out: ti.template(), counter, target):
+        # spin until `target` blocks of pass `counter` have finished: the blocks are taken by
+        # running threads, so a thread woken late is never waited for (it finds no block left)
+        while ti.atomic_add(out[out.shape[0] - 2, counter], 0) < target:
+            pass
 
     @ti.func
     def find(runs: ti.template(), x0):
@@ -233,23 +250,21 @@ def _kernels(nthreads: int, min_block: int, blocks_per_thread: int) -> types.Sim
         # counter out[1 + b, 0] reaches 2): both blocks are complete then, and
         # trees only reach other blocks through such merges of complete ones.
         nblocks = (h + block - 1) // block
-        if ti.static(nthreads == 1):
-            ti.loop_config(serialize=True)  # no thread pool: no wake-ups
-        for it in range(niter):
-            y0 = take(out, h, block, 0, it)
-            while y0 < h:
-                y1 = ti.min(y0 + block, h)
-                for y in range(y0, y1):
-                    scan_row(words, runs, h, cap, y)
-                for y in range(y0 + 1, y1):
-                    sweep(runs, h, y, cap, d, False)
-                b = y0 // block
-                for side in range(2):  # the boundary above the block, then below
-                    nb = b + side  # boundary nb: between blocks nb - 1 and nb
-                    if 0 < nb and nb < nblocks:
-                        if ti.atomic_add(out[1 + nb, 0], 1) == 1:
-                            sweep(runs, h, nb * block, cap, d, True)
-                y0 = take(out, h, block, 0, it)
+        y0 = take(out, h, block, 0)
+        while y0 < h:
+            y1 = ti.min(y0 + block, h)
+            for y in range(y0, y1):
+                scan_row(words, runs, h, cap, y)
+            for y in range(y0 + 1, y1):
+                sweep(runs, h, y, cap, d, False)
+            b = y0 // block
+            for side in range(2):  # the boundary above the block, then below
+                nb = b + side  # boundary nb: between blocks nb - 1 and nb
+                if 0 < nb and nb < nblocks:
+                    if ti.atomic_add(out[1 + nb, 0], 1) == 1:
+                        sweep(runs, h, nb * block, cap, d, True)
+            done(out, 0)
+            y0 = take(out, h, block, 0)
 
     @ti.func
     def flush(runs: ti.template(), r, y, ax0, ax1, area):
@@ -265,43 +280,40 @@ def _kernels(nthreads: int, min_block: int, blocks_per_thread: int) -> types.Sim
     def flatten_pass(runs: ti.template(), out: ti.template(), h, cap, block):
         # parent = root; rank the roots of each row; add each other run to its
         # root's stats (consecutive runs of a row with one root summed first)
-        if ti.static(nthreads == 1):
-            ti.loop_config(serialize=True)  # no thread pool: no wake-ups
-        for it in range(niter):
-            y0 = take(out, h, block, 1, it)
-            while y0 < h:
-                for y in range(y0, ti.min(y0 + block, h)):
-                    base = h + y * cap
-                    nroots = 0
-                    cur = -1
-                    ax0 = 0
-                    ax1 = 0
-                    area = 0
-                    for j in range(runs[y][COUNT]):
-                        r = base + j
-                        p = find(runs, r)
-                        if p == r:
-                            runs[r][RANK] = nroots
-                            nroots += 1
-                        else:
-                            runs[r][PARENT] = p
-                            if p != cur:
-                                if cur >= 0:
-                                    flush(runs, cur, y, ax0, ax1, area)
-                                cur = p
-                                ax0 = runs[r][X0]
-                                area = 0
-                            ax1 = runs[r][X1]
-                            area += runs[r][X1] - runs[r][X0] + 1
-                    if cur >= 0:
-                        flush(runs, cur, y, ax0, ax1, area)
-                    runs[y][OFFSET] = nroots
-                y0 = take(out, h, block, 1, it)
+        y0 = take(out, h, block, 1)
+        while y0 < h:
+            for y in range(y0, ti.min(y0 + block, h)):
+                base = h + y * cap
+                nroots = 0
+                cur = -1
+                ax0 = 0
+                ax1 = 0
+                area = 0
+                for j in range(runs[y][COUNT]):
+                    r = base + j
+                    p = find(runs, r)
+                    if p == r:
+                        runs[r][RANK] = nroots
+                        nroots += 1
+                    else:
+                        runs[r][PARENT] = p
+                        if p != cur:
+                            if cur >= 0:
+                                flush(runs, cur, y, ax0, ax1, area)
+                            cur = p
+                            ax0 = runs[r][X0]
+                            area = 0
+                        ax1 = runs[r][X1]
+                        area += runs[r][X1] - runs[r][X0] + 1
+                if cur >= 0:
+                    flush(runs, cur, y, ax0, ax1, area)
+                runs[y][OFFSET] = nroots
+            done(out, 1)
+            y0 = take(out, h, block, 1)
 
     @ti.func
-    def prefix_pass(runs: ti.template(), h, out: ti.template()):
-        ti.loop_config(serialize=True)
-        for y in range(h):
+    def prefix_rows(runs: ti.template(), h, out: ti.template()):
+        for y in range(h):  # (in a worker, not at the top level: serial)
             c = runs[y][OFFSET]
             runs[y][OFFSET] = out[0, 0]
             out[0, 0] += c
@@ -336,46 +348,72 @@ def _kernels(nthreads: int, min_block: int, blocks_per_thread: int) -> types.Sim
         # stats of each root to out[1 + its number]; with paint, the label of
         # every run (labels arrives zeroed: background is not written)
         inv_cap = 1.0 / ti.cast(cap, ti.f64)
-        if ti.static(nthreads == 1):
-            ti.loop_config(serialize=True)  # no thread pool: no wake-ups
-        for it in range(niter):
-            y0 = take(out, h, block, 2, it)
-            while y0 < h:
-                for y in range(y0, ti.min(y0 + block, h)):
-                    base = h + y * cap
-                    for j in range(runs[y][COUNT]):
-                        r = base + j
-                        p = runs[r][PARENT]
-                        if p == r:
-                            row = runs[y][OFFSET] + runs[r][RANK] + 1
-                            out[row, 0] = runs[r][SX0]
-                            out[row, 1] = y
-                            out[row, 2] = runs[r][SX1] - runs[r][SX0] + 1
-                            out[row, 3] = runs[r][SY1] - y + 1
-                            out[row, 4] = runs[r][AREA]
-                        if ti.static(paint):
-                            # row of p: floor((p - h + 0.5) / cap), exact in f64
-                            py = ti.cast((ti.cast(p - h, ti.f64) + 0.5) * inv_cap, ti.i32)
-                            lab = ti.cast(runs[py][OFFSET] + runs[p][RANK] + 1, ti.i64)
-                            paint_run(labels, y, runs[r][X0], runs[r][X1], lab)
-                y0 = take(out, h, block, 2, it)
+        y0 = take(out, h, block, 2)
+        while y0 < h:
+            for y in range(y0, ti.min(y0 + block, h)):
+                base = h + y * cap
+                for j in range(runs[y][COUNT]):
+                    r = base + j
+                    p = runs[r][PARENT]
+                    if p == r:
+                        row = runs[y][OFFSET] + runs[r][RANK] + 1
+                        out[row, 0] = runs[r][SX0]
+                        out[row, 1] = y
+                        out[row, 2] = runs[r][SX1] - runs[r][SX0] + 1
+                        out[row, 3] = runs[r][SY1] - y + 1
+                        out[row, 4] = runs[r][AREA]
+                    if ti.static(paint):
+                        # row of p: floor((p - h + 0.5) / cap), exact in f64
+                        py = ti.cast((ti.cast(p - h, ti.f64) + 0.5) * inv_cap, ti.i32)
+                        lab = ti.cast(runs[py][OFFSET] + runs[p][RANK] + 1, ti.i64)
+                        paint_run(labels, y, runs[r][X0], runs[r][X1], lab)
+            y0 = take(out, h, block, 2)
+
+    @ti.func
+    def geometry(words: ti.template()):
+        h = words.shape[0]
+        cap = words.shape[1] * 4  # ceil(padded width / 2): the most runs a row can hold
+        block = ti.max(min_block, (h + blocks_per_thread * nthreads - 1) // (blocks_per_thread * nthreads))
+        return h, cap, block, (h + block - 1) // block
+
+    @ti.func
+    def label_start(words: ti.template(), out: ti.template()):
+        # the serial start, at the caller's top level before its loop of label_worker calls
+        h, cap, block, nblocks = geometry(words)
+        out[0, 0] = 0
+        for c in ti.static(range(5)):
+            out[out.shape[0] - 1, c] = 0  # blocks taken, per pass
+            out[out.shape[0] - 2, c] = 0  # blocks done per pass; the prefix's claim and end
+        ti.loop_config(serialize=True)
+        for b in range(nblocks):
+            out[1 + b, 0] = 0  # boundary counters (the stats rows are written last)
+
+    @ti.func
+    def label_worker(words: ti.template(), runs: ti.template(), out: ti.template(),
+                     labels: ti.template(), d, paint: ti.template()):
+        # one thread's part: the caller runs it once per chunk of its top-level loop over
+        # niter iterations (at the first iteration of each chunk of 512)
+        h, cap, block, nblocks = geometry(words)
+        runs_merge_pass(words, runs, out, h, cap, d, block)
+        wait(out, 0, nblocks)
+        flatten_pass(runs, out, h, cap, block)
+        wait(out, 1, nblocks)
+        if ti.atomic_add(out[out.shape[0] - 2, 3], 1) == 0:  # the first thread here numbers the roots
+            prefix_rows(runs, h, out)
+            done(out, 4)
+        wait(out, 4, 1)
+        output_pass(runs, h, cap, block, out, labels, paint)
 
     @ti.func
     def label_all(words: ti.template(), runs: ti.template(), out: ti.template(),
                   labels: ti.template(), d, paint: ti.template()):
-        h = words.shape[0]
-        cap = words.shape[1] * 4  # ceil(padded width / 2): the most runs a row can hold
-        block = ti.max(min_block, (h + blocks_per_thread * nthreads - 1) // (blocks_per_thread * nthreads))
-        out[0, 0] = 0
-        for c in ti.static(range(_PASSES)):
-            out[out.shape[0] - 1, c] = 0
-        ti.loop_config(serialize=True)
-        for b in range((h + block - 1) // block):
-            out[1 + b, 0] = 0  # boundary counters (the stats rows are written last)
-        runs_merge_pass(words, runs, out, h, cap, d, block)
-        flatten_pass(runs, out, h, cap, block)
-        prefix_pass(runs, h, out)
-        output_pass(runs, h, cap, block, out, labels, paint)
+        # the whole labelling at the caller's top level: a serial start and one parallel loop
+        label_start(words, out)
+        if ti.static(nthreads == 1):
+            ti.loop_config(serialize=True)  # no thread pool: no wake-ups
+        for it in range(niter):
+            if it % 512 == 0:
+                label_worker(words, runs, out, labels, d, paint)
 
     words_t = ti.types.ndarray(dtype=ti.u64, ndim=2)
     runs_t = ti.types.ndarray(dtype=ti.types.vector(8, ti.i32), ndim=1)
@@ -390,7 +428,8 @@ def _kernels(nthreads: int, min_block: int, blocks_per_thread: int) -> types.Sim
     def labels_kernel(words: words_t, runs: runs_t, out: i32_2d, labels: i64_2d, d: ti.i32):
         label_all(words, runs, out, labels, d, True)
 
-    return types.SimpleNamespace(stats=stats_kernel, labels=labels_kernel, label_all=label_all)
+    return types.SimpleNamespace(stats=stats_kernel, labels=labels_kernel, label_all=label_all,
+                                 label_start=label_start, label_worker=label_worker, niter=niter)
 
 
 def label_kernels() -> types.SimpleNamespace:
