@@ -65,7 +65,7 @@ from ._morphology import _as_pixels, _blur_simd_block, _elems, _nbands, _Output,
 from ._labeling import _Scratch as _LabelScratch
 from ._labeling import _as_connectivity
 from ._labeling import label_kernels as _label_kernels
-from ._runtime import LOCK, launch, on_runtime_thread, runtime_info, ti_module
+from ._runtime import LOCK, launch, on_runtime_thread, ti_module
 from ._swar import HI, LANES, LO7, _macro, box_magic, funcs
 from ._validate import as_int, as_ksize, as_u8_image
 
@@ -204,9 +204,7 @@ def _kernels(vcap: int):
     px2 = ti.types.ndarray(dtype=ti.types.vector(L, u8), ndim=2)  # (H, W64 / L) grey elements
     runs_t = ti.types.ndarray(dtype=ti.types.vector(8, i32), ndim=1)  # the labelling's scratch
     i32_2d = ti.types.ndarray(dtype=i32, ndim=2)  # the labelling's output
-    lk = _label_kernels()
-    label_start, label_worker = lk.label_start, lk.label_worker
-    NT = runtime_info().num_threads  # fixed for the process: one runtime
+    label_all = _label_kernels().label_all
 
     fb = ti.FieldsBuilder()
     vf = ti.Vector.field(L, u8)  # grey rows: 4 regions + a row buffer per band
@@ -221,8 +219,6 @@ def _kernels(vcap: int):
     fb.dense(ti.i, MAX_SEGMENTS).place(total)
     tie = ti.field(i32)  # "some segment's Otsu level is a near tie" (the t's are in seg[:, 263])
     fb.dense(ti.i, 1).place(tie)
-    sync = ti.field(i32)  # bands taken / done of pass 1, the thresholds' claim / end, pass 2's taken / done
-    fb.dense(ti.i, 8).place(sync)
     bf = ti.field(u64)  # bit rows (64 pixels a word): 2 regions + a row buffer per band
     fb.dense(ti.i, vcap).place(bf)
     fb.finalize()
@@ -244,12 +240,6 @@ def _kernels(vcap: int):
         (1, 2, 0), (1, 3, 1), (2, 0, 1), (3, 2, 0),  # A1 = E(S), B1 = D(S), A = D(A1), B = E(B1)
         (0, 0, 0)]], dt=i32)  # (D)
     ONES = 0xFFFFFFFFFFFFFFFF
-
-    @ti.func
-    def wait(k, target):
-        # spin until sync[k] reaches target (an atomic read: never hoisted out of the loop)
-        while ti.atomic_add(sync[k], 0) < target:
-            pass
 
     @_macro
     def bop(a, v, is_and):
@@ -386,10 +376,6 @@ def _kernels(vcap: int):
             NWX = (NEX * L + 63) >> 6
             BB = 2 * RBX * NWX + NWX + 10  # bit words per band
             tie[0] = 0
-            for k in ti.static(range(8)):
-                sync[k] = 0
-            if ti.static(LABEL):
-                label_start(dst, out)
             if (phase & 1) != 0:
                 if ti.static(MODE != 0):
                     for q in range(NS * 256):
@@ -397,213 +383,195 @@ def _kernels(vcap: int):
                     for s in range(NS):
                         total[s] = 0
 
-            # One parallel loop, one iteration per thread doing its part (the first of each chunk
-            # of 512): the bands of pass 1, taken from a counter; the thresholds, by the first
-            # thread to see every band done; pass 2 likewise; the labelling.  A wait spins only
-            # on work that running threads have taken, so a thread woken late is never waited for
-            # (it finds nothing left); one thread-pool wake-up instead of one per pass.
-            if ti.static(NT == 1):
-                ti.loop_config(serialize=True)  # no thread pool: no wake-ups
-            for it in range(NT * 512):
-                if it % 512 == 0:
-                    # ------------------------------------------------------ pass 1
-                    if (phase & 1) != 0:
-                        b = ti.atomic_add(sync[0], 1)
-                        while b < NS * NB:
-                            s, Y, H, W, cr, NE, HALO, RB, y0, y1, org, m0, m1, g0, g1 = band_rows(
-                                seg, b, NS, NB, BAND, sr, er, smooth, BOX)  # region k row r at org + k * RB * NE + r * NE
-                            sc = fld(c1, 8, 8)
-                            ec = fld(c1, 24, 8)
-                            # rows each step must produce, from the end of the chain backwards (clipped)
-                            ae = er // 2
-                            a0 = ti.max(g0 - ae, 0)  # A1 = E(S), B1 = D(S)
-                            a1 = ti.min(g1 + er - 1 - ae, H)
-                            s0 = ti.max(a0 - ae, 0)  # S
-                            s1 = ti.min(a1 + er - 1 - ae, H)
-                            au = sr // 2
-                            ad = sr - 1 - au
-                            p0 = ti.max(s0 - au, 0)  # smoothing op 1 (the merged dilation)
-                            p1 = ti.min(s1 + ad, H)
-                            q0 = ti.max(p0 - 2 * au, 0)  # smoothing op 0
-                            q1 = ti.min(p1 + 2 * ad, H)
-                            first = 3
-                            if ti.static(BOX):
-                                wsimd = ti.cast(seg[s, 262], i32)
-                                sw.box_rows(src, Y, s0, s1, H, W, sr, sc, wsimd, c1 >> 32, v16, b * (3 * NEX + 2 * PAD),
-                                            vf, org + RB * NE, NE)
-                            else:
-                                c0r = s0
-                                c1r = s1
-                                creg = 1
-                                if smooth == 1:
-                                    c0r = ti.max(q0 - au, 0)  # input rows for op 0
-                                    c1r = ti.min(q1 + ad, H)
-                                    creg = 0
-                                    first = 0
-                                for r in range(c0r, c1r):
-                                    for e in range(NE):
-                                        vf[org + creg * RB * NE + r * NE + e] = src[Y + r, e]
-                            # per-op rectangle, anchor and output rows (op 1 is the merged dilation)
-                            KR = ti.Vector([sr, 2 * sr - 1, sr, er, er, er, er, 1])
-                            KC = ti.Vector([sc, 2 * sc - 1, sc, ec, ec, ec, ec, 1])
-                            AR = ti.Vector([au, 2 * au, au, ae, ae, ae, ae, 0])
-                            bs = sc // 2
-                            be = ec // 2
-                            AC = ti.Vector([bs, 2 * bs, bs, be, be, be, be, 0])
-                            R0 = ti.Vector([q0, p0, s0, a0, a0, g0, g0, g0])
-                            R1 = ti.Vector([q1, p1, s1, a1, a1, g1, g1, g1])
-                            ops = OPS
-                            for op in range(first, 8):
-                                if op != 7:
-                                    o = ops[op]
-                                    sw.morph_rows(vf, org + (o & 3) * RB * NE, NE, org + ((o >> 2) & 3) * RB * NE, NE,
-                                                  R0[op], R1[op], H, W, KR[op], KC[op], AR[op], AC[op], o >> 4,
-                                                  b * BAND + 4 * RB * NE)
-                                else:
-                                    # D = |A - B| (eq. 5) -> region 1, and the band's statistics of D
-                                    lastn = W - L * (NE - 1)
-                                    if ti.static(MODE == 2):
-                                        for q in range(8):
-                                            for v in range(256):
-                                                hist[8 * b + q, v] = 0
-                                    tot = i64(0)
-                                    for r in range(g0, g1):
-                                        acc = sw.zeros(i32)
-                                        for e in range(NE):
-                                            x = vf[org + r * NE + e]
-                                            y = vf[org + 2 * RB * NE + r * NE + e]
-                                            d = ti.select(x > y, x - y, y - x)
-                                            if e == NE - 1:
-                                                d = ti.select(sw.lanes() < lastn, d, sw.zeros(u8))
-                                            vf[org + RB * NE + r * NE + e] = d
-                                            if ti.static(MODE != 0):
-                                                acc += ti.cast(d, i32)
-                                            if ti.static(MODE == 2):
-                                                if r >= y0 and r < y1:
-                                                    if e < NE - 1:  # a whole element: unrolled (~3 % faster map)
-                                                        for k in ti.static(range(L)):
-                                                            v = ti.cast(d[k], i32)
-                                                            hist[8 * b + (k & 7), v] = hist[8 * b + (k & 7), v] + 1
-                                                    else:
-                                                        for k in range(ti.min(L, W - L * e)):
-                                                            v = ti.cast(d[k], i32)
-                                                            hist[8 * b + (k & 7), v] = hist[8 * b + (k & 7), v] + 1
-                                        if ti.static(MODE != 0):
-                                            if r >= y0 and r < y1:
-                                                tot += i64(sw.sum_lanes(acc))
-                                    if ti.static(MODE != 0):
-                                        ti.atomic_add(total[s], tot)
-                                    if ti.static(MODE == 2):
-                                        for v in range(256):
-                                            c = 0
-                                            for q in range(8):
-                                                c += hist[8 * b + q, v]
-                                            if c != 0:
-                                                ti.atomic_add(hm[s * 256 + v], i64(c))
-                            ti.atomic_add(sync[1], 1)
-                            b = ti.atomic_add(sync[0], 1)
-                        wait(1, NS * NB)
-
-                    # --------------------------------- thresholds (once per segment)
-                    if ti.atomic_add(sync[2], 1) == 0:
-                        for s in range(NS):
-                            t = ti.cast(seg[s, 261], i32)
-                            if (phase & 1) != 0:
-                                if ti.static(MODE == 1):
-                                    # t = #{k : seg[s, k] <= sum} (the table is non-decreasing): a binary search
-                                    S = total[s]
-                                    lo = 0
-                                    hi = 255
-                                    while lo < hi:
-                                        mid = (lo + hi) >> 1
-                                        if seg[s, mid] <= S:
-                                            lo = mid + 1
-                                        else:
-                                            hi = mid
-                                    t = lo
-                                if ti.static(MODE == 2):
-                                    # Otsu from the merged histogram: maximise (N s1 - S n1)^2 / (n1 (N - n1)) over
-                                    # the first levels of runs of equal n1 (where h > 0).  float64 decides unless the
-                                    # best two partitions are within 1e-9 (relative): then t = -1 and Python redoes
-                                    # it exactly (otsu_level).  seg[s, level] = clip(floor(factor * level)).
-                                    N = seg[s, 257] * seg[s, 258]
-                                    S = total[s]
-                                    n1 = i64(0)
-                                    s1 = i64(0)
-                                    best = ti.f64(-1.0)  # f64: a bare -1.0 would declare f32 variables
-                                    second = ti.f64(-1.0)
-                                    level = 0
+            # ---------------------------------------------------------- pass 1
+            for it in range(NS * NB * 512):
+                if it % 512 == 0 and (phase & 1) != 0:
+                    b = it // 512
+                    s, Y, H, W, cr, NE, HALO, RB, y0, y1, org, m0, m1, g0, g1 = band_rows(
+                        seg, b, NS, NB, BAND, sr, er, smooth, BOX)  # region k row r at org + k * RB * NE + r * NE
+                    sc = fld(c1, 8, 8)
+                    ec = fld(c1, 24, 8)
+                    # rows each step must produce, from the end of the chain backwards (clipped)
+                    ae = er // 2
+                    a0 = ti.max(g0 - ae, 0)  # A1 = E(S), B1 = D(S)
+                    a1 = ti.min(g1 + er - 1 - ae, H)
+                    s0 = ti.max(a0 - ae, 0)  # S
+                    s1 = ti.min(a1 + er - 1 - ae, H)
+                    au = sr // 2
+                    ad = sr - 1 - au
+                    p0 = ti.max(s0 - au, 0)  # smoothing op 1 (the merged dilation)
+                    p1 = ti.min(s1 + ad, H)
+                    q0 = ti.max(p0 - 2 * au, 0)  # smoothing op 0
+                    q1 = ti.min(p1 + 2 * ad, H)
+                    first = 3
+                    if ti.static(BOX):
+                        wsimd = ti.cast(seg[s, 262], i32)
+                        sw.box_rows(src, Y, s0, s1, H, W, sr, sc, wsimd, c1 >> 32, v16, b * (3 * NEX + 2 * PAD),
+                                    vf, org + RB * NE, NE)
+                    else:
+                        c0r = s0
+                        c1r = s1
+                        creg = 1
+                        if smooth == 1:
+                            c0r = ti.max(q0 - au, 0)  # input rows for op 0
+                            c1r = ti.min(q1 + ad, H)
+                            creg = 0
+                            first = 0
+                        for r in range(c0r, c1r):
+                            for e in range(NE):
+                                vf[org + creg * RB * NE + r * NE + e] = src[Y + r, e]
+                    # per-op rectangle, anchor and output rows (op 1 is the merged dilation)
+                    KR = ti.Vector([sr, 2 * sr - 1, sr, er, er, er, er, 1])
+                    KC = ti.Vector([sc, 2 * sc - 1, sc, ec, ec, ec, ec, 1])
+                    AR = ti.Vector([au, 2 * au, au, ae, ae, ae, ae, 0])
+                    bs = sc // 2
+                    be = ec // 2
+                    AC = ti.Vector([bs, 2 * bs, bs, be, be, be, be, 0])
+                    R0 = ti.Vector([q0, p0, s0, a0, a0, g0, g0, g0])
+                    R1 = ti.Vector([q1, p1, s1, a1, a1, g1, g1, g1])
+                    ops = OPS
+                    for op in range(first, 8):
+                        if op != 7:
+                            o = ops[op]
+                            sw.morph_rows(vf, org + (o & 3) * RB * NE, NE, org + ((o >> 2) & 3) * RB * NE, NE,
+                                          R0[op], R1[op], H, W, KR[op], KC[op], AR[op], AC[op], o >> 4,
+                                          b * BAND + 4 * RB * NE)
+                        else:
+                            # D = |A - B| (eq. 5) -> region 1, and the band's statistics of D
+                            lastn = W - L * (NE - 1)
+                            if ti.static(MODE == 2):
+                                for q in range(8):
                                     for v in range(256):
-                                        hv = hm[s * 256 + v]
-                                        n1 += hv
-                                        s1 += hv * v
-                                        if hv > 0 and n1 > 0 and n1 < N:
-                                            num = ti.cast(N * s1 - S * n1, ti.f64)
-                                            sig = num * num / (ti.cast(n1, ti.f64) * ti.cast(N - n1, ti.f64))
-                                            if sig > best:
-                                                second = best
-                                                best = sig
-                                                level = v
-                                            elif sig > second:
-                                                second = sig
-                                    t = ti.cast(seg[s, level], i32)
-                                    if second >= 0.0 and second >= best * ti.f64(1.0 - 1e-9):
-                                        t = -1
-                                        tie[0] = 1
-                            seg[s, 263] = i64(t)
-                            # the row after each segment (in no segment) is background
-                            r = ti.cast(seg[s, 256], i32) + ti.cast(seg[s, 257], i32)
-                            if tie[0] == 0 and r < dst.shape[0]:
-                                for k in range(dst.shape[1]):
-                                    dst[r, k] = u64(0)
-                        ti.atomic_add(sync[3], 1)
-                    wait(3, 1)
-
-                    # ------------ pass 2: mask = closing(D, close) > t = binary closing of (D > t)
-                    if tie[0] == 0:  # (a near tie: Python relaunches with the t)
-                        b = ti.atomic_add(sync[4], 1)
-                        while b < NS * NB:
-                            s, Y, H, W, cr, NE, HALO, RB, y0, y1, org, m0, m1, g0, g1 = band_rows(
-                                seg, b, NS, NB, BAND, sr, er, smooth, BOX)
-                            tb = ti.cast(seg[s, 263], i32)
-                            cc = ti.cast(seg[s, 260], i32)
-                            cu = cr // 2
-                            NW = (W + 63) >> 6  # bit words per row
-                            borg = b * BB - (y0 - HALO) * NW  # bit region k row r at borg + k * RB * NW + r * NW
-                            T1 = ti.cast(ti.min(tb + 1, 255), u64) * u64(0x0101010101010101)
-                            on = u64(0) - ti.cast(tb < 255, u64)
+                                        hist[8 * b + q, v] = 0
+                            tot = i64(0)
                             for r in range(g0, g1):
-                                for k in range(NW):
-                                    bits = u64(0)
-                                    for h in ti.static(range(2)):  # the word's two L-pixel elements
-                                        e = 2 * k + h
-                                        if e < NE:
-                                            w = sw.to64(vf[org + RB * NE + r * NE + e])
-                                            for j in ti.static(range(LW)):
-                                                bits |= pack_bits(sw.ge_hi(w[j], T1) & on) << sw.k64(8 * (LW * h + j))
-                                    bf[borg + r * NW + k] = bits
-                            for op in range(2):  # dilation of region 0 rows m0..m1 -> 1, erosion of those -> 0
-                                bit_rows(borg + op * RB * NW, borg + (1 - op) * RB * NW, NW, ti.select(op == 0, m0, y0),
-                                         ti.select(op == 0, m1, y1), H, W, cr, cc, cu, cc // 2, op, b * BB + 2 * RB * NW)
-                            vb = ti.cast(W - 64 * (NW - 1), u64)  # valid bits of the last word, 1..64
-                            tail = ((u64(1) << (vb - u64(1))) << u64(1)) - u64(1)
-                            for r in range(y0, y1):
-                                for k in range(dst.shape[1] // 8):  # (words past the segment's width: background)
-                                    bits = u64(0)
-                                    if k < NW - 1:
-                                        bits = bf[borg + r * NW + k]
-                                    elif k == NW - 1:
-                                        bits = bf[borg + r * NW + k] & tail
-                                    for j in ti.static(range(8)):
-                                        dst[Y + r, 8 * k + j] = spread_bits((bits >> sw.k64(8 * j)) & sw.k64(0xFF))
-                            ti.atomic_add(sync[5], 1)
-                            b = ti.atomic_add(sync[4], 1)
-                        if ti.static(LABEL):
-                            wait(5, NS * NB)
-                            label_worker(dst, runs, out, out, fld(c0, 12, 1), False)
+                                acc = sw.zeros(i32)
+                                for e in range(NE):
+                                    x = vf[org + r * NE + e]
+                                    y = vf[org + 2 * RB * NE + r * NE + e]
+                                    d = ti.select(x > y, x - y, y - x)
+                                    if e == NE - 1:
+                                        d = ti.select(sw.lanes() < lastn, d, sw.zeros(u8))
+                                    vf[org + RB * NE + r * NE + e] = d
+                                    if ti.static(MODE != 0):
+                                        acc += ti.cast(d, i32)
+                                    if ti.static(MODE == 2):
+                                        if r >= y0 and r < y1:
+                                            if e < NE - 1:  # a whole element: unrolled (~3 % faster map)
+                                                for k in ti.static(range(L)):
+                                                    v = ti.cast(d[k], i32)
+                                                    hist[8 * b + (k & 7), v] = hist[8 * b + (k & 7), v] + 1
+                                            else:
+                                                for k in range(ti.min(L, W - L * e)):
+                                                    v = ti.cast(d[k], i32)
+                                                    hist[8 * b + (k & 7), v] = hist[8 * b + (k & 7), v] + 1
+                                if ti.static(MODE != 0):
+                                    if r >= y0 and r < y1:
+                                        tot += i64(sw.sum_lanes(acc))
+                            if ti.static(MODE != 0):
+                                ti.atomic_add(total[s], tot)
+                            if ti.static(MODE == 2):
+                                for v in range(256):
+                                    c = 0
+                                    for q in range(8):
+                                        c += hist[8 * b + q, v]
+                                    if c != 0:
+                                        ti.atomic_add(hm[s * 256 + v], i64(c))
+
+            # ------------------------------------- thresholds (serial, once per segment)
+            ti.loop_config(serialize=True)
+            for s in range(NS):
+                t = ti.cast(seg[s, 261], i32)
+                if (phase & 1) != 0:
+                    if ti.static(MODE == 1):
+                        # t = #{k : seg[s, k] <= sum} (the table is non-decreasing): a binary search
+                        S = total[s]
+                        lo = 0
+                        hi = 255
+                        while lo < hi:
+                            mid = (lo + hi) >> 1
+                            if seg[s, mid] <= S:
+                                lo = mid + 1
+                            else:
+                                hi = mid
+                        t = lo
+                    if ti.static(MODE == 2):
+                        # Otsu from the merged histogram: maximise (N s1 - S n1)^2 / (n1 (N - n1)) over
+                        # the first levels of runs of equal n1 (where h > 0).  float64 decides unless the
+                        # best two partitions are within 1e-9 (relative): then t = -1 and Python redoes
+                        # it exactly (otsu_level).  seg[s, level] = clip(floor(factor * level)).
+                        N = seg[s, 257] * seg[s, 258]
+                        S = total[s]
+                        n1 = i64(0)
+                        s1 = i64(0)
+                        best = ti.f64(-1.0)  # f64: a bare -1.0 would declare f32 variables
+                        second = ti.f64(-1.0)
+                        level = 0
+                        for v in range(256):
+                            hv = hm[s * 256 + v]
+                            n1 += hv
+                            s1 += hv * v
+                            if hv > 0 and n1 > 0 and n1 < N:
+                                num = ti.cast(N * s1 - S * n1, ti.f64)
+                                sig = num * num / (ti.cast(n1, ti.f64) * ti.cast(N - n1, ti.f64))
+                                if sig > best:
+                                    second = best
+                                    best = sig
+                                    level = v
+                                elif sig > second:
+                                    second = sig
+                        t = ti.cast(seg[s, level], i32)
+                        if second >= 0.0 and second >= best * ti.f64(1.0 - 1e-9):
+                            t = -1
+                            tie[0] = 1
+                seg[s, 263] = i64(t)
+                # the row after each segment (in no segment) is background
+                r = ti.cast(seg[s, 256], i32) + ti.cast(seg[s, 257], i32)
+                if tie[0] == 0 and r < dst.shape[0]:
+                    for k in range(dst.shape[1]):
+                        dst[r, k] = u64(0)
+
+            # ---------------- pass 2: mask = closing(D, close) > t = binary closing of (D > t)
+            for it in range(NS * NB * 512):
+                if it % 512 == 0 and tie[0] == 0:  # (a near tie: Python relaunches with the t)
+                    b = it // 512
+                    s, Y, H, W, cr, NE, HALO, RB, y0, y1, org, m0, m1, g0, g1 = band_rows(
+                        seg, b, NS, NB, BAND, sr, er, smooth, BOX)
+                    tb = ti.cast(seg[s, 263], i32)
+                    cc = ti.cast(seg[s, 260], i32)
+                    cu = cr // 2
+                    NW = (W + 63) >> 6  # bit words per row
+                    borg = b * BB - (y0 - HALO) * NW  # bit region k row r at borg + k * RB * NW + r * NW
+                    T1 = ti.cast(ti.min(tb + 1, 255), u64) * u64(0x0101010101010101)
+                    on = u64(0) - ti.cast(tb < 255, u64)
+                    for r in range(g0, g1):
+                        for k in range(NW):
+                            bits = u64(0)
+                            for h in ti.static(range(2)):  # the word's two L-pixel elements
+                                e = 2 * k + h
+                                if e < NE:
+                                    w = sw.to64(vf[org + RB * NE + r * NE + e])
+                                    for j in ti.static(range(LW)):
+                                        bits |= pack_bits(sw.ge_hi(w[j], T1) & on) << sw.k64(8 * (LW * h + j))
+                            bf[borg + r * NW + k] = bits
+                    for op in range(2):  # dilation of region 0 rows m0..m1 -> 1, erosion of those -> 0
+                        bit_rows(borg + op * RB * NW, borg + (1 - op) * RB * NW, NW, ti.select(op == 0, m0, y0),
+                                 ti.select(op == 0, m1, y1), H, W, cr, cc, cu, cc // 2, op, b * BB + 2 * RB * NW)
+                    vb = ti.cast(W - 64 * (NW - 1), u64)  # valid bits of the last word, 1..64
+                    tail = ((u64(1) << (vb - u64(1))) << u64(1)) - u64(1)
+                    for r in range(y0, y1):
+                        for k in range(dst.shape[1] // 8):  # (words past the segment's width: background)
+                            bits = u64(0)
+                            if k < NW - 1:
+                                bits = bf[borg + r * NW + k]
+                            elif k == NW - 1:
+                                bits = bf[borg + r * NW + k] & tail
+                            for j in ti.static(range(8)):
+                                dst[Y + r, 8 * k + j] = spread_bits((bits >> sw.k64(8 * j)) & sw.k64(0xFF))
 
             ret = 0  # the component count (with LABEL), -1 on a near tie
             if ti.static(LABEL):
+                label_all(dst, runs, out, out, fld(c0, 12, 1), False)
                 ret = out[0, 0]
             if tie[0] != 0:
                 ret = -1

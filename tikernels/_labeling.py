@@ -8,8 +8,11 @@ before starting the next pass.  It only ever waits for blocks that running
 threads have taken, so a thread the OS wakes late is not waited for: it finds
 nothing left.  One parallel loop instead of three saves two thread-pool
 wake-ups (~20-40 us each here): ``label`` of a 16x64 mask 101 us instead of
-144, ``candidate_regions`` of one such image 200 us instead of 284 (medians
-of 3000 calls, one run each, ``/tmp`` script).  The passes:
+144, ``candidate_regions`` of one such image 241-250 us instead of 284
+(medians of 3000 calls, ``/tmp`` script).  (The fused kernel's own passes
+done the same way, one parallel loop for everything, gave 200 us but made
+the first call of ``detect`` 60 ms slower: they keep one loop each.)  The
+passes:
 
 1. *Runs and merges*, per block of rows (blocks handed out dynamically, see
    below).  Each row is read 64 pixels at a time (8 little-endian uint64
