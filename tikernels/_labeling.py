@@ -431,8 +431,7 @@ def _kernels(nthreads: int, min_block: int, blocks_per_thread: int) -> types.Sim
     def labels_kernel(words: words_t, runs: runs_t, out: i32_2d, labels: i64_2d, d: ti.i32):
         label_all(words, runs, out, labels, d, True)
 
-    return types.SimpleNamespace(stats=stats_kernel, labels=labels_kernel, label_all=label_all,
-                                 label_start=label_start, label_worker=label_worker, niter=niter)
+    return types.SimpleNamespace(stats=stats_kernel, labels=labels_kernel, label_all=label_all)
 
 
 def label_kernels() -> types.SimpleNamespace:
