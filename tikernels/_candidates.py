@@ -26,13 +26,13 @@ How the kernel works
   neighbours' rows), writes ``D`` and the band's integer statistic (sum, or
   histogram for Otsu).  Between the passes each segment's ``t`` is computed
   once from its bands' statistics (and the row after the segment is cleared);
-  pass 2 makes the band's mask.  With labelling, the three parallel
-  passes of :mod:`tikernels._labeling` follow on the whole buffer: no
-  component crosses a background row.  Integer statistics:
+  pass 2 makes the band's mask.  With labelling, the passes of
+  :mod:`tikernels._labeling` (one parallel loop) follow on the whole buffer:
+  no component crosses a background row.  Integer statistics:
   results do not depend on the thread count.
 * Grey rows are ``LANES``-pixel ``u8`` vectors whose max LLVM turns into SSE
   byte max; erosions are complemented dilations; windows grow by one-pixel
-  shift steps (see :mod:`tikernels._swar`).
+  shift steps, S(1,5) in one pass (see :mod:`tikernels._swar`).
 * ``opening(S) then closing(S)`` is ``E(D(D(E(x))))``; the two dilations merge
   into one with a ``(2r-1) x (2c-1)`` rectangle anchored at twice the anchor
   (exact with replicated borders: composing clipped windows on a rectangle
