@@ -27,7 +27,7 @@ register allocation.  So:
   15 s cold) but the fused map at 640x480 ran 1.9-2.0x OpenCV's chain against
   1.5-1.6x for 32 lanes (alternating runs, ``bench/kernels.py``); warm first
   calls are alike (1.3 s).
-* Leaf helpers (:func:`funcs` ``.fwd1``, ``.to64``, ``.ge_mask``, ...) are
+* Leaf helpers (:func:`funcs` ``.fwd``, ``.to64``, ``.ge_mask``, ...) are
   plain Python functions called from kernel code: Taichi runs them at compile
   time on its expressions, with no AST transform and no source lookup.  Only
   :func:`morph_rows` and :func:`box_rows`, which hold run-time loops, are
@@ -184,23 +184,15 @@ def funcs(n_lanes: int = LANES):
         return ti.select(a < b, b, a)
 
     @_macro
-    def fwd1(a, n):
-        """Element a seen one pixel to the right (lane k = pixel k + 1); n = next element."""
-        return make_matrix([at(a, k) for k in range(1, L)] + [at(n, 0)])
-
-    @_macro
-    def bwd1(a, p):
-        """Element a seen one pixel to the left (lane k = pixel k - 1); p = previous element."""
-        return make_matrix([at(p, L - 1)] + [at(a, k) for k in range(L - 1)])
-
-    @_macro
     def fwd(a, n, j):
-        """Element a seen j pixels to the right (j a Python int, 1 <= j < L); n = next element."""
+        """Element a seen j pixels to the right (lane k = pixel k + j; j a Python int, 1 <= j < L);
+        n = next element."""
         return make_matrix([at(a, k) for k in range(j, L)] + [at(n, k) for k in range(j)])
 
     @_macro
     def bwd(a, p, j):
-        """Element a seen j pixels to the left (j a Python int, 1 <= j < L); p = previous element."""
+        """Element a seen j pixels to the left (lane k = pixel k - j; j a Python int, 1 <= j < L);
+        p = previous element."""
         return make_matrix([at(p, k) for k in range(L - j, L)] + [at(a, k) for k in range(L - j)])
 
     @_macro
@@ -294,13 +286,13 @@ def funcs(n_lanes: int = LANES):
                 for _ in range(fw):
                     for e in range(e0, e1):
                         a = V[e]
-                        V[e] = vmax(a, fwd1(a, V[e + 1]))
+                        V[e] = vmax(a, fwd(a, V[e + 1], 1))
                 # backward steps (window grows to the left), right to left, in place
                 for _ in range(ac):
                     for i in range(e1 - e0):
                         e = e1 - 1 - i
                         a = V[e]
-                        V[e] = vmax(a, bwd1(a, V[e - 1]))
+                        V[e] = vmax(a, bwd(a, V[e - 1], 1))
                 for e in range(NE):
                     V[db + r * drs + e] = V[I0 + e] ^ xm
 
@@ -369,13 +361,13 @@ def funcs(n_lanes: int = LANES):
                 for _ in range(steps):
                     if d == 0:
                         for e in range(NE):
-                            sft = fwd1(T[X0 + e], T[X0 + e + 1])
+                            sft = fwd(T[X0 + e], T[X0 + e + 1], 1)
                             T[X0 + e] = sft
                             T[S0 + e] = T[S0 + e] + sft  # not +=: that would be an atomic add
                     else:
                         for i in range(NE):
                             e = NE - 1 - i
-                            sft = bwd1(T[X0 + e], T[X0 + e - 1])
+                            sft = bwd(T[X0 + e], T[X0 + e - 1], 1)
                             T[X0 + e] = sft
                             T[S0 + e] = T[S0 + e] + sft  # not +=: that would be an atomic add
             for e in range(NE):
