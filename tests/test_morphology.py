@@ -121,8 +121,9 @@ def test_box_magic_equals_opencv_fixed_point_for_every_size_and_sum():
             scale += 1
         x = np.arange(255 * n + 1, dtype=np.int64) + delta
         m = box_magic(n)
-        assert 0 < (m & 0xFFFF) < 1 << 16 and (x.max() * (m & 0xFFFF)) < 1 << 32
-        assert_array_equal((x * (m & 0xFFFF)) >> (m >> 16), (x * scale) >> 23, err_msg=f"n={n}")
+        mul, k = m & 0xFFFF, (m >> 16) & 31
+        assert m >> 21 == delta and 0 < mul < 1 << 16 and x.max() * mul < 1 << 32
+        assert_array_equal((x * mul) >> k, (x * scale) >> 23, err_msg=f"n={n}")
 
 
 @pytest.mark.parametrize("ksize", [(1, 2), (2, 1)])

@@ -83,40 +83,39 @@ LO7 = 0x7F7F7F7F7F7F7F7F
 
 @functools.lru_cache(maxsize=None)
 def box_magic(n: int) -> int:
-    """``M | k << 16`` with ``(x * M) >> k == (x * scale) >> 23`` for every ``x`` a box of ``n``
-    (``1 <= n <= 256``) pixels can give :func:`box_rows` (``x = sum + delta``, ``sum <= 255 n``;
-    OpenCV's ``scale`` and ``delta``): one 32-bit multiply and a shift instead of OpenCV's 39-bit
-    product.  Searched and checked for all ``x`` here; one exists for every ``n`` in 1..256.
+    """``M | k << 16 | delta << 21`` for :func:`box_rows` with a box of ``n`` pixels (``1 <= n <=
+    256``).
+
+    OpenCV 5.1's uint8 box mean is ``(sum + delta) * scale >> 23`` with ``scale = floor(2^23 / n)``
+    and ``delta = n // 2``, then ``delta + 1`` if ``frac(2^23 / n) < 0.5`` (decided exactly as ``2 *
+    (2^23 mod n) < n``: the double OpenCV computes cannot land on the other side of 0.5) else
+    ``scale + 1``.  ``(x * M) >> k`` equals ``(x * scale) >> 23`` for every ``x = sum + delta``,
+    ``sum <= 255 n``: one 32-bit multiply and a shift instead of a 39-bit product.  Searched and
+    checked for all ``x`` here; one exists for every ``n`` in 1..256.
 
     Examples
     --------
     >>> m = box_magic(12)
-    >>> m & 0xFFFF, m >> 16
-    (2731, 15)
+    >>> m & 0xFFFF, (m >> 16) & 31, m >> 21
+    (2731, 15, 6)
     """
     import numpy as np
 
     if not 1 <= n <= 256:
         raise ValueError(f"n must be in [1, 256], got {n!r}")
-    scale, delta = _box_scale(n)
+    scale, delta = (1 << 23) // n, n // 2
+    if 2 * ((1 << 23) % n) < n:
+        delta += 1
+    else:
+        scale += 1
     x = np.arange(delta, 255 * n + delta + 1, dtype=np.int64)
     want = (x * scale) >> 23
     for k in range(8, 32):
         exact = scale << k  # M = scale * 2^k / 2^23, rounded each way
         for m in sorted({exact >> 23, -(-exact >> 23)}):
             if 0 < m < 1 << 16 and np.array_equal((x * m) >> k, want):
-                return m | k << 16
+                return m | k << 16 | delta << 21
     raise AssertionError(f"no 16-bit multiplier for a box of {n} pixels")  # (none: checked for 1..256)
-
-
-def _box_scale(n: int):
-    """OpenCV 5.1's ``scale, delta`` of a uint8 box mean of ``n <= 256`` pixels (see box_rows)."""
-    scale, delta = (1 << 23) // n, n // 2
-    if 2 * ((1 << 23) % n) < n:
-        delta += 1
-    else:
-        scale += 1
-    return scale, delta
 
 
 def _macro(fn):
@@ -303,14 +302,10 @@ def funcs(n_lanes: int = LANES):
         of the H x W image in rows ``sy .. sy + H - 1`` of ``src``.
 
         OpenCV 5.1 ``ColumnSum<ushort, uchar>`` (box_filter.simd.hpp), used for
-        ``n = kr * kc <= 256``: ``scale = floor(2^23 / n)``, ``delta = n // 2``;
-        if ``frac(2^23 / n) < 0.5`` then ``delta += 1`` else ``scale += 1``;
-        result ``(sum + delta) * scale >> 23``.  ``frac < 0.5`` is decided
-        exactly as ``2 * (2^23 mod n) < n`` (the double OpenCV computes cannot
-        land on the other side of 0.5).  The only overflow (``n = 2``, sum 510,
-        value 256) is saturated to 255 by OpenCV's SIMD body but wraps to 0 in
-        its scalar tail, the pixels ``x >= wsimd``.  ``magic`` is
-        :func:`box_magic` of ``n``: the same result from one 32-bit multiply.
+        ``n = kr * kc <= 256``: the fixed-point mean described at
+        :func:`box_magic`, whose value for ``n`` is ``magic``.  The only overflow
+        (``n = 2``, sum 510, value 256) is saturated to 255 by OpenCV's SIMD
+        body but wraps to 0 in its scalar tail, the pixels ``x >= wsimd``.
 
         Sums are L-lane u16 vectors: the vertical sum over the replicated rows
         goes to a row framed by replicated elements; the horizontal sum adds
@@ -325,9 +320,6 @@ def funcs(n_lanes: int = LANES):
         ac = kc // 2
         fw = kc - 1 - ac
         n = kr * kc
-        delta = n // 2
-        if 2 * (ti.i64(1 << 23) % n) < n:
-            delta += 1
         lastn = W - L * (NE - 1)
         PL = ti.max((ac + L - 1) >> SH, 1)
         PR = ti.max((fw + L - 1) >> SH, 1)
@@ -335,8 +327,8 @@ def funcs(n_lanes: int = LANES):
         X0 = tb + PL + NE + PR + PL  # working copy, same framing
         S0 = X0 + NE + PR  # accumulated sums (NE elements)
         mul = ti.cast(magic & 0xFFFF, ti.u32)  # box_magic(n)
-        shift = ti.cast(magic >> 16, ti.u32)
-        de32 = ti.cast(delta, ti.u32)
+        shift = ti.cast((magic >> 16) & 31, ti.u32)
+        de32 = ti.cast(magic >> 21, ti.u32)
         for r in range(r0, r1):
             for e in range(NE):
                 acc = zeros(u16)
