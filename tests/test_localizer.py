@@ -141,7 +141,7 @@ def test_box_corner_order_equals_the_sorting_rule():
         pts = [(px / s, py / s) for px, py in cv2.boxPoints((centre, size, angle)).tolist()]
         for k in range(4):  # any start, either way round
             for cyc in (pts[k:] + pts[:k], (pts[k:] + pts[:k])[::-1]):
-                assert _cyclic_clockwise(cyc).tobytes() == clockwise_corners(cyc).tobytes(), cyc
+                assert np.array(_cyclic_clockwise(cyc), np.float64).tobytes() == clockwise_corners(cyc).tobytes(), cyc
 
 
 def test_color_inputs_equal_grey(taichi_loc):

@@ -73,12 +73,13 @@ class Candidates:
         return len(self.boxes)
 
 
-def region_rules(stats: np.ndarray, config: Config, height: int) -> np.ndarray:
+def region_rules(stats: np.ndarray, config: Config, height) -> np.ndarray:
     """Boolean mask of components that pass the region rules.
 
     ``W / H > min_aspect`` (eq. 8), ``area / (W H) > min_density`` (eq. 9),
     ``H >= min_height``, ``W >= min_width`` and ``H <= max_height_fraction *
-    height``.
+    height``, where ``height`` (an int, or one per row of ``stats``) is the
+    height of the image the component was found in.
 
     Examples
     --------
@@ -167,7 +168,7 @@ def level_image(gray: np.ndarray, scale: float, cache: dict):
     if scale in cache:
         return cache[scale]
     H, W = gray.shape
-    k = round(-np.log2(scale))
+    k = round(-math.log2(scale))
     if scale < 1 and 2.0 ** -k == scale:
         prev, _, _ = level_image(gray, scale * 2, cache)
         h2, w2 = prev.shape[0] // 2, prev.shape[1] // 2
@@ -224,7 +225,6 @@ def extract_candidates(gray: np.ndarray, config: Config, ops, *, keep_masks: boo
     if config.pack_levels and len(usable) > 2:
         groups = [usable[:1], usable[1:]]
     gap = 2 + config.smooth_size[1] + 2 * config.se_size[1] + 2 * config.close_size[1]
-    boxes, lev, stats_all = [], [], []
     first = config.close_size if config.first_close_size is None else config.first_close_size
     passes = [(group, first if gi == 0 else config.close_size) for gi, group in enumerate(groups)]
     if config.split_close is not None:
@@ -243,44 +243,61 @@ def extract_candidates(gray: np.ndarray, config: Config, ops, *, keep_masks: boo
             threshold_factor=config.threshold_factor,
             threshold_value=config.threshold_value,
         )
+    levels_h = [g.shape[0] for g, _, _ in made]  # height of each level's image
+    scale_xy = [(sx, sy) for _, sx, sy in made]
+    parts = []  # per pass: (its stats with x in level pixels, the level index of each row)
+    masks = {}  # level index -> its candidate mask (for Config.oriented_rules)
     for pi, ((group, _), (_, offsets), (mask, t, st)) in enumerate(zip(passes, packed, maps)):
         extra = pi >= len(groups)
+        ids = []
         for li, ox in zip(group, offsets):
             g, sx, sy = made[li]
             hs, ws = g.shape
-            level = Level(sx, sy, int(t), mask[:hs, ox : ox + ws] if keep_masks else None, config.connectivity)
+            view = mask[:hs, ox : ox + ws]
+            level = Level(sx, sy, int(t), view if keep_masks else None, config.connectivity)
             if extra:
                 levels.append(level)
+                levels_h.append(hs)
+                scale_xy.append((sx, sy))
                 li = len(levels) - 1
             else:
                 levels[li] = level
-            if len(group) == 1:
-                sl = st
-            else:
-                sl = st[(st[:, 0] >= ox) & (st[:, 0] + st[:, 2] <= ox + ws) & (st[:, 1] + st[:, 3] <= hs)]
-                sl[:, 0] -= ox  # (boolean indexing made a copy)
-            keep = region_rules(sl, config, hs)
-            if config.oriented_rules:
-                keep |= oriented_rules(mask[:hs, ox : ox + ws], sl, keep, config, hs)
-            sl = sl[keep]
-            if len(sl) == 0:
-                continue
-            b = sl[:, :4].astype(np.float64)
-            b[:, 2:] += b[:, :2]
-            boxes.append(b / (sx, sy, sx, sy))
-            lev.append(np.full(len(sl), li, np.int64))
-            stats_all.append(sl)
-    if not boxes:
+            masks[li] = view
+            ids.append(li)
+        if len(group) == 1:
+            parts.append((st, np.full(len(st), ids[0], np.int64)))
+            continue
+        # packed levels: a component belongs to the level whose columns hold it (stable order: level
+        # by level, raster order within each, as if each level had been labelled alone)
+        ox = np.asarray(offsets)
+        k = np.searchsorted(ox, st[:, 0], side="right") - 1
+        ws = np.array([made[li][0].shape[1] for li in group])
+        hs = np.array([made[li][0].shape[0] for li in group])
+        inside = (st[:, 0] + st[:, 2] <= ox[k] + ws[k]) & (st[:, 1] + st[:, 3] <= hs[k])
+        order = np.flatnonzero(inside)
+        order = order[np.argsort(k[order], kind="stable")]
+        sl = st[order]  # (a copy)
+        sl[:, 0] -= ox[k[order]]
+        parts.append((sl, np.asarray(ids, np.int64)[k[order]]))
+    stats_all = np.concatenate([p[0] for p in parts])
+    lev = np.concatenate([p[1] for p in parts])
+    heights = np.asarray(levels_h, np.int64)[lev]
+    keep = region_rules(stats_all, config, heights)
+    if config.oriented_rules:
+        for li, view in masks.items():
+            rows = np.flatnonzero(lev == li)
+            keep[rows] |= oriented_rules(view, stats_all[rows], keep[rows], config, levels_h[li])
+    if not keep.any():
         return Candidates(np.zeros((0, 4)), np.zeros((0, len(feature_names(config.features)))),
                           np.zeros(0, np.int64), np.zeros((0, 5), np.int32), tuple(levels))
-    boxes = np.concatenate(boxes)
-    lev = np.concatenate(lev)
-    stats_all = np.concatenate(stats_all)
+    stats_all, lev, heights = stats_all[keep], lev[keep], heights[keep]
+    boxes = stats_all[:, :4].astype(np.float64)
+    boxes[:, 2:] += boxes[:, :2]
+    sxy = np.asarray(scale_xy, np.float64)[lev]
+    boxes /= np.concatenate([sxy, sxy], axis=1)
     rects = pixel_rects(boxes, W, H)
     if config.features == "extended":
         moments = ops.dwt_moments(gray, rects, magnitudes=True)
-        heights = np.array([made[i][0].shape[0] for i in range(len(made))] + [H] * (len(levels) - len(made)),
-                           np.float64)[lev]
         features = np.concatenate([moments[:, :9], extra_features(moments, stats_all, heights)], axis=1)
     else:
         features = ops.dwt_moments(gray, rects)
@@ -324,10 +341,11 @@ def clockwise_corners(corners) -> np.ndarray:
     return np.array(pts[start:] + pts[:start], np.float64)
 
 
-def _cyclic_clockwise(pts: list) -> np.ndarray:
+def _cyclic_clockwise(pts: list) -> list:
     """:func:`clockwise_corners` of a rectangle's 4 corners given in order around it (as
-    ``cv2.boxPoints`` gives them), without sorting: reversed if counter-clockwise on screen, then
-    rotated to start at the one with the smallest ``x + y`` (a tie goes to the general rule)."""
+    ``cv2.boxPoints`` gives them), as a list of 4 ``(x, y)`` float pairs, without sorting:
+    reversed if counter-clockwise on screen, then rotated to start at the one with the smallest
+    ``x + y`` (a tie goes to the general rule)."""
     (x0, y0), (x1, y1), (x2, y2), _ = pts
     cross = (x1 - x0) * (y2 - y1) - (y1 - y0) * (x2 - x1)  # > 0: clockwise on screen (y down)
     if cross < 0:
@@ -335,25 +353,31 @@ def _cyclic_clockwise(pts: list) -> np.ndarray:
     s = [px + py for px, py in pts]
     m = min(s)
     if cross == 0 or s.count(m) != 1:
-        return clockwise_corners(pts)
+        return [tuple(p) for p in clockwise_corners(pts).tolist()]
     k = s.index(m)
-    return np.array(pts[k:] + pts[:k], np.float64)
+    return pts[k:] + pts[:k]
+
+
+def _oriented_corners(cands: Candidates, i: int) -> list:
+    """:func:`oriented_box` as a list of 4 ``(x, y)`` float pairs."""
+    level = cands.levels[cands.level[i]]
+    if level.mask is None:
+        x0, y0, x1, y1 = cands.boxes[i].tolist()
+        return [(x0, y0), (x1, y0), (x1, y1), (x0, y1)]
+    x, y, w, h, _ = cands.stats[i].tolist()
+    (cx, cy), (rw, rh), angle = _component_rect(level.mask, x, y, w, h)
+    corners = cv2.boxPoints(((cx + x + 0.5, cy + y + 0.5), (rw + 1.0, rh + 1.0), angle)).tolist()
+    sx, sy = level.scale_x, level.scale_y
+    return _cyclic_clockwise([(px / sx, py / sy) for px, py in corners])
 
 
 def oriented_box(cands: Candidates, i: int) -> np.ndarray:
     """Minimum-area rectangle of candidate ``i``'s pixels, as 4 corners in input pixels.
 
     Corners are in continuous coordinates (a pixel is a unit square),
-    clockwise from the top-left one.  The component is found again in the
-    crop of its level's mask to its box (:func:`_component_rect`).  Without
-    a mask the axis-aligned box is returned.
+    clockwise from the top-left one: a (4, 2) float64 array.  The component
+    is found again in the crop of its level's mask to its box
+    (:func:`_component_rect`).  Without a mask the axis-aligned box is
+    returned.
     """
-    level = cands.levels[cands.level[i]]
-    if level.mask is None:
-        x0, y0, x1, y1 = cands.boxes[i].tolist()
-        return np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]], np.float64)
-    x, y, w, h, _ = cands.stats[i].tolist()
-    (cx, cy), (rw, rh), angle = _component_rect(level.mask, x, y, w, h)
-    corners = cv2.boxPoints(((cx + x + 0.5, cy + y + 0.5), (rw + 1.0, rh + 1.0), angle)).tolist()
-    sx, sy = level.scale_x, level.scale_y
-    return _cyclic_clockwise([(px / sx, py / sy) for px, py in corners])
+    return np.array(_oriented_corners(cands, i), np.float64)

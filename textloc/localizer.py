@@ -10,7 +10,7 @@ import numpy as np
 
 from ._image import fit_max_side, to_gray
 from ._ops import get_ops
-from .candidates import clockwise_corners, extract_candidates, oriented_box
+from .candidates import _oriented_corners, clockwise_corners, extract_candidates, oriented_box
 from .config import Config
 from .model import ModelError, SVMModel
 
@@ -160,18 +160,23 @@ def pad_quad(corners: np.ndarray, along: float, across: float, width: float, hei
     >>> pad_quad(q, 0.25, 0.1, 51, 100)[1].tolist()
     [51.0, 9.0]
     """
-    (x0, y0), (x1, y1), (x2, y2), (x3, y3) = np.asarray(corners, np.float64).tolist()  # plain floats: 4 points
+    return np.array(_pad_corners(np.asarray(corners, np.float64).tolist(), along, across, width, height), np.float64)
+
+
+def _pad_corners(corners: list, along: float, across: float, width: float, height: float) -> list:
+    """:func:`pad_quad` on 4 ``(x, y)`` pairs of Python floats, as a list of 4 pairs."""
+    (x0, y0), (x1, y1), (x2, y2), (x3, y3) = corners
     e1x, e1y, e2x, e2y = x1 - x0, y1 - y0, x3 - x0, y3 - y0
     l1, l2 = math.hypot(e1x, e1y), math.hypot(e2x, e2y)
     short = min(l1, l2)
     if short <= 0:
-        return np.array([[x0, y0], [x1, y1], [x2, y2], [x3, y3]], np.float64)
+        return [(x0, y0), (x1, y1), (x2, y2), (x3, y3)]
     a1, a2 = ((along, across) if l1 >= l2 else (across, along))
     dux, duy = a1 * short * (e1x / l1), a1 * short * (e1y / l1)
     dvx, dvy = a2 * short * (e2x / l2), a2 * short * (e2y / l2)
     pts = ((x0 - dux - dvx, y0 - duy - dvy), (x1 + dux - dvx, y1 + duy - dvy),
            (x2 + dux + dvx, y2 + duy + dvy), (x3 - dux + dvx, y3 - duy + dvy))
-    return np.array([(min(max(px, 0.0), width), min(max(py, 0.0), height)) for px, py in pts], np.float64)
+    return [(min(max(px, 0.0), width), min(max(py, 0.0), height)) for px, py in pts]
 
 
 class TextLocalizer:
@@ -252,11 +257,13 @@ class TextLocalizer:
         H0, W0 = gray0.shape
         gray = fit_max_side(gray0, self.config.max_side)
         cands, scores, groups = self.verified(gray)
+        if not groups:
+            return []
         Hw, Ww = gray.shape
         fx, fy = W0 / Ww, H0 / Hw
         along, across = self.config.box_pad
-        prob = self.model.probability(scores) if groups and self.model.calibrated else None
-        out = []
+        prob = self.model.probability(scores) if self.model.calibrated else None
+        boxes, polys, best = [], [], []
         for members in groups:
             if len(members) == 1:
                 x0, y0, x1, y1 = cands.boxes[members[0]].tolist()
@@ -269,18 +276,19 @@ class TextLocalizer:
                 y0, y1 = max(0.0, y0 - across * h), min(float(Hw), y1 + across * h)
             x = max(0, math.floor(x0 * fx + 1e-9))
             y = max(0, math.floor(y0 * fy + 1e-9))
-            x2 = min(W0, math.ceil(x1 * fx - 1e-9))
-            y2 = min(H0, math.ceil(y1 * fy - 1e-9))
+            boxes.append((x, y, min(W0, math.ceil(x1 * fx - 1e-9)) - x, min(H0, math.ceil(y1 * fy - 1e-9)) - y))
             if len(members) == 1:
-                corners = oriented_box(cands, int(members[0]))
+                corners = _oriented_corners(cands, int(members[0]))
+                best.append(members[0])
             else:
-                corners = _enclosing_rect(np.concatenate([oriented_box(cands, int(i)) for i in members]))
-            if along or across:
-                corners = pad_quad(corners, along, across, Ww, Hw)
-            poly = np.round(corners * (fx, fy), 2)
-            best = members[0] if len(members) == 1 else members[int(np.argmax(scores[members]))]
-            p = math.nan if prob is None else float(prob[best])
-            out.append(TextRegion(x, y, x2 - x, y2 - y, float(scores[best]), tuple(map(tuple, poly.tolist())), p))
+                corners = _enclosing_rect(np.concatenate([oriented_box(cands, int(i)) for i in members])).tolist()
+                best.append(members[int(np.argmax(scores[members]))])
+            polys.append(_pad_corners(corners, along, across, Ww, Hw) if along or across else corners)
+        polys = np.round(np.asarray(polys, np.float64) * (fx, fy), 2).tolist()  # (all regions at once)
+        out = []
+        for (x, y, w, h), poly, b in zip(boxes, polys, best):
+            p = math.nan if prob is None else float(prob[b])
+            out.append(TextRegion(x, y, w, h, float(scores[b]), tuple(map(tuple, poly)), p))
         return out
 
     def verified(self, gray: np.ndarray):
