@@ -222,7 +222,17 @@ class Config:
         DetEval F / IoU F (three scales, 21 features, 5x15): larger 0.390 /
         0.242, score 0.388 / 0.274, off 0.382 / 0.286; duplicate rate 0 for
         all three (NMS at IoU 0.5 alone removes them; without any NMS it is
-        0.074).  Default ``"off"``.
+        0.074).  Default ``"off"``.  Measured again with the shipped default
+        and its SVM trained on the training part (validation, DetEval F /
+        IoU F, MSRA-TD500 part / AU-MSTR part): off 0.485 / 0.407, 0.496 /
+        0.211; larger 0.472 / 0.380, 0.405 / 0.113; score 0.485 / 0.419,
+        0.441 / 0.149.  A third of the unmatched MSRA-TD500 detections are
+        pieces of a line lying inside another detection, but a rule that
+        drops a box inside a larger one only when it is also shorter (< 0.5-0.9
+        of that one's height: a fragment, not a word of a line) still lost on
+        both sources (0.466-0.471 / 0.367-0.378, 0.408-0.441 / 0.119-0.156),
+        and with a higher score required too on AU-MSTR (0.443-0.446 /
+        0.155-0.161): the larger box is as often a blob around the line.
     group_lines : bool
         Merge verified regions into text lines (:func:`textloc.localizer.group_lines`):
         regions that overlap vertically by half the smaller height, with
