@@ -32,7 +32,20 @@ and spread over its columns; a piece of a character, a frame or two merged
 lines do not), from the same launch with 6 strip rectangles per box
 (commit 1aae37b): on the validation split 0.509 / 0.331 against 0.493 /
 0.326, but 5-fold 0.484 / 0.329 against 0.497 / 0.333 (DetEval F higher in
-1 fold of 5, IoU F in 2), 3.2 instead of 3.5 detections per image.
+1 fold of 5, IoU F in 2), 3.2 instead of 3.5 detections per image.  Nor 8
+gradient features (a prototype outside the package, on the input grey image:
+the magnitude-weighted histogram of unsigned Sobel orientations in 6 bins
+normalised to sum 1, the Canny edge density and the mean gradient magnitude
+relative to the image's, inside the box, the HOG-like cues the issue
+suggests): validation DetEval F / IoU F 0.480 / 0.321 against 0.493 / 0.326
+(MSRA-TD500 part 0.469 / 0.405 against 0.485 / 0.407, AU-MSTR 0.486 / 0.194
+against 0.496 / 0.211), CV F1 of the SVM 0.886 against 0.883.  Of the
+shipped default's unmatched validation detections (its SVM trained on the
+training part) most are not mistaken textures but text at the wrong
+granularity: on MSRA-TD500, 75 of 226 detections are pieces of a ground-truth
+line (43 of them inside another detection that matches the line) and 27 are
+not on text; on AU-MSTR, 37 of 114 contain a ground-truth word (a line of
+words, or a word and its plate) and 32 are not on text.
 
 The order is fixed by :data:`FEATURE_SETS`; :data:`FEATURE_VERSION` is stored
 in model files so a model trained on other features is refused.
