@@ -14,6 +14,13 @@ Usage::
    launches (the compiled C++ launch), the host-side Python around those
    launches (validation, buffers), and everything else (grey conversion,
    pyramid, region rules, SVM, NMS, polygons).
+
+With ``--tasks`` instead: Taichi's kernel profiler (``ti.init(kernel_profiler=True)``)
+times each offloaded task of the kernels (the fused kernel's pass 1, pass 2
+and labelling loops, the moments loop), mean per call, (a) inside
+``detect()`` and (b) for ``tikernels.candidate_regions`` called three times
+back to back on each image's inputs (caches and threads warm): the difference
+is what the host work between launches costs the kernels.
 """
 
 # (no "from __future__ import annotations": Taichi reads the kernel annotations at run time)
@@ -112,12 +119,73 @@ def detect_breakdown(imgs, repeats):
     return total / n, n, rows
 
 
+def task_breakdown(imgs, repeats):
+    """Mean time per call of each offloaded task: ``{task: (in detect, back to back)}`` (ms)."""
+    import contextlib
+    import io
+
+    import cv2
+
+    import textloc
+    from textloc.candidates import _group_image, level_image
+
+    ti = _runtime.ti_module()
+    loc = textloc.TextLocalizer().warmup()
+    cfg = loc.config
+    gap = 2 + cfg.smooth_size[1] + 2 * cfg.se_size[1] + 2 * cfg.close_size[1]
+    inputs = []
+    for img in imgs:
+        gray = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY) if img.ndim == 3 else img
+        cache = {1.0: (gray, 1.0, 1.0)}
+        made = [level_image(gray, s, cache)[0] for s in cfg.scales]
+        inputs.append([gray, _group_image(made[1:], gap)[0]])
+
+    def table():
+        out = io.StringIO()
+        with contextlib.redirect_stdout(out):
+            ti.profiler.print_kernel_profiler_info("count")
+        res = {}
+        for line in out.getvalue().splitlines():  # [ %  total  count | min avg max ] name
+            if line.startswith("[") and "|" in line and "ms]" in line:
+                name = line.rsplit("]", 1)[1].strip()
+                res[name] = float(line.split("|")[1].split()[1])
+        return res
+
+    for img in imgs:
+        loc.detect(img)
+    ti.profiler.clear_kernel_profiler_info()
+    for _ in range(repeats):
+        for img in imgs:
+            loc.detect(img)
+    in_detect = table()
+    ti.profiler.clear_kernel_profiler_info()
+    for ims in inputs:
+        for _ in range(3):
+            tikernels.candidate_regions(ims, close_sizes=[cfg.first_close_size, cfg.close_size], smooth=cfg.smooth,
+                                        smooth_size=cfg.smooth_size, se_size=cfg.se_size,
+                                        threshold_mode=cfg.threshold_mode, threshold_factor=cfg.threshold_factor)
+    hot = table()
+    return {k: (v, hot.get(k, float("nan"))) for k, v in in_detect.items() if v >= 0.005}
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--data", type=Path, default=DEFAULT_DATA)
     ap.add_argument("--max-side", type=int, default=640)
     ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--tasks", action="store_true", help="per-task times with Taichi's kernel profiler instead")
     args = ap.parse_args(argv)
+    if args.tasks:
+        ti = _runtime.ti_module()
+        ti_init = ti.init
+        ti.init = lambda **kw: ti_init(**kw, kernel_profiler=True)  # (before tikernels starts the runtime)
+        imgs, source = load_images(args.data, args.max_side)
+        print(f"mean ms per call of each offloaded task ({len(imgs)} images from {source}); the kernel profiler's "
+              f"own cost is included")
+        print(f"{'task':42s} {'in detect()':>12s} {'back to back':>13s}")
+        for name, (a, b) in task_breakdown(imgs, args.repeats).items():
+            print(f"{name:42s} {a:12.3f} {b:13.3f}")
+        return 0
     for name, us in launch_overhead().items():
         print(f"launch overhead, {name:30s} {us:7.1f} us (median of 3000)")
     imgs, source = load_images(args.data, args.max_side)
