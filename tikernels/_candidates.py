@@ -50,6 +50,23 @@ How the kernel works
   the kernel in float64 unless the best two partitions are within 1e-9; then
   the histogram comes back to Python, which picks the level exactly
   (:func:`otsu_level`), and a second launch makes the mask.
+
+Measured and not kept (``bench/profile_detect.py --tasks`` gives the per-pass
+times; in ``detect()`` pass 1 takes ~0.9-1.2 ms, pass 2 ~0.4, the labelling
+~0.25 at 640, means over the 200 MSRA-TD500 test images):
+
+* The chain row by row for S(1, c), whose steps after the smoothing are
+  row-local, with A1, B1, A and B in one-row slots instead of band-high
+  regions (a quarter of the scratch): ``candidate_map`` p10 0.841-0.850 ms
+  against 0.800-0.811 at 640x480, and with 8 MB of other memory read between
+  calls 2.24-2.62 against 2.18-2.36 (cold caches are not what the chain pays for).
+* Bands handed out from a counter (the labelling's scheme; largest segment
+  first) so that a thread that starts late takes fewer: pass 1 mean 0.915
+  against 1.03 ms (medians of 9 runs), ``detect()`` faster in 3 of 4
+  alternations, but the first ``detect()`` 60 ms later (start-up medians
+  1.515 against 1.455 s, 6 alternating runs): over the 1.5 s target.
+* Twice as many bands (static): pass 1 minimum 0.67-0.72 against 0.63-0.70 ms
+  (the halo rows recomputed), means no better.
 """
 
 # (no "from __future__ import annotations": Taichi reads the kernel annotations at run time)
