@@ -380,3 +380,56 @@ def test_pad_quad_by_hand():
     np.testing.assert_allclose(np.hypot(*(out[1] - out[0])), 20 * s2 + 2 * 0.25 * 10 * s2)
     np.testing.assert_allclose(np.hypot(*(out[3] - out[0])), 10 * s2)
     np.testing.assert_array_equal(pad_quad(np.zeros((4, 2)), 0.3, 0.3, 10, 10), np.zeros((4, 2)))
+
+
+@pytest.mark.parametrize("changes", [{}, {"oriented_rules": True}, {"split_close": (1, 9)}, {"pack_levels": False},
+                                     {"scales": (1.0, 0.5, 0.25, 0.125), "min_height": 3, "min_width": 6}])
+def test_candidates_equal_the_level_by_level_rules(changes):
+    """extract_candidates applies the region rules to all levels at once; the result must be that of
+    taking each level's components from its pass (the packed ones by the columns that hold them),
+    applying the rules level by level and mapping the boxes to the input's pixels, in that order."""
+    import dataclasses
+
+    import cv2 as _cv2
+    from textloc._ops import get_ops
+    from textloc.candidates import (_group_image, extract_candidates, level_image, oriented_rules, pixel_rects,
+                                    region_rules)
+
+    ops = get_ops("taichi")
+    config = dataclasses.replace(Config(), **changes)
+    rng = np.random.default_rng(0)
+    bars = np.full((240, 320), 200, np.uint8)  # rows of strokes up to the right edge: components meet the gap
+    for y in range(10, 230, 14):
+        for x in range(int(rng.integers(150, 300)), 320, 4):
+            bars[y : y + 8, x : x + 2] = 30
+    for gray in [_cv2.resize(text_scene(s, dark_text=d)[0], None, fx=2, fy=2) for s, d in ((3, True), (4, False))] + [
+            _cv2.resize(bars, None, fx=2, fy=2)]:
+        got = extract_candidates(gray, config, ops)
+        cache = {1.0: (gray, 1.0, 1.0)}
+        made = [level_image(gray, s, cache) for s in config.scales]
+        groups = [[0], list(range(1, len(made)))] if config.pack_levels else [[i] for i in range(len(made))]
+        closes = [config.first_close_size] + [config.close_size] * (len(groups) - 1)
+        if config.split_close is not None:
+            groups, closes = groups + [[0]], closes + [config.split_close]
+        gap = 2 + config.smooth_size[1] + 2 * config.se_size[1] + 2 * config.close_size[1]
+        packed = [_group_image([made[i][0] for i in g], gap) for g in groups]
+        maps = ops.candidate_regions([p for p, _ in packed], close_sizes=closes, smooth=config.smooth,
+                                     smooth_size=config.smooth_size, se_size=config.se_size,
+                                     threshold_mode=config.threshold_mode, threshold_factor=config.threshold_factor)
+        boxes, stats = [], []
+        for group, (_, offsets), (mask, _, st) in zip(groups, packed, maps):
+            for li, ox in zip(group, offsets):
+                g, sx, sy = made[li]
+                hs, ws = g.shape
+                sl = st[(st[:, 0] >= ox) & (st[:, 0] + st[:, 2] <= ox + ws) & (st[:, 1] + st[:, 3] <= hs)].copy()
+                sl[:, 0] -= ox
+                keep = region_rules(sl, config, hs)
+                if config.oriented_rules:
+                    keep |= oriented_rules(mask[:hs, ox : ox + ws], sl, keep, config, hs)
+                for x, y, w, h, a in sl[keep].tolist():
+                    boxes.append([x / sx, y / sy, (x + w) / sx, (y + h) / sy])
+                    stats.append([x, y, w, h, a])
+        assert len(boxes) > 3
+        np.testing.assert_array_equal(got.boxes, np.array(boxes))
+        np.testing.assert_array_equal(got.stats, np.array(stats))
+        np.testing.assert_array_equal(got.features[:, :9], ops.dwt_moments(gray, pixel_rects(got.boxes, *gray.shape[::-1])))
