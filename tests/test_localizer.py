@@ -390,7 +390,6 @@ def test_candidates_equal_the_level_by_level_rules(changes):
     applying the rules level by level and mapping the boxes to the input's pixels, in that order."""
     import dataclasses
 
-    import cv2 as _cv2
     from textloc._ops import get_ops
     from textloc.candidates import (_group_image, extract_candidates, level_image, oriented_rules, pixel_rects,
                                     region_rules)
@@ -402,8 +401,8 @@ def test_candidates_equal_the_level_by_level_rules(changes):
     for y in range(10, 230, 14):
         for x in range(int(rng.integers(150, 300)), 320, 4):
             bars[y : y + 8, x : x + 2] = 30
-    for gray in [_cv2.resize(text_scene(s, dark_text=d)[0], None, fx=2, fy=2) for s, d in ((3, True), (4, False))] + [
-            _cv2.resize(bars, None, fx=2, fy=2)]:
+    for gray in [cv2.resize(text_scene(s, dark_text=d)[0], None, fx=2, fy=2) for s, d in ((3, True), (4, False))] + [
+            cv2.resize(bars, None, fx=2, fy=2)]:
         got = extract_candidates(gray, config, ops)
         cache = {1.0: (gray, 1.0, 1.0)}
         made = [level_image(gray, s, cache) for s in config.scales]
