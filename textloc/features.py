@@ -39,7 +39,11 @@ normalised to sum 1, the Canny edge density and the mean gradient magnitude
 relative to the image's, inside the box, the HOG-like cues the issue
 suggests): validation DetEval F / IoU F 0.480 / 0.321 against 0.493 / 0.326
 (MSRA-TD500 part 0.469 / 0.405 against 0.485 / 0.407, AU-MSTR 0.486 / 0.194
-against 0.496 / 0.211), CV F1 of the SVM 0.886 against 0.883.  Of the
+against 0.496 / 0.211), CV F1 of the SVM 0.886 against 0.883.  Nor the 18
+DWT moments computed on the candidate's own pyramid level instead of the
+input image (texture at the stroke scale the level was searched for;
+prototype): 0.487 / 0.317 in place of the input's (CV F1 0.868), 0.481 /
+0.326 alongside them (39 features), against 0.493 / 0.326.  Of the
 shipped default's unmatched validation detections (its SVM trained on the
 training part) most are not mistaken textures but text at the wrong
 granularity: on MSRA-TD500, 75 of 226 detections are pieces of a ground-truth
