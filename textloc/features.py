@@ -43,7 +43,13 @@ against 0.496 / 0.211), CV F1 of the SVM 0.886 against 0.883.  Nor the 18
 DWT moments computed on the candidate's own pyramid level instead of the
 input image (texture at the stroke scale the level was searched for;
 prototype): 0.487 / 0.317 in place of the input's (CV F1 0.868), 0.481 /
-0.326 alongside them (39 features), against 0.493 / 0.326.  Of the
+0.326 alongside them (39 features), against 0.493 / 0.326.  Measured and
+promising but too slow as prototyped (``bench/proto_stroke_features.py``,
+NumPy / OpenCV per box, ~270 us a candidate): stroke widths (distance
+transform of the box's Otsu binarisation) and horizontal stroke runs, 4
+features, 5-fold DetEval F / IoU F 0.512 / 0.349 against 0.497 / 0.333 (higher
+in 4 of 5 folds each; MSRA-TD500 0.483 / 0.433, AU-MSTR 0.538 / 0.231); they
+need a kernel (per-box Otsu, runs) before they can pay for their time.  Of the
 shipped default's unmatched validation detections (its SVM trained on the
 training part) most are not mistaken textures but text at the wrong
 granularity: on MSRA-TD500, 75 of 226 detections are pieces of a ground-truth

@@ -1,0 +1,162 @@
+"""Prototype (not in the package): binarisation and stroke-width features added to ``"extended"``.
+
+Usage::
+
+    nice .venv/bin/python bench/proto_stroke_features.py --subset 0156           # validation split
+    nice .venv/bin/python bench/proto_stroke_features.py --subset 0156 --folds   # 5-fold (bench/folds.py)
+
+Inside each candidate's box on the input grey image: Otsu binarisation, the
+minority side taken as the strokes, then (by index for ``--subset``)
+
+0. ``sw_cv``: std / mean of the stroke widths (twice the L2 distance
+   transform on its ridge: pixels equal to their 3x3 maximum), 1. ``sw_rel``:
+   their mean / box height, 2. ``fg_frac``: stroke pixels / box area,
+   3. ``cc_rate``: connected strokes (>= 3 px) per box height of width,
+   4. ``cc_h_cv``: std / mean of their heights, 5. ``rl_cv``: std / mean of
+   the horizontal stroke runs, 6. ``rl_rel``: their mean / box height,
+   7. ``mr_cv`` and 8. ``mr_rel``: the same of the per-pixel shorter of the
+   horizontal and vertical runs (a stroke width without a distance transform).
+
+The features are computed by patching ``textloc.candidates.extract_candidates``
+(a feature set named ``stroke<subset>``), per box in NumPy / OpenCV: ~270 us a
+candidate at longest side 640, far too slow to ship as is.  SVMs are trained
+and scored exactly as ``bench/ablation.py`` / ``bench/folds.py`` do; the
+shipped default is the baseline.  Results (2026-12-14, DetEval F / IoU F):
+
+========  ==============  ===========================  ==========  ==============  ==============
+subset    validation      5-fold (std of the folds)    folds up    MSRA 5-fold     AU-MSTR 5-fold
+========  ==============  ===========================  ==========  ==============  ==============
+(none)    0.493 / 0.326   0.497 (0.030) / 0.333 (0.020)            0.471 / 0.411   0.521 / 0.222
+01234     0.504 / 0.346   0.498 (0.040) / 0.344 (0.019)  2, 4 of 5   0.469 / 0.430   0.526 / 0.225
+01        0.503 / 0.340   0.499 (0.031) / 0.341 (0.013)  3, 4 of 5   0.468 / 0.423   0.527 / 0.228
+56        0.521 / 0.347   0.500 (0.043) / 0.341 (0.019)  3, 4 of 5   0.472 / 0.423   0.527 / 0.224
+0156                      0.512 (0.031) / 0.349 (0.019)  4, 4 of 5   0.483 / 0.433   0.538 / 0.231
+5678      0.516 / 0.339   0.504 (0.031) / 0.342 (0.026)  4, 4 of 5   0.478 / 0.423   0.531 / 0.227
+2         0.491 / 0.323
+34        0.490 / 0.326
+234       0.498 / 0.327
+========  ==============  ===========================  ==========  ==============  ==============
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
+
+import ablation as A  # noqa: E402  (also puts the repository on sys.path)
+import textloc.candidates as C  # noqa: E402
+import textloc.config as CF  # noqa: E402
+import textloc.features as F  # noqa: E402
+import textloc.localizer as L  # noqa: E402
+import textloc.training as T  # noqa: E402
+from textloc import Config, training  # noqa: E402
+from textloc._ops import get_ops  # noqa: E402
+
+NAMES = ("sw_cv", "sw_rel", "fg_frac", "cc_rate", "cc_h_cv", "rl_cv", "rl_rel", "mr_cv", "mr_rel")
+_K3 = np.ones((3, 3), np.uint8)
+
+
+def _runs(f: np.ndarray) -> np.ndarray:
+    """Length of the horizontal run of True holding each pixel of ``f`` (0 elsewhere)."""
+    h, w = f.shape
+    pad = np.zeros((h, w + 2), np.int8)
+    pad[:, 1:-1] = f
+    d = np.diff(pad, axis=1)
+    starts = np.flatnonzero(d.ravel() == 1)
+    lengths = np.flatnonzero(d.ravel() == -1) - starts
+    first = np.concatenate([[0], np.cumsum(np.bincount(starts // (w + 1), minlength=h))[:-1]])
+    run = first[:, None] + np.cumsum(d == 1, axis=1)[:, :w] - 1
+    out = np.zeros((h, w), np.int64)
+    out[f] = lengths[run[f]]
+    return out
+
+
+def stroke_features(gray: np.ndarray, rects: np.ndarray) -> np.ndarray:
+    """The 9 features (module docstring) of each ``x, y, w, h`` rectangle of ``gray``."""
+    out = np.zeros((len(rects), len(NAMES)))
+    for i, (x, y, w, h) in enumerate(rects.tolist()):
+        if w < 3 or h < 3:
+            continue
+        _, bw = cv2.threshold(gray[y : y + h, x : x + w], 0, 255, cv2.THRESH_BINARY | cv2.THRESH_OTSU)
+        if 2 * cv2.countNonZero(bw) > w * h:
+            bw = cv2.bitwise_not(bw)
+        fg = bw > 0
+        dt = cv2.distanceTransform(bw, cv2.DIST_L2, 3)
+        sw = 2 * dt[fg & (dt >= cv2.dilate(dt, _K3) - 1e-6) & (dt > 0)]
+        if sw.size >= 2:
+            out[i, 0:2] = sw.std() / (sw.mean() + 1e-6), sw.mean() / h
+        out[i, 2] = fg.mean()
+        _, _, st, _ = cv2.connectedComponentsWithStats(bw, connectivity=8)
+        st = st[1:][st[1:, 4] >= 3]
+        out[i, 3] = len(st) / (w / h)
+        if len(st) >= 2:
+            out[i, 4] = st[:, 3].std() / (st[:, 3].mean() + 1e-6)
+        d = np.diff(np.pad(fg, ((0, 0), (1, 1))).astype(np.int8), axis=1).ravel()
+        runs = np.flatnonzero(d == -1) - np.flatnonzero(d == 1)  # horizontal stroke runs
+        if runs.size >= 2:
+            out[i, 5:7] = runs.std() / (runs.mean() + 1e-6), runs.mean() / h
+        m = np.minimum(_runs(fg), _runs(fg.T.copy()).T)[fg].astype(np.float64)
+        if m.size >= 2:
+            out[i, 7:9] = m.std() / (m.mean() + 1e-6), m.mean() / h
+    return out
+
+
+def install(subset: str) -> str:
+    """Patch textloc so that ``Config(features=<returned name>)`` adds the features of ``subset``."""
+    sel = [int(c) for c in subset]
+    name = "stroke" + subset
+    CF._FEATURES = CF._FEATURES + (name,)
+    F.FEATURE_SETS[name] = F.FEATURE_SETS["extended"] + tuple(NAMES[i] for i in sel)
+    orig = C.extract_candidates
+
+    def extract(gray, config, ops, *, keep_masks=True):
+        if config.features != name:
+            return orig(gray, config, ops, keep_masks=keep_masks)
+        c = orig(gray, dataclasses.replace(config, features="extended"), ops, keep_masks=keep_masks)
+        if len(c) == 0:
+            return C.Candidates(c.boxes, np.zeros((0, len(F.FEATURE_SETS[name]))), c.level, c.stats, c.levels)
+        extra = stroke_features(gray, C.pixel_rects(c.boxes, gray.shape[1], gray.shape[0]))[:, sel]
+        return C.Candidates(c.boxes, np.concatenate([c.features, extra], axis=1), c.level, c.stats, c.levels)
+
+    C.extract_candidates = T.extract_candidates = L.extract_candidates = extract
+    return name
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--subset", default="0156", help="feature indices (module docstring), e.g. 0156")
+    ap.add_argument("--folds", action="store_true", help="5-fold check (bench/folds.py) instead of the validation split")
+    args = ap.parse_args(argv)
+    name = install(args.subset)
+    ops = get_ops("taichi")
+    fl = {"min_extent": training.MIN_EXTENT}
+    base = A.Row("shipped default", Config(), "", fl)
+    row = A.Row(f"+ stroke features {args.subset}", Config(features=name), base.name, fl)
+    if args.folds:
+        import folds as FO
+
+        items, fold, source = FO.load_all()
+        rb = FO.run_row(base, items, fold, source, ops)
+        print(FO.fmt(rb))
+        print(FO.fmt(FO.run_row(row, items, fold, source, ops), rb))
+    else:
+        sets = A.load_data()
+        for r in (base, row):
+            res = A.run_row(r, sets, ops)
+            print(json.dumps({k: round(v, 3) if isinstance(v, float) else v for k, v in res.items()
+                              if k in ("name", "deteval_f", "iou_f", "msra_deteval_f", "msra_iou_f", "au_deteval_f",
+                                       "au_iou_f", "det_per_image", "cv_f1")}))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
