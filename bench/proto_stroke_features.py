@@ -18,8 +18,11 @@ minority side taken as the strokes, then (by index for ``--subset``)
    horizontal and vertical runs (a stroke width without a distance transform).
 
 The features are computed by patching ``textloc.candidates.extract_candidates``
-(a feature set named ``stroke<subset>``), per box in NumPy / OpenCV: ~270 us a
-candidate at longest side 640, far too slow to ship as is.  SVMs are trained
+(a feature set named ``stroke<subset>``), per box in NumPy / OpenCV, far too
+slow to ship as is: features 0, 1, 5 and 6 alone took 2.66 ms per image at
+longest side 640 (median over the MSRA-TD500 test images, 10 candidates per
+image: ~270 us a candidate); ``--time`` measures all nine on the input image
+(+10.1 ms per image) or with ``--at-level`` on each candidate's level (+7.9 ms).  SVMs are trained
 and scored exactly as ``bench/ablation.py`` / ``bench/folds.py`` do; the
 shipped default is the baseline.  Results (2026-12-14, DetEval F / IoU F):
 
@@ -110,13 +113,14 @@ def stroke_features(gray: np.ndarray, rects: np.ndarray) -> np.ndarray:
     return out
 
 
-def install(subset: str) -> str:
-    """Patch textloc so that ``Config(features=<returned name>)`` adds the features of ``subset``."""
+def install(subset: str, at_level: bool = False) -> str:
+    """Patch textloc so that ``Config(features=<returned name>)`` adds the features of ``subset``
+    (``at_level``: computed on each candidate's pyramid level instead of the input image)."""
     sel = [int(c) for c in subset]
-    name = "stroke" + subset
+    name = "stroke" + subset + ("L" if at_level else "")
     CF._FEATURES = CF._FEATURES + (name,)
     F.FEATURE_SETS[name] = F.FEATURE_SETS["extended"] + tuple(NAMES[i] for i in sel)
-    orig = C.extract_candidates
+    orig = C._ORIGINAL = C.extract_candidates
 
     def extract(gray, config, ops, *, keep_masks=True):
         if config.features != name:
@@ -124,19 +128,57 @@ def install(subset: str) -> str:
         c = orig(gray, dataclasses.replace(config, features="extended"), ops, keep_masks=keep_masks)
         if len(c) == 0:
             return C.Candidates(c.boxes, np.zeros((0, len(F.FEATURE_SETS[name]))), c.level, c.stats, c.levels)
-        extra = stroke_features(gray, C.pixel_rects(c.boxes, gray.shape[1], gray.shape[0]))[:, sel]
+        if at_level:  # each box on its own pyramid level's image (smaller crops, strokes at the searched scale)
+            extra = np.zeros((len(c), len(NAMES)))
+            cache = {1.0: (gray, 1.0, 1.0)}
+            for li in np.unique(c.level).tolist():
+                rows = np.flatnonzero(c.level == li)
+                img = C.level_image(gray, config.scales[li] if li < len(config.scales) else 1.0, cache)[0]
+                extra[rows] = stroke_features(img, c.stats[rows, :4])
+            extra = extra[:, sel]
+        else:
+            extra = stroke_features(gray, C.pixel_rects(c.boxes, gray.shape[1], gray.shape[0]))[:, sel]
         return C.Candidates(c.boxes, np.concatenate([c.features, extra], axis=1), c.level, c.stats, c.levels)
 
     C.extract_candidates = T.extract_candidates = L.extract_candidates = extract
     return name
 
 
+def time_features(name: str) -> int:
+    """Median ms per image of the added features (timing only: the test split's images, no scores)."""
+    import statistics
+    import time
+
+    from pipeline import DEFAULT_DATA, load_images
+
+    ops = get_ops("taichi")
+    cfg = Config(features=name)
+    base = dataclasses.replace(cfg, features="extended")
+    ts, ns = [], []
+    for img in load_images(DEFAULT_DATA, 640)[0]:
+        gray = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
+        t0 = time.perf_counter()
+        n = len(C._ORIGINAL(gray, base, ops, keep_masks=False))
+        t1 = time.perf_counter()
+        C.extract_candidates(gray, cfg, ops, keep_masks=False)
+        t2 = time.perf_counter()
+        ts.append(((t2 - t1) - (t1 - t0)) * 1e3)
+        ns.append(n)
+    print(f"{name}: +{statistics.median(ts):.3f} ms per image (median over {len(ts)} images, "
+          f"{statistics.median(ns):.0f} candidates per image)")
+    return 0
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--subset", default="0156", help="feature indices (module docstring), e.g. 0156")
     ap.add_argument("--folds", action="store_true", help="5-fold check (bench/folds.py) instead of the validation split")
+    ap.add_argument("--at-level", action="store_true", help="on each candidate's pyramid level, not the input image")
+    ap.add_argument("--time", action="store_true", help="only time the nine features on MSRA-TD500 test candidates")
     args = ap.parse_args(argv)
-    name = install(args.subset)
+    name = install(args.subset, args.at_level)
+    if args.time:
+        return time_features(name)
     ops = get_ops("taichi")
     fl = {"min_extent": training.MIN_EXTENT}
     base = A.Row("shipped default", Config(), "", fl)
