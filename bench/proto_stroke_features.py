@@ -83,13 +83,21 @@ def _runs(f: np.ndarray) -> np.ndarray:
     return out
 
 
+NORM_H = int(__import__("os").environ.get("NORM_H", "0"))  # > 0: each crop resized to this height first
+
+
 def stroke_features(gray: np.ndarray, rects: np.ndarray) -> np.ndarray:
     """The 9 features (module docstring) of each ``x, y, w, h`` rectangle of ``gray``."""
     out = np.zeros((len(rects), len(NAMES)))
     for i, (x, y, w, h) in enumerate(rects.tolist()):
         if w < 3 or h < 3:
             continue
-        _, bw = cv2.threshold(gray[y : y + h, x : x + w], 0, 255, cv2.THRESH_BINARY | cv2.THRESH_OTSU)
+        crop = gray[y : y + h, x : x + w]
+        if NORM_H and h > NORM_H:
+            w = max(3, round(w * NORM_H / h))
+            h = NORM_H
+            crop = cv2.resize(crop, (w, h), interpolation=cv2.INTER_AREA)
+        _, bw = cv2.threshold(crop, 0, 255, cv2.THRESH_BINARY | cv2.THRESH_OTSU)
         if 2 * cv2.countNonZero(bw) > w * h:
             bw = cv2.bitwise_not(bw)
         fg = bw > 0

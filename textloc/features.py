@@ -43,7 +43,10 @@ against 0.496 / 0.211), CV F1 of the SVM 0.886 against 0.883.  Nor the 18
 DWT moments computed on the candidate's own pyramid level instead of the
 input image (texture at the stroke scale the level was searched for;
 prototype): 0.487 / 0.317 in place of the input's (CV F1 0.868), 0.481 /
-0.326 alongside them (39 features), against 0.493 / 0.326.  Measured and
+0.326 alongside them (39 features), against 0.493 / 0.326.  Nor a second
+Haar scale, the 18 moments also on the half-resolution image for every
+candidate: 0.488 / 0.324, or 3 log ratios of the bands' mean |c| at half and
+full resolution: 0.495 / 0.322.  Measured and
 promising but too slow as prototyped (``bench/proto_stroke_features.py``,
 NumPy / OpenCV per box, ~270 us a candidate): stroke widths (distance
 transform of the box's Otsu binarisation) and horizontal stroke runs, 4
