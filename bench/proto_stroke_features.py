@@ -22,7 +22,10 @@ The features are computed by patching ``textloc.candidates.extract_candidates``
 slow to ship as is: features 0, 1, 5 and 6 alone took 2.66 ms per image at
 longest side 640 (median over the MSRA-TD500 test images, 10 candidates per
 image: ~270 us a candidate); ``--time`` measures all nine on the input image
-(+10.1 ms per image) or with ``--at-level`` on each candidate's level (+7.9 ms).  SVMs are trained
+(+10.1 ms per image) or with ``--at-level`` on each candidate's level (+7.9 ms).
+The cost is per call, not per pixel: crops resized to a height of 16-32 px
+first took 315-321 us a candidate against 361 (NumPy's small-array overhead:
+``np.pad``, ``std`` and ``mean`` dominate).  SVMs are trained
 and scored exactly as ``bench/ablation.py`` / ``bench/folds.py`` do; the
 shipped default is the baseline.  Results (2026-12-14, DetEval F / IoU F):
 
@@ -83,21 +86,13 @@ def _runs(f: np.ndarray) -> np.ndarray:
     return out
 
 
-NORM_H = int(__import__("os").environ.get("NORM_H", "0"))  # > 0: each crop resized to this height first
-
-
 def stroke_features(gray: np.ndarray, rects: np.ndarray) -> np.ndarray:
     """The 9 features (module docstring) of each ``x, y, w, h`` rectangle of ``gray``."""
     out = np.zeros((len(rects), len(NAMES)))
     for i, (x, y, w, h) in enumerate(rects.tolist()):
         if w < 3 or h < 3:
             continue
-        crop = gray[y : y + h, x : x + w]
-        if NORM_H and h > NORM_H:
-            w = max(3, round(w * NORM_H / h))
-            h = NORM_H
-            crop = cv2.resize(crop, (w, h), interpolation=cv2.INTER_AREA)
-        _, bw = cv2.threshold(crop, 0, 255, cv2.THRESH_BINARY | cv2.THRESH_OTSU)
+        _, bw = cv2.threshold(gray[y : y + h, x : x + w], 0, 255, cv2.THRESH_BINARY | cv2.THRESH_OTSU)
         if 2 * cv2.countNonZero(bw) > w * h:
             bw = cv2.bitwise_not(bw)
         fg = bw > 0
