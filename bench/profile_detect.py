@@ -127,12 +127,12 @@ def task_breakdown(imgs, repeats):
     import cv2
 
     import textloc
-    from textloc.candidates import _group_image, level_image
+    from textloc.candidates import _group_image, _pack_gap, level_image
 
     ti = _runtime.ti_module()
     loc = textloc.TextLocalizer().warmup()
     cfg = loc.config
-    gap = 2 + cfg.smooth_size[1] + 2 * cfg.se_size[1] + 2 * cfg.close_size[1]
+    gap = _pack_gap(cfg)
     inputs = []
     for img in imgs:
         gray = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY) if img.ndim == 3 else img

@@ -116,14 +116,15 @@ def stroke_features(gray: np.ndarray, rects: np.ndarray) -> np.ndarray:
     return out
 
 
-def install(subset: str, at_level: bool = False) -> str:
-    """Patch textloc so that ``Config(features=<returned name>)`` adds the features of ``subset``
-    (``at_level``: computed on each candidate's pyramid level instead of the input image)."""
+def install(subset: str, at_level: bool = False):
+    """Patch textloc so that ``Config(features=name)`` adds the features of ``subset`` (``at_level``:
+    computed on each candidate's pyramid level instead of the input image); returns ``(name, the
+    unpatched extract_candidates)``."""
     sel = [int(c) for c in subset]
     name = "stroke" + subset + ("L" if at_level else "")
     CF._FEATURES = CF._FEATURES + (name,)
     F.FEATURE_SETS[name] = F.FEATURE_SETS["extended"] + tuple(NAMES[i] for i in sel)
-    orig = C._ORIGINAL = C.extract_candidates
+    orig = C.extract_candidates
 
     def extract(gray, config, ops, *, keep_masks=True):
         if config.features != name:
@@ -144,10 +145,10 @@ def install(subset: str, at_level: bool = False) -> str:
         return C.Candidates(c.boxes, np.concatenate([c.features, extra], axis=1), c.level, c.stats, c.levels)
 
     C.extract_candidates = T.extract_candidates = L.extract_candidates = extract
-    return name
+    return name, orig
 
 
-def time_features(name: str) -> int:
+def time_features(name: str, orig) -> int:
     """Median ms per image of the added features (timing only: the test split's images, no scores)."""
     import statistics
     import time
@@ -161,7 +162,7 @@ def time_features(name: str) -> int:
     for img in load_images(DEFAULT_DATA, 640)[0]:
         gray = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
         t0 = time.perf_counter()
-        n = len(C._ORIGINAL(gray, base, ops, keep_masks=False))
+        n = len(orig(gray, base, ops, keep_masks=False))
         t1 = time.perf_counter()
         C.extract_candidates(gray, cfg, ops, keep_masks=False)
         t2 = time.perf_counter()
@@ -179,9 +180,9 @@ def main(argv=None) -> int:
     ap.add_argument("--at-level", action="store_true", help="on each candidate's pyramid level, not the input image")
     ap.add_argument("--time", action="store_true", help="only time the nine features on MSRA-TD500 test candidates")
     args = ap.parse_args(argv)
-    name = install(args.subset, args.at_level)
+    name, orig = install(args.subset, args.at_level)
     if args.time:
-        return time_features(name)
+        return time_features(name, orig)
     ops = get_ops("taichi")
     fl = {"min_extent": training.MIN_EXTENT}
     base = A.Row("shipped default", Config(), "", fl)

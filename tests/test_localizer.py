@@ -391,7 +391,7 @@ def test_candidates_equal_the_level_by_level_rules(changes):
     import dataclasses
 
     from textloc._ops import get_ops
-    from textloc.candidates import (_group_image, extract_candidates, level_image, oriented_rules, pixel_rects,
+    from textloc.candidates import (_group_image, _pack_gap, extract_candidates, level_image, oriented_rules, pixel_rects,
                                     region_rules)
 
     ops = get_ops("taichi")
@@ -410,8 +410,7 @@ def test_candidates_equal_the_level_by_level_rules(changes):
         closes = [config.first_close_size] + [config.close_size] * (len(groups) - 1)
         if config.split_close is not None:
             groups, closes = groups + [[0]], closes + [config.split_close]
-        gap = 2 + config.smooth_size[1] + 2 * config.se_size[1] + 2 * config.close_size[1]
-        packed = [_group_image([made[i][0] for i in g], gap) for g in groups]
+        packed = [_group_image([made[i][0] for i in g], _pack_gap(config)) for g in groups]
         maps = ops.candidate_regions([p for p, _ in packed], close_sizes=closes, smooth=config.smooth,
                                      smooth_size=config.smooth_size, se_size=config.se_size,
                                      threshold_mode=config.threshold_mode, threshold_factor=config.threshold_factor)

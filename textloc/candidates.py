@@ -184,6 +184,12 @@ def level_image(gray: np.ndarray, scale: float, cache: dict):
     return out
 
 
+def _pack_gap(config: Config) -> int:
+    """Columns of constant grey between packed levels: wider than the smoothing, the S(1,5) pair and the
+    closing of D can reach together."""
+    return 2 + config.smooth_size[1] + 2 * config.se_size[1] + 2 * config.close_size[1]
+
+
 def _group_image(imgs, gap: int):
     """One image holding ``imgs`` side by side, ``gap`` columns of constant grey between them."""
     if len(imgs) == 1:
@@ -224,7 +230,7 @@ def extract_candidates(gray: np.ndarray, config: Config, ops, *, keep_masks: boo
     groups = [[i] for i in usable]
     if config.pack_levels and len(usable) > 2:
         groups = [usable[:1], usable[1:]]
-    gap = 2 + config.smooth_size[1] + 2 * config.se_size[1] + 2 * config.close_size[1]
+    gap = _pack_gap(config)
     first = config.close_size if config.first_close_size is None else config.first_close_size
     passes = [(group, first if gi == 0 else config.close_size) for gi, group in enumerate(groups)]
     if config.split_close is not None:
