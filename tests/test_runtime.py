@@ -54,6 +54,56 @@ def test_init_is_idempotent_and_never_reinitialises():
     assert info.to_dict()["taichi_version"] == "1.7.4"
 
 
+def _single_cpu_threads():
+    """{thread id: its CPU} of this process's threads allowed on exactly one CPU (Linux)."""
+    out = {}
+    for t in os.listdir("/proc/self/task"):
+        try:
+            cpus = os.sched_getaffinity(int(t))
+        except OSError:  # the thread ended meanwhile
+            continue
+        if len(cpus) == 1:
+            out[int(t)] = next(iter(cpus))
+    return out
+
+
+def _run_ns(tid):
+    with open(f"/proc/self/task/{tid}/schedstat") as f:
+        return int(f.read().split()[0])
+
+
+def test_pool_threads_are_pinned_one_per_cpu():
+    info = tikernels.init()
+    if not info.pinned_cpus:
+        pytest.skip("pool not pinned here (one CPU, TEXTLOC_PIN_THREADS=0 or no sched_setaffinity)")
+    assert len(info.pinned_cpus) == info.num_threads and len(set(info.pinned_cpus)) == info.num_threads
+    pinned = _single_cpu_threads()
+    assert sorted(pinned.values()) == sorted(info.pinned_cpus)
+    # the pinned threads are Taichi's pool: each one runs when a parallel loop is launched
+    before = {t: _run_ns(t) for t in pinned}
+    img = np.random.default_rng(0).integers(0, 256, (480, 640), dtype=np.uint8)
+    for _ in range(20):
+        tikernels.candidate_regions([img], close_sizes=[(3, 15)])
+    assert all(_run_ns(t) > before[t] for t in pinned), (before, {t: _run_ns(t) for t in pinned})
+    assert tikernels.init(pin_threads=True) is info
+    with pytest.raises(ValueError, match=r"already running with pin_threads=True; got pin_threads=False"):
+        tikernels.init(pin_threads=False)
+
+
+def test_pinning_off_from_environment():
+    code = ("import os, tikernels; info = tikernels.init(); "
+            "print(info.pinned_cpus, sum(len(os.sched_getaffinity(int(t))) == 1 for t in os.listdir('/proc/self/task')))")
+    p = _py(code, TEXTLOC_PIN_THREADS="0")
+    assert p.returncode == 0, p.stderr
+    assert p.stdout.split() == ["()", "0"]
+
+
+@pytest.mark.parametrize("bad", [1, "yes", 0.0])
+def test_bad_pin_threads(bad):
+    with pytest.raises(ValueError, match=r"pin_threads must be a bool or None, got"):
+        tikernels.init(pin_threads=bad)
+
+
 @pytest.mark.parametrize("bad", [0, -1, 1.5, True, "2"])
 def test_bad_num_threads(bad):
     with pytest.raises(ValueError, match=r"num_threads must be a positive int, got"):

@@ -14,6 +14,11 @@ Taichi keeps a single runtime per process; it is not thread-safe, and a second
 * :func:`launch` runs a kernel's first call through Taichi and the later ones
   through :class:`_FastLaunch` (the same C++ launch with the argument handling
   done once): ~25 us a launch instead of ~130 us.
+* Taichi's pool threads are pinned one per CPU (:func:`_pin_workers`, on
+  Linux; ``TEXTLOC_PIN_THREADS=0`` or ``init(pin_threads=False)`` turns it
+  off): the pool hands a loop's chunks to whichever worker asks first, and an
+  unpinned worker woken on the CPU its sibling was just woken on often came
+  too late for any chunk, so one thread did all the work.
 * Taichi builds a field tree (``ti.init``, ``FieldsBuilder.finalize``) only on
   the thread that called ``ti.init``; on any other thread it raises and the
   next call crashes the process.  So the runtime lives on one daemon thread of
@@ -47,6 +52,7 @@ LOCK = threading.RLock()
 
 _TI = None
 _INFO: "RuntimeInfo | None" = None
+_PIN: "bool | None" = None  # the pin_threads the runtime was started with
 
 
 _OWNER: "threading.Thread | None" = None
@@ -110,11 +116,15 @@ class RuntimeInfo:
         Offline kernel-cache directory.
     taichi_version : str
         Version string of the imported taichi package.
+    pinned_cpus : tuple of int
+        CPU of each pool thread, in the pool's order, when they were pinned
+        (:func:`_pin_workers`); empty when not.
     """
 
     num_threads: int
     cache_dir: str
     taichi_version: str
+    pinned_cpus: tuple = ()
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -313,7 +323,49 @@ def runtime_info() -> RuntimeInfo:
     return _INFO if _INFO is not None else init()
 
 
-def init(*, num_threads: int | None = None, cache_dir: str | os.PathLike | None = None) -> RuntimeInfo:
+def _thread_ids() -> "list[int]":
+    """Ids of this process's threads (Linux: ``/proc/self/task``; empty elsewhere)."""
+    try:
+        return [int(t) for t in os.listdir("/proc/self/task")]
+    except OSError:
+        return []
+
+
+def _pin_workers(new_threads, num_threads: int) -> tuple:
+    """Pin Taichi's CPU pool threads one per CPU; returns their CPUs, or ``()`` when not pinned.
+
+    ``new_threads`` are the threads ``ti.init`` started; the pool's are the
+    last ``num_threads`` of them (taichi 1.7.4 makes its pool last, after its
+    compilation threads).  Pool thread ``k`` goes to the ``k``-th CPU this
+    process may run on.  Nothing is pinned with one thread, with more pool
+    threads than CPUs, or where ``os.sched_setaffinity`` is missing or fails.
+
+    Why: the pool gives a parallel loop's chunks to whichever worker asks
+    first (``ThreadPool::run``), and ``candidate_regions`` has one chunk per
+    thread.  Unpinned, both workers were often woken on one CPU, the second
+    came too late for a chunk and one thread did all the work: on the 2-vCPU
+    machine of ``bench/RESULTS.md``, ``detect()`` medians over the 200
+    MSRA-TD500 test images at 640 px, 8 alternating rounds in one process,
+    unpinned 2.97-3.90 ms (median 3.36), pinned 2.89-2.99 ms (median 2.94);
+    a 1 ms busy host loop before each ``candidate_regions`` call made it 1.8
+    instead of 1.05 ms unpinned.
+    """
+    if num_threads < 2 or len(new_threads) < num_threads or not hasattr(os, "sched_setaffinity"):
+        return ()
+    try:
+        cpus = sorted(os.sched_getaffinity(0))
+        if num_threads > len(cpus):
+            return ()
+        workers = sorted(new_threads)[-num_threads:]
+        for tid, cpu in zip(workers, cpus):
+            os.sched_setaffinity(tid, {cpu})
+    except OSError:
+        return ()
+    return tuple(cpus[:num_threads])
+
+
+def init(*, num_threads: int | None = None, cache_dir: str | os.PathLike | None = None,
+         pin_threads: bool | None = None) -> RuntimeInfo:
     """Start the Taichi CPU runtime once; later calls never re-initialise it.
 
     Parameters
@@ -323,6 +375,9 @@ def init(*, num_threads: int | None = None, cache_dir: str | os.PathLike | None 
         number of CPUs.
     cache_dir : path-like, optional
         Offline kernel-cache directory (default :func:`default_cache_dir`).
+    pin_threads : bool, optional
+        Pin the pool's threads one per CPU (:func:`_pin_workers`; Linux).
+        Default: on, unless ``$TEXTLOC_PIN_THREADS`` is ``0``.
 
     Returns
     -------
@@ -342,10 +397,12 @@ def init(*, num_threads: int | None = None, cache_dir: str | os.PathLike | None 
     >>> tikernels.init() is info
     True
     """
-    global _INFO
+    global _INFO, _PIN
     if num_threads is not None:
         if isinstance(num_threads, bool) or not isinstance(num_threads, int) or num_threads < 1:
             raise ValueError(f"num_threads must be a positive int, got {num_threads!r}")
+    if pin_threads is not None and not isinstance(pin_threads, bool):
+        raise ValueError(f"pin_threads must be a bool or None, got {pin_threads!r}")
     with LOCK:
         if _INFO is not None:
             if num_threads is not None and num_threads != _INFO.num_threads:
@@ -358,15 +415,24 @@ def init(*, num_threads: int | None = None, cache_dir: str | os.PathLike | None 
                     f"Taichi runtime already running with cache_dir={_INFO.cache_dir!r}; "
                     f"got cache_dir={os.fspath(cache_dir)!r}"
                 )
+            if pin_threads is not None and pin_threads != _PIN:
+                raise ValueError(
+                    f"Taichi runtime already running with pin_threads={_PIN}; "
+                    f"got pin_threads={pin_threads} (set it before first use)"
+                )
             return _INFO
+        if pin_threads is None:
+            pin_threads = os.environ.get("TEXTLOC_PIN_THREADS", "1").strip() != "0"
         if num_threads is None:
             env = os.environ.get("TEXTLOC_NUM_THREADS")
             num_threads = int(env) if env else (os.cpu_count() or 1)
         cache = os.path.abspath(os.fspath(cache_dir)) if cache_dir is not None else default_cache_dir()
         os.makedirs(cache, exist_ok=True)
         ti = ti_module()
+        pinned = []
 
         def start():
+            before = set(_thread_ids())
             with contextlib.redirect_stdout(sys.stderr):
                 ti.init(
                     arch=ti.cpu,
@@ -376,6 +442,8 @@ def init(*, num_threads: int | None = None, cache_dir: str | os.PathLike | None 
                     log_level=ti.WARN,
                     debug=False,
                 )
+            if pin_threads:
+                pinned.extend(_pin_workers([t for t in _thread_ids() if t not in before], num_threads))
             # Taichi finalises its (empty) root field tree at the first kernel launch, on whatever
             # thread launches it: do it here, on the runtime's thread.
             from taichi.lang import impl
@@ -390,7 +458,9 @@ def init(*, num_threads: int | None = None, cache_dir: str | os.PathLike | None 
         _call_on_owner(start)
         atexit.register(_call_on_owner, finish)
         version = ".".join(map(str, ti.__version__))
-        _INFO = RuntimeInfo(num_threads=num_threads, cache_dir=cache, taichi_version=version)
+        _INFO = RuntimeInfo(num_threads=num_threads, cache_dir=cache, taichi_version=version,
+                            pinned_cpus=tuple(pinned))
+        _PIN = pin_threads
         return _INFO
 
 
