@@ -199,6 +199,11 @@ def rows():
         ("labels: negative cover 0.1", {}, {"negative": 0.1}))]
     # chosen by the 5-fold check of bench/folds.py
     out += [Row("shipped default + size rule h>=7, w>=14 = new shipped default", r(S, min_height=7, min_width=14), vs, fl)]
+    # training.label_candidates(min_complete=): a text box that covers < k of every ground-truth box is non-text
+    N = r(S, min_height=7, min_width=14)
+    vn = "shipped default + size rule h>=7, w>=14 = new shipped default"
+    out += [Row(f"stop-16 default, labels: pieces (cover < {k:g} of every GT box) non-text", N, vn,
+                {**fl, "min_complete": k}) for k in (0.3, 0.5, 0.7)]
     return out
 
 
@@ -246,11 +251,12 @@ def _key(config, extra):
     return hashlib.sha1(blob).hexdigest()[:16]
 
 
-def training_set(config, train_items, positive, negative, ops, min_extent=0.0, max_extent=0.0, *, tag=""):
+def training_set(config, train_items, positive, negative, ops, min_extent=0.0, max_extent=0.0, *, tag="",
+                 min_complete=0.0):
     """Labelled candidates of ``train_items`` (groups = index into them), cached per configuration; ``tag``
     names an item list other than the split's training part (``bench/folds.py``: all the images)."""
     extra = ([tag] if tag else []) + [positive, negative] + ([min_extent] if min_extent else []) + \
-        ([max_extent] if max_extent else [])
+        ([max_extent] if max_extent else []) + ([["complete", min_complete]] if min_complete else [])
     path = CACHE / f"ts_{_key(config, extra)}.npz"
     if path.exists():
         with np.load(path) as z:
@@ -258,7 +264,7 @@ def training_set(config, train_items, positive, negative, ops, min_extent=0.0, m
     samples = [s for s, _ in train_items]
     ts = training.collect_images(samples, (g for _, g in train_items), config, ops, positive=positive,
                                  negative=negative, min_extent=min_extent,
-                                 max_extent=max_extent)
+                                 max_extent=max_extent, min_complete=min_complete)
     np.savez(path, X=ts.X, y=ts.y, groups=ts.groups, n=np.array([ts.n_images, ts.n_ambiguous]))
     return ts
 
@@ -308,7 +314,7 @@ def validate(loc, val_items):
 def train_options(row):
     """How a row's SVM is trained: ``textloc train``'s defaults (plain cover labels) updated by ``row.train``."""
     t = dict(positive=training.POSITIVE_COVER, negative=training.NEGATIVE_COVER, max_per_class=1000,
-             synthetic=400, synthetic_share=0.2, hard_negative_share=0.0, min_extent=0.0, max_extent=0.0,
+             synthetic=400, synthetic_share=0.2, hard_negative_share=0.0, min_extent=0.0, max_extent=0.0, min_complete=0.0,
              c_grid=training.C_GRID, gamma_grid=training.GAMMA_GRID)
     t.update(row.train)
     return t
@@ -319,7 +325,7 @@ def run_row(row, sets, ops):
     train_items = training_items(sets)
     t0 = time.monotonic()
     ts = training_set(row.config, train_items, t["positive"], t["negative"], ops, t["min_extent"],
-                      t["max_extent"])
+                      t["max_extent"], min_complete=t["min_complete"])
     syn = synthetic_set(row.config, t["synthetic"], ops)
     model, summary = training.train(ts, synthetic=syn, max_per_class=t["max_per_class"],
                                     synthetic_share=t["synthetic_share"], c_grid=t["c_grid"],

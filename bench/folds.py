@@ -59,6 +59,8 @@ def rows():
     shipped = "size rule h>=7, w>=14 = shipped default"
     out += [A.Row(f"shipped default + max height fraction {f:g}", r(D, max_height_fraction=f), shipped, FL)
             for f in (0.5, 0.3)]
+    out += [A.Row(f"shipped default, labels: pieces (cover < {k:g} of every GT box) non-text", D, shipped,
+                  {**FL, "min_complete": k}) for k in (0.2, 0.3, 0.5)]
     return out
 
 
@@ -88,7 +90,7 @@ def fold_models(row, items, fold, ops):
                      sort_keys=True)
     if key not in _MODELS:
         ts = A.training_set(row.config, items, t["positive"], t["negative"], ops, t["min_extent"], t["max_extent"],
-                            tag="all folds")
+                            tag="all folds", min_complete=t["min_complete"])
         syn = A.synthetic_set(row.config, t["synthetic"], ops)
         models = []
         for k in range(FOLDS):

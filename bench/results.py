@@ -153,6 +153,7 @@ EXTRA_SECTIONS = (
     ("folds.md", "5-fold check over all the training data", "bench/folds.py"),
     ("calibration.md", "Calibrated score (validation split)", "bench/calibration.py"),
     ("orientation.md", "Recall by text-line angle (validation split)", "bench/orientation.py"),
+    ("oracle.md", "A perfect verifier on the default's candidates (training data only)", "bench/oracle.py"),
     ("importance.md", "Permutation importance of the features (validation split)", "bench/ablation.py --importance ROW"),
     ("timing.md", "Preset timing on the validation split", "bench/ablation.py --timing ROW..."),
     ("tracking.md", "Tracking across frames", "bench/tracking.py"),

@@ -55,6 +55,26 @@ def test_max_extent_makes_boxes_across_lines_non_text():
     assert label_candidates(boxes, text, 0 * text, height=height, max_extent=3.0).tolist() == [1, 1]
 
 
+def test_min_complete_makes_pieces_of_a_box_non_text():
+    text = np.zeros((40, 200), np.uint8)
+    text[10:30, 10:170] = 1  # one line, 160 x 20
+    gt = np.array([[10, 10, 160, 20]], float)  # x, y, w, h
+    boxes = np.array([
+        [10, 10, 170, 30],  # the whole line: covers 1
+        [10, 10, 50, 30],   # one word, 40 of 160 px: 0.25
+        [10, 10, 60, 30],   # 50 of 160: 0.3125
+        [0, 0, 8, 8],       # off the text
+    ], float)
+    args = dict(gt_boxes=gt, min_complete=0.3)
+    assert label_candidates(boxes, text, 0 * text).tolist() == [1, 1, 1, 0]
+    assert label_candidates(boxes, text, 0 * text, **args).tolist() == [1, 0, 1, 0]
+    # grown at both ends by 0.5 x its height (20), as detect pads it: x 0..60, of which 10..60 on the line
+    assert label_candidates(boxes, text, 0 * text, pad=(0.5, 0.0), **args).tolist() == [1, 1, 1, 0]
+    assert label_candidates(boxes, text, 0 * text, pad=(0.25, 0.0), **args).tolist() == [1, 0, 1, 0]  # 45 / 160
+    assert label_candidates(boxes, text, 0 * text, gt_boxes=gt, min_complete=0.0).tolist() == [1, 1, 1, 0]
+    assert label_candidates(boxes, text, 0 * text, gt_boxes=gt[:0], min_complete=0.3).tolist() == [0, 0, 0, 0]
+
+
 @pytest.mark.parametrize("bad", ["-0.1", "1.5", "abc", "nan"])
 def test_cli_min_extent_must_be_a_fraction(bad):
     with pytest.raises(argparse.ArgumentTypeError, match=f"expected a number in \\[0, 1\\], got '{bad}'"):

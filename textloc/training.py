@@ -70,7 +70,7 @@ from .features import FEATURE_SETS, FEATURE_VERSION, feature_names
 from .classifier import TextClassifier
 from .model import logistic
 
-__all__ = ["POSITIVE_COVER", "NEGATIVE_COVER", "MIN_EXTENT", "VALIDATION_EVERY", "TrainingSet", "TrainingSummary",
+__all__ = ["gt_cover", "POSITIVE_COVER", "NEGATIVE_COVER", "MIN_EXTENT", "VALIDATION_EVERY", "TrainingSet", "TrainingSummary",
            "label_candidates", "validation_split", "collect", "collect_images", "synthetic_negatives",
            "collect_synthetic", "platt_scaling", "train"]
 
@@ -178,7 +178,8 @@ def _masks(sample, shape, scale):
 def label_candidates(boxes: np.ndarray, text: np.ndarray, dont_care: np.ndarray, *,
                      positive: float = POSITIVE_COVER, negative: float = NEGATIVE_COVER,
                      height: "np.ndarray | None" = None, min_extent: float = 0.0,
-                     max_extent: float = 0.0) -> np.ndarray:
+                     max_extent: float = 0.0, gt_boxes: "np.ndarray | None" = None,
+                     min_complete: float = 0.0, pad=(0.0, 0.0)) -> np.ndarray:
     """1 (text), 0 (non-text) or -1 (ambiguous) per candidate box ``x0, y0, x1, y1``.
 
     Text if >= ``positive`` of the box's pixels are annotated text;
@@ -199,6 +200,25 @@ def label_candidates(boxes: np.ndarray, text: np.ndarray, dont_care: np.ndarray,
       mean ``height[1]``: lines merged across.  With ``min_extent`` 0.4 (rows
       68-70): 1.5 0.443 / 0.309, 2 0.451 / 0.302, 3 0.487 / 0.317 (AU-MSTR
       0.498 / 0.200): not used.
+
+    With ``gt_boxes`` (``x, y, w, h`` of the ground-truth boxes that are not
+    don't care), a text box is non-text when ``min_complete`` > 0 and, grown
+    as ``detect`` grows it (``pad``: ``Config.box_pad``), it covers less than
+    ``min_complete`` of every ground-truth box: a piece of a word or line,
+    which matches nothing under the IoU protocol and is a split at best under
+    DetEval.  With a perfect verifier (``bench/oracle.py``, the default's
+    candidates on the validation split, MSRA-TD500 DetEval F / IoU F) the
+    training labels give 0.501 / 0.455, with ``min_complete`` 0.3 0.551 /
+    0.526 and 0.5 0.583 / 0.561 (AU-MSTR 0.624 -> 0.628 DetEval F), against
+    0.485 / 0.407 for the shipped SVM: the verifier, not the candidates,
+    loses most there.  But an SVM trained on those labels does not learn the
+    difference from the features: validation (``bench/ablation.py``) 0.503 /
+    0.338 (0.3), 0.503 / 0.323 (0.5), 0.487 / 0.321 (0.7) against 0.493 /
+    0.326; 5-fold (``bench/folds.py``) 0.499 / 0.335 (0.2), 0.502 / 0.335
+    (0.3; DetEval F up in 4 folds of 5, IoU F in 2), 0.500 / 0.323 (0.5)
+    against 0.497 / 0.333.  Not used (0); nor did 3 context features
+    (edge energy beside and above / below the box relative to inside, from
+    the same DWT launch) help with it: 0.486 / 0.326 at 0.3.
 
     Examples
     --------
@@ -235,7 +255,34 @@ def label_candidates(boxes: np.ndarray, text: np.ndarray, dont_care: np.ndarray,
     if max_extent > 0 and height is not None:
         box_h = box_sum(cv2.integral(height[1], sdepth=cv2.CV_64F)) / np.maximum(n_text, 1)
         out[(out == 1) & (y1 - y0 > max_extent * box_h)] = 0
+    if min_complete > 0 and gt_boxes is not None:
+        out[(out == 1) & (gt_cover(boxes, gt_boxes, pad) < min_complete)] = 0
     return out
+
+
+def gt_cover(boxes: np.ndarray, gt_boxes: np.ndarray, pad=(0.0, 0.0)) -> np.ndarray:
+    """Per box ``x0, y0, x1, y1``, grown by ``pad = (along, across)`` times its height as
+    ``Config.box_pad`` grows a region, the largest share of a ground-truth box
+    (``x, y, w, h``) it covers; 0 without ground truth.
+
+    Examples
+    --------
+    >>> gt_cover(np.array([[0.0, 0, 10, 10], [0, 0, 40, 10]]), np.array([[0.0, 0, 20, 10]])).tolist()
+    [0.5, 1.0]
+    >>> gt_cover(np.array([[0.0, 0, 10, 10]]), np.array([[0.0, 0, 20, 10]]), pad=(0.5, 0.0)).tolist()
+    [0.75]
+    """
+    b = np.asarray(boxes, np.float64).reshape(-1, 4)
+    g = np.asarray(gt_boxes, np.float64).reshape(-1, 4)
+    if len(g) == 0 or len(b) == 0:
+        return np.zeros(len(b))
+    along, across = pad
+    h = b[:, 3] - b[:, 1]
+    x0, x1 = b[:, 0] - along * h, b[:, 2] + along * h
+    y0, y1 = b[:, 1] - across * h, b[:, 3] + across * h
+    iw = np.clip(np.minimum(x1[:, None], g[None, :, 0] + g[None, :, 2]) - np.maximum(x0[:, None], g[None, :, 0]), 0, None)
+    ih = np.clip(np.minimum(y1[:, None], g[None, :, 1] + g[None, :, 3]) - np.maximum(y0[:, None], g[None, :, 1]), 0, None)
+    return (iw * ih / np.maximum(g[None, :, 2] * g[None, :, 3], 1e-12)).max(axis=1)
 
 
 def collect(samples, config: Config, *, max_side: int = 640, backend: str = "taichi",
@@ -256,7 +303,7 @@ def collect(samples, config: Config, *, max_side: int = 640, backend: str = "tai
 
 def collect_images(samples, grays, config: Config, ops, *, positive: float = POSITIVE_COVER,
                    negative: float = NEGATIVE_COVER, min_extent: float = MIN_EXTENT, max_extent: float = 0.0,
-                   show_progress: bool = False) -> TrainingSet:
+                   min_complete: float = 0.0, show_progress: bool = False) -> TrainingSet:
     """:func:`collect` on images already read: ``grays`` yields ``(gray, scale)`` per sample.
 
     ``scale`` maps the sample's ground-truth coordinates to ``gray``'s pixels.
@@ -270,7 +317,9 @@ def collect_images(samples, grays, config: Config, ops, *, positive: float = POS
             continue
         text, dc, height = _masks(s, gray.shape, scale)
         lab = label_candidates(cands.boxes, text, dc, positive=positive, negative=negative, height=height,
-                               min_extent=min_extent, max_extent=max_extent)
+                               min_extent=min_extent, max_extent=max_extent,
+                               gt_boxes=np.asarray(s.boxes, np.float64)[~np.asarray(s.dont_care, bool)] * scale,
+                               min_complete=min_complete, pad=config.box_pad)
         n_amb += int(np.sum(lab < 0))
         use = lab >= 0
         X.append(cands.features[use])
