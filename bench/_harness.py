@@ -129,9 +129,16 @@ def machine_info() -> dict:
 
         info["taichi"] = tikernels.runtime_info().taichi_version
         info["taichi_threads"] = tikernels.runtime_info().num_threads
+        info["taichi_pinned_cpus"] = list(tikernels.runtime_info().pinned_cpus)
     except Exception:
         info["taichi"] = None
     return info
+
+
+def _pinned(info) -> str:
+    """", pinned to CPUs 0, 1" when the Taichi pool threads were pinned (``tikernels.RuntimeInfo.pinned_cpus``)."""
+    cpus = info.get("taichi_pinned_cpus")
+    return f", pinned to CPUs {', '.join(map(str, cpus))}" if cpus else ""
 
 
 def print_table(rows, *, file=sys.stdout) -> None:

@@ -37,7 +37,7 @@ HERE = Path(__file__).resolve().parent
 REPO = HERE.parent
 sys.path[:0] = [str(HERE), str(REPO)]
 
-from _harness import machine_info  # noqa: E402
+from _harness import _pinned, machine_info  # noqa: E402
 
 DEFAULT_DATA = REPO.parent / "shared" / "data" / "msra-td500" / "test"
 
@@ -132,7 +132,7 @@ def main(argv=None) -> int:
         "machine": info,
     }
     print(f"# {info['date']}  {info.get('cpu')} x{info['cpu_count']}  taichi {info.get('taichi')} "
-          f"({info.get('taichi_threads')} threads)  cv2 {info['cv2']}  pywt {info['pywt']}  load {info.get('loadavg')}")
+          f"({info.get('taichi_threads')} threads{_pinned(info)})  cv2 {info['cv2']}  pywt {info['pywt']}  load {info.get('loadavg')}")
     print(f"# {len(imgs)} images from {source}, longest side {args.max_side}, {args.repeats} runs per image, "
           f"decoding and resizing excluded")
     print(f"regions differing between backends: {mismatches} of {len(imgs)} images")
