@@ -203,7 +203,8 @@ class TextLocalizer:
     after construction); every Taichi kernel launch holds one process-wide
     lock (``tikernels._runtime.LOCK``: Taichi's runtime is not thread-safe),
     and each launch is itself parallel on Taichi's thread pool
-    (``TEXTLOC_NUM_THREADS``).  Kernels from several threads therefore run
+    (``TEXTLOC_NUM_THREADS``; on Linux its threads are pinned one per CPU,
+    ``TEXTLOC_PIN_THREADS=0`` to leave them free).  Kernels from several threads therefore run
     one at a time; only the NumPy / OpenCV / SVM work between launches
     overlaps, so threads add little throughput.  For more throughput run
     processes (``multiprocessing`` with the ``"spawn"`` or ``"forkserver"``

@@ -218,7 +218,9 @@ def label_candidates(boxes: np.ndarray, text: np.ndarray, dont_care: np.ndarray,
     (0.3; DetEval F up in 4 folds of 5, IoU F in 2), 0.500 / 0.323 (0.5)
     against 0.497 / 0.333.  Not used (0); nor did 3 context features
     (edge energy beside and above / below the box relative to inside, from
-    the same DWT launch) help with it: 0.486 / 0.326 at 0.3.
+    the same DWT launch) help with it: 0.486 / 0.326 at 0.3, nor NMS
+    containment (``Config.nms_contain``) with it: "score" 0.468 / 0.296,
+    "larger" 0.457 / 0.275 (without it 0.468 / 0.305 and 0.445 / 0.264).
 
     Examples
     --------

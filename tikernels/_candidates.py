@@ -52,8 +52,11 @@ How the kernel works
   (:func:`otsu_level`), and a second launch makes the mask.
 
 Measured and not kept (``bench/profile_detect.py --tasks`` gives the per-pass
-times; in ``detect()`` pass 1 takes ~0.9-1.2 ms, pass 2 ~0.4, the labelling
-~0.25 at 640, means over the 200 MSRA-TD500 test images):
+times; in ``detect()`` pass 1 takes ~0.77 ms, pass 2 ~0.32, the labelling
+~0.23 at 640, means over the 200 MSRA-TD500 test images with the pool threads
+pinned (``tikernels._runtime._pin_workers``); unpinned they were ~0.9-1.2,
+~0.4 and ~0.25, one worker often doing every band; the items below were
+measured unpinned):
 
 * The chain row by row for S(1, c), whose steps after the smoothing are
   row-local, with A1, B1, A and B in one-row slots instead of band-high
