@@ -46,7 +46,13 @@ prototype): 0.487 / 0.317 in place of the input's (CV F1 0.868), 0.481 /
 0.326 alongside them (39 features), against 0.493 / 0.326.  Nor a second
 Haar scale, the 18 moments also on the half-resolution image for every
 candidate: 0.488 / 0.324, or 3 log ratios of the bands' mean |c| at half and
-full resolution: 0.495 / 0.322.  Measured and
+full resolution: 0.495 / 0.322.  Nor (prototypes, on the input grey image
+inside the box) the 10-bin rotation-invariant uniform LBP histogram (8
+neighbours, radius 1): 0.495 / 0.316; nor the grey level's distribution,
+|skewness|, kurtosis and bimodality coefficient: 0.484 / 0.323, Otsu's
+between-class share of the variance: 0.487 / 0.328, with the relative
+standard deviation: 0.507 / 0.316 (MSRA-TD500 up, AU-MSTR IoU F 0.211 ->
+0.178).  Measured and
 promising but too slow as prototyped (``bench/proto_stroke_features.py``,
 NumPy / OpenCV per box, ~270 us a candidate): stroke widths (distance
 transform of the box's Otsu binarisation) and horizontal stroke runs, 4
