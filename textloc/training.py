@@ -49,7 +49,11 @@ instead of 1000 0.146 / 0.152 (and twice the support vectors); fixed C=1,
 gamma=0.1 instead of the CV grid 0.157 / 0.165 (CV picks by candidate F1, not
 by detection F: within noise); hard-negative mining (half the non-text
 samples replaced by the highest-scoring unused ones, default preset) 0.382 /
-0.286 -> 0.342 / 0.263, so ``hard_negative_share`` stays 0.
+0.286 -> 0.342 / 0.263, so ``hard_negative_share`` stays 0.  The born-digital
+ICDAR 2013 images (58 % of the text candidates) pay although they are not
+photographs: default preset without them 0.465 / 0.306, with a random 30 % /
+60 % of their candidates 0.468 / 0.312 and 0.481 / 0.323, with all 0.493 /
+0.326 (``/tmp`` script on ``bench/ablation.py``'s cached training set).
 """
 
 from __future__ import annotations
