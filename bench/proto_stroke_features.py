@@ -25,7 +25,14 @@ image: ~270 us a candidate); ``--time`` measures all nine on the input image
 (+10.1 ms per image) or with ``--at-level`` on each candidate's level (+7.9 ms).
 The cost is per call, not per pixel: crops resized to a height of 16-32 px
 first took 315-321 us a candidate against 361 (NumPy's small-array overhead:
-``np.pad``, ``std`` and ``mean`` dominate).  SVMs are trained
+``np.pad``, ``std`` and ``mean`` dominate).  ``--batched``
+(:func:`stroke_features_batched`: all boxes in one canvas, one distance
+transform and ``bincount`` sums; the same runs, stroke widths correlated 0.85-0.90
+with the per-box ones) still costs +1.32 ms per image (``--time --batched``):
+the boxes hold a median 82,000 pixels per image (the canvas 144,000), and the
+distance transform (0.48 ms) and ridge test (0.63 ms) are per pixel; features
+on box crops scaled to a fixed height would cut the pixels, not the ~20 us of
+per-box calls.  Not shipped: ``detect()`` takes ~3.1 ms with a 3 ms target.  SVMs are trained
 and scored exactly as ``bench/ablation.py`` / ``bench/folds.py`` do; the
 shipped default is the baseline.  Results (2026-12-14, DetEval F / IoU F):
 
@@ -116,6 +123,56 @@ def stroke_features(gray: np.ndarray, rects: np.ndarray) -> np.ndarray:
     return out
 
 
+def stroke_features_batched(gray: np.ndarray, rects: np.ndarray) -> np.ndarray:
+    """Features 0, 1, 5 and 6 of :func:`stroke_features` (the others 0) with a few calls per image.
+
+    Each box's Otsu binarisation (minority side as strokes) goes into one canvas, the boxes
+    stacked with a zero row between them and a zero column on each side; one distance
+    transform, one dilation and ``bincount`` sums per box give the stroke widths, one
+    ``diff`` over the flattened canvas the horizontal runs.  Unlike the per-box version the
+    canvas border around each box counts as background for the distance transform.
+    """
+    r = np.asarray(rects, np.int64).reshape(-1, 4)
+    n = len(r)
+    out = np.zeros((n, len(NAMES)))
+    ok = np.flatnonzero((r[:, 2] >= 3) & (r[:, 3] >= 3))
+    if ok.size == 0:
+        return out
+    wc = int(r[ok, 2].max()) + 2
+    tops = np.concatenate([[1], 1 + np.cumsum(r[ok, 3] + 1)[:-1]])
+    canvas = np.zeros((int(tops[-1] + r[ok[-1], 3] + 1), wc), np.uint8)
+    row_box = np.full(canvas.shape[0], n, np.int64)  # n: no box (the zero rows)
+    for k, t in zip(ok.tolist(), tops.tolist()):
+        x, y, w, h = r[k].tolist()
+        v = canvas[t : t + h, 1 : 1 + w]
+        cv2.threshold(gray[y : y + h, x : x + w], 0, 255, cv2.THRESH_BINARY | cv2.THRESH_OTSU, dst=v)
+        if 2 * cv2.countNonZero(v) > w * h:
+            cv2.bitwise_not(v, dst=v)
+        row_box[t : t + h] = k
+    hgt = r[:, 3].astype(np.float64)
+
+    def moments(box, val):
+        cnt = np.bincount(box, minlength=n + 1)[:n]
+        s1 = np.bincount(box, val, minlength=n + 1)[:n]
+        s2 = np.bincount(box, val * val, minlength=n + 1)[:n]
+        with np.errstate(invalid="ignore", divide="ignore"):
+            mean = s1 / cnt
+            std = np.sqrt(np.maximum(s2 / cnt - mean * mean, 0.0))
+        use = cnt >= 2
+        return use, std / (mean + 1e-6), mean / hgt
+
+    dt = cv2.distanceTransform(canvas, cv2.DIST_L2, 3)
+    ridge = np.flatnonzero(((dt > 0) & (dt >= cv2.dilate(dt, _K3) - 1e-6)).ravel())
+    use, cv_, rel = moments(row_box[ridge // wc], 2.0 * dt.ravel()[ridge])
+    out[use, 0], out[use, 1] = cv_[use], rel[use]
+    d = np.diff((canvas.ravel() > 0).view(np.int8))  # rows end in a zero column: runs never wrap
+    starts = np.flatnonzero(d == 1) + 1
+    lengths = (np.flatnonzero(d == -1) + 1 - starts).astype(np.float64)
+    use, cv_, rel = moments(row_box[starts // wc], lengths)
+    out[use, 5], out[use, 6] = cv_[use], rel[use]
+    return out
+
+
 def install(subset: str, at_level: bool = False):
     """Patch textloc so that ``Config(features=name)`` adds the features of ``subset`` (``at_level``:
     computed on each candidate's pyramid level instead of the input image); returns ``(name, the
@@ -179,7 +236,14 @@ def main(argv=None) -> int:
     ap.add_argument("--folds", action="store_true", help="5-fold check (bench/folds.py) instead of the validation split")
     ap.add_argument("--at-level", action="store_true", help="on each candidate's pyramid level, not the input image")
     ap.add_argument("--time", action="store_true", help="only time the nine features on MSRA-TD500 test candidates")
+    ap.add_argument("--batched", action="store_true",
+                    help="stroke_features_batched (features 0, 1, 5, 6 only) instead of the per-box version")
     args = ap.parse_args(argv)
+    if args.batched:
+        global stroke_features
+        if set(args.subset) - set("0156"):
+            ap.error(f"--batched computes features 0, 1, 5 and 6 only, got --subset {args.subset}")
+        stroke_features = stroke_features_batched
     name, orig = install(args.subset, args.at_level)
     if args.time:
         return time_features(name, orig)
