@@ -75,7 +75,8 @@ def _run_ns(tid):
 def test_pool_threads_are_pinned_one_per_cpu():
     info = tikernels.init()
     if not info.pinned_cpus:
-        pytest.skip("pool not pinned here (one CPU, TEXTLOC_PIN_THREADS=0 or no sched_setaffinity)")
+        pytest.skip("pool not pinned here (one CPU, not one pool thread per CPU, TEXTLOC_PIN_THREADS=0 "
+                    "or no sched_setaffinity)")
     assert len(info.pinned_cpus) == info.num_threads and len(set(info.pinned_cpus)) == info.num_threads
     pinned = _single_cpu_threads()
     assert sorted(pinned.values()) == sorted(info.pinned_cpus)
@@ -88,6 +89,15 @@ def test_pool_threads_are_pinned_one_per_cpu():
     assert tikernels.init(pin_threads=True) is info
     with pytest.raises(ValueError, match=r"already running with pin_threads=True; got pin_threads=False"):
         tikernels.init(pin_threads=False)
+
+
+def test_no_pinning_with_fewer_threads_than_cpus():
+    cpus = len(os.sched_getaffinity(0))
+    if cpus < 2:
+        pytest.skip("one CPU")
+    p = _py("import tikernels; print(tikernels.init().pinned_cpus)", TEXTLOC_NUM_THREADS=str(cpus - 1))
+    assert p.returncode == 0, p.stderr
+    assert p.stdout.strip() == "()"
 
 
 def test_pinning_off_from_environment():

@@ -337,8 +337,11 @@ def _pin_workers(new_threads, num_threads: int) -> tuple:
     ``new_threads`` are the threads ``ti.init`` started; the pool's are the
     last ``num_threads`` of them (taichi 1.7.4 makes its pool last, after its
     compilation threads).  Pool thread ``k`` goes to the ``k``-th CPU this
-    process may run on.  Nothing is pinned with one thread, with more pool
-    threads than CPUs, or where ``os.sched_setaffinity`` is missing or fails.
+    process may run on.  Nothing is pinned unless the pool has one thread per
+    such CPU (two or more): with fewer, every process would crowd the same
+    first CPUs (``TEXTLOC_NUM_THREADS=2`` in four processes on an 8-CPU
+    machine), and there are idle CPUs for a late worker anyway; nor where
+    ``os.sched_setaffinity`` is missing or fails.
 
     Why: the pool gives a parallel loop's chunks to whichever worker asks
     first (``ThreadPool::run``), and ``candidate_regions`` has one chunk per
@@ -354,14 +357,14 @@ def _pin_workers(new_threads, num_threads: int) -> tuple:
         return ()
     try:
         cpus = sorted(os.sched_getaffinity(0))
-        if num_threads > len(cpus):
+        if num_threads != len(cpus):
             return ()
         workers = sorted(new_threads)[-num_threads:]
         for tid, cpu in zip(workers, cpus):
             os.sched_setaffinity(tid, {cpu})
     except OSError:
         return ()
-    return tuple(cpus[:num_threads])
+    return tuple(cpus)
 
 
 def init(*, num_threads: int | None = None, cache_dir: str | os.PathLike | None = None,
