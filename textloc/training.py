@@ -324,7 +324,8 @@ def collect_images(samples, grays, config: Config, ops, *, positive: float = POS
         text, dc, height = _masks(s, gray.shape, scale)
         lab = label_candidates(cands.boxes, text, dc, positive=positive, negative=negative, height=height,
                                min_extent=min_extent, max_extent=max_extent,
-                               gt_boxes=np.asarray(s.boxes, np.float64)[~np.asarray(s.dont_care, bool)] * scale,
+                               gt_boxes=(np.asarray(s.boxes, np.float64)[~np.asarray(s.dont_care, bool)] * scale
+                                         if min_complete > 0 else None),
                                min_complete=min_complete, pad=config.box_pad)
         n_amb += int(np.sum(lab < 0))
         use = lab >= 0
