@@ -100,6 +100,29 @@ def test_no_pinning_with_fewer_threads_than_cpus():
     assert p.stdout.strip() == "()"
 
 
+def test_pinning_is_all_or_none(monkeypatch):
+    from tikernels import _runtime
+
+    cpus = sorted(os.sched_getaffinity(0))
+    if len(cpus) < 2:
+        pytest.skip("one CPU")
+    calls = []
+
+    def setaff(tid, mask):
+        calls.append((tid, set(mask)))
+        if len(calls) == 2:
+            raise PermissionError("not allowed")
+
+    monkeypatch.setattr(_runtime.os, "sched_setaffinity", setaff)
+    threads = list(range(100, 100 + len(cpus) + 3))
+    assert _runtime._pin_workers(threads, len(cpus)) == ()
+    # the first pool thread was pinned, the second refused: the first is given all the CPUs back
+    assert calls[:2] == [(threads[3], {cpus[0]}), (threads[4], {cpus[1]})]
+    assert calls[2:] == [(threads[3], set(cpus))]
+    calls.clear()
+    assert _runtime._pin_workers(threads, len(cpus) - 1) == () and calls == []  # not one thread per CPU
+
+
 def test_pinning_off_from_environment():
     code = ("import os, tikernels; info = tikernels.init(); "
             "print(info.pinned_cpus, sum(len(os.sched_getaffinity(int(t))) == 1 for t in os.listdir('/proc/self/task')))")

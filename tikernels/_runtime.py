@@ -360,9 +360,17 @@ def _pin_workers(new_threads, num_threads: int) -> tuple:
         if num_threads != len(cpus):
             return ()
         workers = sorted(new_threads)[-num_threads:]
+    except OSError:
+        return ()
+    done = []
+    try:
         for tid, cpu in zip(workers, cpus):
             os.sched_setaffinity(tid, {cpu})
-    except OSError:
+            done.append(tid)
+    except OSError:  # all or none: free the threads already pinned
+        for tid in done:
+            with contextlib.suppress(OSError):
+                os.sched_setaffinity(tid, set(cpus))
         return ()
     return tuple(cpus)
 
