@@ -7,7 +7,7 @@ Usage::
 On the training images only (MSRA-TD500 ``train``, AU-MSTR latin ``train``,
 longest side 640), ``TextLocalizer.detect`` of the default preset runs with
 its SVM replaced by an oracle that knows the ground truth; everything after
-the SVM (score threshold, NMS, box padding) is unchanged.  Two oracles:
+the SVM (score threshold, NMS, box padding) is unchanged.  The oracles:
 
 * ``labels``: a candidate is text when the training rule labels it text
   (:func:`textloc.training.label_candidates`: >= ``POSITIVE_COVER`` of its
@@ -59,7 +59,10 @@ class _Oracle:
 
 
 def oracle_scores(kind, sample, gray, scale, config, ops):
-    """+1 (text) / -1 per candidate of ``gray`` by the oracle ``kind`` ("labels" or "IoU")."""
+    """+1 (text) / -1 per candidate of ``gray`` by the oracle ``kind`` ("labels", "labels@R" or "IoU").
+
+    (The candidates are extracted here and again by ``detect``: twice per image, to leave
+    ``detect`` itself untouched.)"""
     cands = extract_candidates(gray, config, ops, keep_masks=False)
     if len(cands) == 0:
         return np.zeros(0)

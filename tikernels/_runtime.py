@@ -16,9 +16,9 @@ Taichi keeps a single runtime per process; it is not thread-safe, and a second
   done once): ~25 us a launch instead of ~130 us.
 * Taichi's pool threads are pinned one per CPU (:func:`_pin_workers`, on
   Linux; ``TEXTLOC_PIN_THREADS=0`` or ``init(pin_threads=False)`` turns it
-  off): the pool hands a loop's chunks to whichever worker asks first, and an
-  unpinned worker woken on the CPU its sibling was just woken on often came
-  too late for any chunk, so one thread did all the work.
+  off): the pool hands a loop's chunks to whichever worker asks first, and
+  unpinned the second worker often came too late for any chunk (both had last
+  run on one CPU), so one thread did all the work.
 * Taichi builds a field tree (``ti.init``, ``FieldsBuilder.finalize``) only on
   the thread that called ``ti.init``; on any other thread it raises and the
   next call crashes the process.  So the runtime lives on one daemon thread of
@@ -345,8 +345,9 @@ def _pin_workers(new_threads, num_threads: int) -> tuple:
 
     Why: the pool gives a parallel loop's chunks to whichever worker asks
     first (``ThreadPool::run``), and ``candidate_regions`` has one chunk per
-    thread.  Unpinned, both workers were often woken on one CPU, the second
-    came too late for a chunk and one thread did all the work: on the 2-vCPU
+    thread.  Unpinned, the second worker often came too late for a chunk (after
+    200 ``detect()`` calls both had last run on CPU 0: woken on one CPU, as far
+    as we can tell) and one thread did all the work: on the 2-vCPU
     machine of ``bench/RESULTS.md``, ``detect()`` medians over the 200
     MSRA-TD500 test images at 640 px, 8 alternating rounds in one process,
     unpinned 2.97-3.90 ms (median 3.36), pinned 2.89-2.99 ms (median 2.94);
