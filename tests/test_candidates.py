@@ -331,20 +331,25 @@ def _sorted_rows(a):
 
 
 def check_regions(images, close_sizes, connectivity=8, **kw):
-    """candidate_regions against, per image, the reference chain and labelling (and tikernels.label's
-    raster numbering); returns its result."""
+    """candidate_regions, with byte masks and with packed ones, against, per image, the reference chain
+    and labelling (and tikernels.label's raster numbering); returns its result (byte masks)."""
     got = tikernels.candidate_regions(images, close_sizes=close_sizes, connectivity=connectivity, **kw)
-    assert len(got) == len(images)
-    for i, (img, cs, (mask, t, stats)) in enumerate(zip(images, close_sizes, got)):
+    packed = tikernels.candidate_regions(images, close_sizes=close_sizes, connectivity=connectivity, packed=True,
+                                         **kw)
+    assert len(got) == len(images) == len(packed)
+    for i, (img, cs, (mask, t, stats), (pmask, pt, pstats)) in enumerate(zip(images, close_sizes, got, packed)):
         rmask, rt = ref.candidate_map(img, close_size=cs, **kw)
         where = f"image {i} of {len(images)}, shape {img.shape}, close {cs}, {kw}"
-        assert t == rt and isinstance(t, int), where
+        assert t == rt and isinstance(t, int) and pt == rt, where
         assert mask.dtype == np.uint8 and mask.shape == img.shape, where
         assert_array_equal(mask, rmask, err_msg=where)
+        assert isinstance(pmask, tikernels.PackedMask) and pmask.shape == img.shape, where
+        assert_array_equal(np.asarray(pmask), rmask, err_msg=where)
         assert stats.dtype == np.int32 and stats.shape[1:] == (5,), where
         assert_array_equal(_sorted_rows(stats), _sorted_rows(ref.label(rmask, connectivity=connectivity)[0]),
                            err_msg=where)
         assert_array_equal(stats, tikernels.label(rmask, connectivity=connectivity)[0], err_msg=where)
+        assert_array_equal(pstats, stats, err_msg=where)
     return got
 
 
@@ -418,9 +423,37 @@ def test_candidate_regions_in_threads_equal_serial(rng):
             assert_array_equal(sa, sb)
 
 
+def test_packed_mask_slices_like_an_array(rng):
+    # crops at every bit offset and size, across word boundaries, against the byte mask's own slices
+    img = text_like((70, 300), rng)
+    (mask, _, _), = tikernels.candidate_regions([img], close_sizes=[(3, 15)], smooth="box", threshold_mode="otsu")
+    (pm, _, _), = tikernels.candidate_regions([img], close_sizes=[(3, 15)], smooth="box", threshold_mode="otsu",
+                                              packed=True)
+    assert mask.any() and repr(pm) == "PackedMask(shape=(70, 300))"
+    for _ in range(200):
+        y0, x0 = int(rng.integers(0, 70)), int(rng.integers(0, 300))
+        y1, x1 = y0 + int(rng.integers(0, 40)), x0 + int(rng.integers(0, 140))
+        sub = pm[y0:y1, x0:x1]
+        assert sub.shape == mask[y0:y1, x0:x1].shape
+        assert_array_equal(np.asarray(sub), mask[y0:y1, x0:x1])
+        assert_array_equal(np.asarray(sub[1:, 3:]), mask[y0:y1, x0:x1][1:, 3:])  # a window of a window
+    assert_array_equal(np.asarray(pm[-5:, :-7]), mask[-5:, :-7])
+    assert np.asarray(pm[3:3, :]).shape == (0, 300)
+    assert np.asarray(pm, dtype=bool).dtype == bool
+
+
+@pytest.mark.parametrize("key", [1, (slice(None), 2), (slice(None, None, 2), slice(None)), "x",
+                                 (slice(None),) * 3])
+def test_packed_mask_refuses_other_indexing(key):
+    pm = tikernels.PackedMask(np.zeros((2, 1), np.uint64), 0, 0, (2, 64))
+    with pytest.raises(TypeError, match="a PackedMask takes \\[rows, cols\\] slices with step 1, got"):
+        pm[key]
+
+
 @pytest.mark.parametrize(
     "images, kwargs, exc, match",
     [
+        ([np.zeros((4, 4), np.uint8)], {"packed": "yes"}, TypeError, "packed must be a bool, got 'yes'"),
         (np.zeros((2, 4, 4), np.uint8), {}, TypeError, "images must be a list or tuple of 2-D arrays, got ndarray"),
         ([], {}, ValueError, "images must hold 1 to 8 images, got 0"),
         ([np.zeros((4, 4), np.uint8)] * 9, {"close_sizes": [(1, 1)] * 9}, ValueError, "got 9"),

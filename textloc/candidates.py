@@ -35,12 +35,17 @@ MIN_LEVEL_SIDE = 8
 
 @dataclasses.dataclass(frozen=True)
 class Level:
-    """One scale of the search: its size relative to the input, threshold and candidate mask."""
+    """One scale of the search: its size relative to the input, threshold and candidate mask.
+
+    ``mask`` is the level's (h, w) 0 / 255 candidate mask: a uint8 array, or (from the Taichi
+    backend) a :class:`tikernels.PackedMask`, one bit per pixel, which slices like an array
+    and gives the uint8 array through ``np.asarray``; None when masks are not kept.
+    """
 
     scale_x: float
     scale_y: float
     threshold: int
-    mask: "np.ndarray | None"
+    mask: "np.ndarray | tikernels.PackedMask | None"
     connectivity: int = 8
 
 
@@ -108,7 +113,8 @@ def _component_rect(mask: np.ndarray, x: int, y: int, w: int, h: int):
     bounding box is ``x, y, w, h``: its outer contour is the one whose bounding rectangle is the
     whole crop (8-connected ``cv2.findContours``; the rectangle of a pixel set is that of its
     outer boundary, so this equals ``minAreaRect`` of all its pixels at a tenth of the cost)."""
-    contours, _ = cv2.findContours(mask[y : y + h, x : x + w], cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    crop = np.asarray(mask[y : y + h, x : x + w])  # (a view of an ndarray; a PackedMask's crop unpacked)
+    contours, _ = cv2.findContours(crop, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
     if len(contours) == 1:  # (the component always has one: a lone contour is its)
         return cv2.minAreaRect(contours[0])
     whole = [c for c in contours if cv2.boundingRect(c) == (0, 0, w, h)]

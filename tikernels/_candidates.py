@@ -37,6 +37,10 @@ How the kernel works
   into one with a ``(2r-1) x (2c-1)`` rectangle anchored at twice the anchor
   (exact with replicated borders: composing clipped windows on a rectangle
   clips the summed window).
+* With ``packed=True`` (what ``textloc`` asks for) pass 2 leaves the masks as
+  its bit rows, 64 pixels a word (:class:`PackedMask`), and the labelling
+  reads those words directly, instead of spreading each bit to a byte and
+  packing the bytes back.
 * Thresholding commutes with flat min/max (``max > t`` iff some pixel ``> t``),
   so ``closing(D) > t`` is the binary closing of ``D > t``: pass 2 works on
   bit rows (64 pixels per word), ``|`` and ``&`` over windows grown by
@@ -52,8 +56,9 @@ How the kernel works
   (:func:`otsu_level`), and a second launch makes the mask.
 
 Measured and not kept (``bench/profile_detect.py --tasks`` gives the per-pass
-times; in ``detect()`` pass 1 takes ~0.77 ms, pass 2 ~0.32, the labelling
-~0.23 at 640, means over the 200 MSRA-TD500 test images with the pool threads
+times; in ``detect()`` pass 1 takes ~0.77 ms, pass 2 ~0.25, the labelling
+~0.18 at 640 with packed masks (~0.31 and ~0.23 with byte masks), means over
+the 200 MSRA-TD500 test images with the pool threads
 pinned (``tikernels._runtime._pin_workers``); unpinned they were ~0.9-1.2,
 ~0.4 and ~0.25, one worker often doing every band; the items below were
 measured unpinned):
@@ -89,7 +94,7 @@ from ._runtime import LOCK, launch, on_runtime_thread, ti_module
 from ._swar import HI, LANES, LO7, _macro, box_magic, funcs
 from ._validate import as_int, as_ksize, as_u8_image
 
-__all__ = ["candidate_map", "candidate_regions", "otsu_level", "MAX_SEGMENTS"]
+__all__ = ["candidate_map", "candidate_regions", "otsu_level", "MAX_SEGMENTS", "PackedMask"]
 
 _SMOOTH = {"none": 0, "morph": 1, "box": 2}
 _MODES = {"fixed": 0, "mean": 1, "otsu": 2}
@@ -224,7 +229,6 @@ def _kernels(vcap: int):
     px2 = ti.types.ndarray(dtype=ti.types.vector(L, u8), ndim=2)  # (H, W64 / L) grey elements
     runs_t = ti.types.ndarray(dtype=ti.types.vector(8, i32), ndim=1)  # the labelling's scratch
     i32_2d = ti.types.ndarray(dtype=i32, ndim=2)  # the labelling's output
-    label_all = _label_kernels().label_all
 
     fb = ti.FieldsBuilder()
     vf = ti.Vector.field(L, u8)  # grey rows: 4 regions + a row buffer per band
@@ -367,14 +371,18 @@ def _kernels(vcap: int):
         return (s, par(0), H, W, cr, NE, HALO, (H + NB - 1) // NB + 2 * HALO, y0, y1, b * BAND - (y0 - HALO) * NE,
                 m0, m1, ti.max(m0 - cu, 0), ti.min(m1 + cr - 1 - cu, H))
 
-    def make_fused(BOX, MODE, LABEL):
+    def make_fused(BOX, MODE, LABEL, PACKED):
         """The fused kernel for smoothing "box" (BOX) or "morph"/"none", threshold mode MODE (0, 1, 2),
-        and (LABEL) the labelling of the whole output after the maps.
+        (LABEL) the labelling of the whole output after the maps, and (PACKED) the masks written one
+        bit per pixel (``dst`` words of 64 pixels, as pass 2 makes them) instead of one byte.
 
         Each combination is its own compiled kernel carrying only its code: a
         process's first call pays Python's AST transform and LLVM's code
         generation (the offline cache holds LLVM IR) for that variant only.
         """
+
+        label_all = _label_kernels(PACKED).label_all if LABEL else None
+        DW = 1 if PACKED else 8  # dst words per 64 pixels
 
         @ti.kernel
         def fused(src: px2, dst: nd2, seg: ti.types.ndarray(dtype=i64, ndim=2), runs: runs_t, out: i32_2d,
@@ -580,14 +588,18 @@ def _kernels(vcap: int):
                     vb = ti.cast(W - 64 * (NW - 1), u64)  # valid bits of the last word, 1..64
                     tail = ((u64(1) << (vb - u64(1))) << u64(1)) - u64(1)
                     for r in range(y0, y1):
-                        for k in range(dst.shape[1] // 8):  # (words past the segment's width: background)
+                        # (words past the segment's width: background)
+                        for k in range(dst.shape[1] // DW):
                             bits = u64(0)
                             if k < NW - 1:
                                 bits = bf[borg + r * NW + k]
                             elif k == NW - 1:
                                 bits = bf[borg + r * NW + k] & tail
-                            for j in ti.static(range(8)):
-                                dst[Y + r, 8 * k + j] = spread_bits((bits >> sw.k64(8 * j)) & sw.k64(0xFF))
+                            if ti.static(PACKED):
+                                dst[Y + r, k] = bits
+                            else:
+                                for j in ti.static(range(8)):
+                                    dst[Y + r, 8 * k + j] = spread_bits((bits >> sw.k64(8 * j)) & sw.k64(0xFF))
 
             ret = 0  # the component count (with LABEL), -1 on a near tie
             if ti.static(LABEL):
@@ -600,8 +612,8 @@ def _kernels(vcap: int):
         return fused
 
     @functools.lru_cache(maxsize=None)
-    def fused(box: bool, mode: int, label: bool):
-        return make_fused(box, mode, label)
+    def fused(box: bool, mode: int, label: bool, packed: bool = False):
+        return make_fused(box, mode, label, packed)
 
     return types.SimpleNamespace(fused=fused, read_hist=read_hist)
 
@@ -679,20 +691,21 @@ def _plan(shapes, closes, rows, opts, label_d, nthreads):
     return seg, need, c0, sr | sc << 8 | er << 16 | ec << 24 | magic << 32
 
 
-def _run(src, dst, shapes, closes, rows, opts, label_d):
+def _run(src, dst, shapes, closes, rows, opts, label_d, packed=False):
     """One launch of the fused kernel over the segments ``shapes`` (``(h, w)`` at rows ``rows`` of
     ``src`` / ``dst``), closing sizes ``closes``; then, on an Otsu near tie, the exact levels and a
     second launch.  ``label_d``: None (no labelling) or the labelling's ``d`` (1: 8-connected).
+    ``packed``: ``dst`` words hold 64 pixels (one bit each), else 8 (a byte each).
     Returns ``(ts, count)``: the thresholds used and the component count (0 without labelling);
     call under LOCK."""
     template, need, c0, c1 = _plan(tuple(shapes), tuple(closes), tuple(rows), opts, label_d, _nbands())
     seg = template.copy()
     k = _kernels_for(need)
-    fused = k.fused(opts[0] == 2, opts[5], label_d is not None)
+    fused = k.fused(opts[0] == 2, opts[5], label_d is not None, packed)
     if label_d is None:
         runs, out = _NO_RUNS, _NO_OUT
     else:
-        sc = _LabelScratch.fit(dst.shape[0], dst.shape[1] * 8)
+        sc = _LabelScratch.fit(dst.shape[0], dst.shape[1] * (64 if packed else 8))
         runs, out = sc.runs, sc.out
     count = int(launch(fused, src, dst, seg, runs, out, c0 | 3 << 10, c1))
     if count < 0:  # an Otsu near tie: decide those levels exactly, then make the masks with them
@@ -788,6 +801,7 @@ def candidate_regions(
     threshold_mode="mean",
     threshold_factor=1.0,
     threshold_value=None,
+    packed=False,
 ):
     """Candidate maps of several images and the connected components of each, in one kernel launch.
 
@@ -807,13 +821,18 @@ def candidate_regions(
     connectivity : {8, 4}
     smooth, smooth_size, se_size, threshold_mode, threshold_factor, threshold_value
         As for :func:`candidate_map`, shared by all images.
+    packed : bool
+        Return each mask as a :class:`PackedMask` (one bit per pixel, as the kernel makes it)
+        instead of uint8: the kernel then skips writing a byte per pixel and the labelling reads
+        64 pixels a word (in ``detect()`` at 640, kernel profiler means: pass 2 0.250 instead of
+        0.314 ms, the labelling 0.181 instead of 0.230).
 
     Returns
     -------
     list of (mask, t, stats)
-        Per image: its (H, W) uint8 0 / 255 mask (a view into one buffer, read-only use), its
-        threshold and the ``x, y, w, h, area`` int32 rows of its components in raster order of
-        their first pixel (as :func:`tikernels.label`).
+        Per image: its (H, W) uint8 0 / 255 mask (a view into one buffer, read-only use) or, with
+        ``packed``, its :class:`PackedMask`; its threshold; and the ``x, y, w, h, area`` int32 rows
+        of its components in raster order of their first pixel (as :func:`tikernels.label`).
 
     Examples
     --------
@@ -823,7 +842,13 @@ def candidate_regions(
     ...     smooth="none", threshold_mode="fixed", threshold_value=10)
     >>> t, st.tolist(), m2.shape, st2.tolist()
     (10, [[4, 2, 7, 4, 28]], (5, 16), [[0, 2, 11, 3, 33]])
+    >>> (p, _, _), _ = tikernels.candidate_regions([a, a[:5].copy()], close_sizes=[(1, 1), (3, 9)],
+    ...     smooth="none", threshold_mode="fixed", threshold_value=10, packed=True)
+    >>> p.shape, bool((np.asarray(p) == m).all())
+    ((8, 16), True)
     """
+    if not isinstance(packed, (bool, np.bool_)):
+        raise TypeError(f"packed must be a bool, got {packed!r}")
     if isinstance(images, np.ndarray) or not isinstance(images, (list, tuple)):
         raise TypeError(f"images must be a list or tuple of 2-D arrays, got {type(images).__name__}")
     if not 1 <= len(images) <= MAX_SEGMENTS:
@@ -845,15 +870,70 @@ def candidate_regions(
         h, w = g.shape
         src[r : r + h, :w] = g
         src[r : r + h, w:] = 0
-    dst = np.empty((y - 1, wp), np.uint8)
+    words = np.empty((y - 1, wp // 64 if packed else wp // 8), np.uint64)
     shapes = [g.shape for g in imgs]
     with LOCK:
-        ts, n = _run(src.reshape(y - 1, wp // LANES, LANES), dst.view(np.uint64), shapes, closes, rows, opts, d)
+        ts, n = _run(src.reshape(y - 1, wp // LANES, LANES), words, shapes, closes, rows, opts, d, bool(packed))
         stats = _LabelScratch.out[1 : n + 1].copy()
     cut = np.searchsorted(stats[:, 1], rows + [y])
+    dst = words if packed else words.view(np.uint8)
     result = []
     for s, ((h, w), r) in enumerate(zip(shapes, rows)):
         st = stats[cut[s] : cut[s + 1]]
         st[:, 1] -= r
-        result.append((dst[r : r + h, :w], ts[s], st))
+        result.append((PackedMask(dst, r, 0, (h, w)) if packed else dst[r : r + h, :w], ts[s], st))
     return result
+
+
+#: byte -> its 8 pixels, 0 / 255, lowest bit first
+_BYTE_PIXELS = np.unpackbits(np.arange(256, dtype=np.uint8)[:, None], axis=1, bitorder="little") * np.uint8(255)
+
+
+class PackedMask:
+    """A binary mask stored one bit per pixel, as :func:`candidate_regions` with ``packed=True``
+    returns it.
+
+    The mask is rows ``y0 .. y0 + h - 1`` and columns ``x0 .. x0 + w - 1`` (``shape = (h, w)``)
+    of ``words``, a 2-D uint64 array in which bit ``k`` of word ``j`` of a row is pixel ``64 j +
+    k``.  ``mask[r0:r1, c0:c1]`` is the sub-mask (no copy, as for an ndarray) and
+    ``np.asarray(mask)`` the (h, w) uint8 0 / 255 image, unpacked on demand: unpack only the
+    crops you need.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> words = np.array([[0b1011], [1 << 63]], np.uint64)
+    >>> m = PackedMask(words, 0, 0, (2, 64))
+    >>> np.asarray(m[:, :4]).tolist(), np.asarray(m[1:, 62:]).tolist()
+    ([[255, 255, 0, 255], [0, 0, 0, 0]], [[0, 255]])
+    """
+
+    __slots__ = ("words", "y0", "x0", "shape")
+
+    def __init__(self, words: np.ndarray, y0: int, x0: int, shape):
+        self.words, self.y0, self.x0, self.shape = words, y0, x0, tuple(shape)
+
+    def __getitem__(self, key) -> "PackedMask":
+        try:
+            rows, cols = key
+            r0, r1, rstep = rows.indices(self.shape[0])
+            c0, c1, cstep = cols.indices(self.shape[1])
+        except (TypeError, ValueError, AttributeError):
+            rstep = None
+        if rstep != 1 or cstep != 1:
+            raise TypeError(f"a PackedMask takes [rows, cols] slices with step 1, got {key!r}")
+        return PackedMask(self.words, self.y0 + r0, self.x0 + c0, (max(r1 - r0, 0), max(c1 - c0, 0)))
+
+    def __array__(self, dtype=None, copy=None):
+        h, w = self.shape
+        if h == 0 or w == 0:
+            return np.zeros((h, w), dtype or np.uint8)
+        j0, j1 = self.x0 // 64, -(-(self.x0 + w) // 64)
+        # little-endian words: byte k of a word holds pixels 8 k .. 8 k + 7, lowest bit first; each
+        # byte becomes its 8 pixels through a table (np.take: 2x faster than unpackbits, then * 255)
+        b = self.words[self.y0 : self.y0 + h, j0:j1].view(np.uint8)
+        out = np.take(_BYTE_PIXELS, b, axis=0).reshape(h, -1)[:, self.x0 - 64 * j0 : self.x0 - 64 * j0 + w]
+        return out if dtype is None else out.astype(dtype)
+
+    def __repr__(self) -> str:
+        return f"PackedMask(shape={self.shape})"

@@ -76,12 +76,14 @@ COUNT, OFFSET = range(2)
 
 
 @functools.lru_cache(maxsize=None)
-def _kernels(nthreads: int, min_block: int, blocks_per_thread: int) -> types.SimpleNamespace:
+def _kernels(nthreads: int, min_block: int, blocks_per_thread: int, packed: bool = False) -> types.SimpleNamespace:
     """The two kernels (stats only; stats and label image), built once per process.
 
     ``min_block`` and ``blocks_per_thread`` are :data:`_MIN_BLOCK` and
     :data:`_BLOCKS_PER_THREAD`, parameters so that tests can make small
-    images span many blocks.
+    images span many blocks.  With ``packed`` the mask ``words`` hold 64
+    pixels each, one bit per pixel (bit k of word j: pixel ``64 j + k``), as
+    the candidate kernel makes them, instead of 8 bytes (one per pixel).
     """
     if sys.byteorder != "little":  # the run scan reads pixel k of a word from its byte k
         raise RuntimeError("tikernels.label needs a little-endian machine")
@@ -102,6 +104,8 @@ def _kernels(nthreads: int, min_block: int, blocks_per_thread: int) -> types.Sim
     # vector ndarray ``runs`` trip an assertion in Taichi 1.7.4's scalarize
     # pass and abort the process).
     niter = 512 * nthreads
+    PIXELS_PER_WORD = 64 if packed else 8  # pixels per mask word
+    WORDS_PER_CHUNK = 64 // PIXELS_PER_WORD  # words per 64-pixel chunk of a row
 
     @ti.func
     def take(out: ti.template(), h, block, counter):
@@ -198,16 +202,19 @@ def _kernels(nthreads: int, min_block: int, blocks_per_thread: int) -> types.Sim
         # the runs of row y: 64 pixels at a time as a bit mask whose
         # transitions are found with ctz
         nw = words.shape[1]
-        nchunks = (nw + 7) // 8
+        nchunks = (nw + WORDS_PER_CHUNK - 1) // WORDS_PER_CHUNK
         base = h + y * cap
         n = 0
         inrun = 0
         s = 0
         for c in range(nchunks):
             bits = ti.u64(0)
-            w0 = c * 8
-            for q in range(ti.min(8, nw - w0)):
-                bits |= nz_bits(words[y, w0 + q]) << ti.cast(8 * q, ti.u64)
+            if ti.static(packed):
+                bits = words[y, c]
+            else:
+                w0 = c * 8
+                for q in range(ti.min(8, nw - w0)):
+                    bits |= nz_bits(words[y, w0 + q]) << ti.cast(8 * q, ti.u64)
             # bit j of t: pixel c * 64 + j differs from its left neighbour
             t = bits ^ ((bits << ti.u64(1)) | ti.cast(inrun, ti.u64))
             while t != 0:
@@ -375,7 +382,7 @@ def _kernels(nthreads: int, min_block: int, blocks_per_thread: int) -> types.Sim
     @ti.func
     def geometry(words: ti.template()):
         h = words.shape[0]
-        cap = words.shape[1] * 4  # ceil(padded width / 2): the most runs a row can hold
+        cap = words.shape[1] * (PIXELS_PER_WORD // 2)  # padded width / 2: the most runs a row can hold
         block = ti.max(min_block, (h + blocks_per_thread * nthreads - 1) // (blocks_per_thread * nthreads))
         return h, cap, block, (h + block - 1) // block
 
@@ -434,11 +441,12 @@ def _kernels(nthreads: int, min_block: int, blocks_per_thread: int) -> types.Sim
     return types.SimpleNamespace(stats=stats_kernel, labels=labels_kernel, label_all=label_all)
 
 
-def label_kernels() -> types.SimpleNamespace:
+def label_kernels(packed: bool = False) -> types.SimpleNamespace:
     """The kernels of :func:`_kernels` for this runtime, and ``label_all(words, runs, out, labels, d,
     paint)``, the labelling as a ``ti.func`` for other kernels to end with (its loops are top-level
-    loops of the caller: call it at the top level of a kernel)."""
-    return _kernels(runtime_info().num_threads, _MIN_BLOCK, _BLOCKS_PER_THREAD)
+    loops of the caller: call it at the top level of a kernel).  ``packed``: the masks hold one bit
+    per pixel (see :func:`_kernels`)."""
+    return _kernels(runtime_info().num_threads, _MIN_BLOCK, _BLOCKS_PER_THREAD, packed)
 
 
 class _Scratch:
