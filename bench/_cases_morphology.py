@@ -5,7 +5,9 @@ Each case runs ``tikernels.<op>`` against the OpenCV chain of
 :mod:`tikernels.reference` on the same input; ``check`` compares the outputs
 bit-exactly (and the threshold ``t`` for the candidate map; the component
 stats as sets, OpenCV numbering them differently).  One more case compares
-``candidate_regions`` with the same work as four tikernels launches.
+``candidate_regions`` with the same work as four tikernels launches, and one
+times it with ``packed=True`` (the masks one bit per pixel), as ``detect()``
+calls it.
 """
 
 from __future__ import annotations
@@ -92,6 +94,11 @@ def cases(gray: np.ndarray, size_name: str) -> list:
     add("maps + labels, 2 passes", regions,
         lambda: ref.candidate_regions(images, close_sizes=closes, **opts), "OpenCV chain + CCL", _same_regions)
     add("maps + labels, 2 passes", regions, separate, "tikernels, 4 launches", _same_regions)
+    # as detect() calls it: the masks left one bit per pixel (tikernels.PackedMask)
+    add("maps + labels, 2 passes, packed", lambda: tikernels.candidate_regions(images, close_sizes=closes, packed=True,
+                                                                               **opts),
+        lambda: ref.candidate_regions(images, close_sizes=closes, **opts), "OpenCV chain + CCL",
+        lambda a, b: _same_regions([(np.asarray(m), t, s) for m, t, s in a], b))
     return out
 
 

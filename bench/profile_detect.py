@@ -163,7 +163,8 @@ def task_breakdown(imgs, repeats):
         for _ in range(3):
             tikernels.candidate_regions(ims, close_sizes=[cfg.first_close_size, cfg.close_size], smooth=cfg.smooth,
                                         smooth_size=cfg.smooth_size, se_size=cfg.se_size,
-                                        threshold_mode=cfg.threshold_mode, threshold_factor=cfg.threshold_factor)
+                                        threshold_mode=cfg.threshold_mode, threshold_factor=cfg.threshold_factor,
+                                        packed=True)  # (as detect calls it)
     hot = table()
     return {k: (v, hot.get(k, float("nan"))) for k, v in in_detect.items() if v >= 0.005}
 
