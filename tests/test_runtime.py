@@ -203,6 +203,34 @@ def test_fast_launch_equals_taichi_path_and_falls_back():
     assert k._tikernels_fast is fast
 
 
+def test_fast_launch_reuses_its_context_and_sets_what_changed():
+    """The fast path keeps one launch context and sets only the arguments that differ from the
+    previous launch: every launch must still see its own arrays (also one at the address of the
+    previous, with another shape) and scalars."""
+    from tikernels._runtime import launch
+
+    k = _demo_kernel()
+
+    def model(a, v, s, f):  # what the kernel does, in NumPy
+        a[:] = a * 2 + s
+        tot = int(a.astype(np.int64).sum())
+        a[0] += int(f)
+        v += 1
+        return tot
+
+    a, v = np.arange(5, dtype=np.int32), np.zeros((5, 2), np.int32)
+    b, w = np.arange(8, dtype=np.int32) - 3, np.zeros((8, 2), np.int32)
+    launch(k, a.copy(), v.copy(), 0, 0.0)  # through Taichi: builds the fast path
+    assert k._tikernels_fast
+    steps = [(a, v, 3, 1.0), (a, v, 3, 1.0), (b, w, 3, 1.0), (a, v, 5, 1.0), (b, w, 5, 0.0), (a[:3], v[:3], 5, 0.0),
+             (a, v, 5, 0.0), (b, w, -1, 2.0), (b, w, -1, 2.0)]
+    for i, (x, y, s, f) in enumerate(steps):
+        xm, ym = x.copy(), y.copy()
+        want = model(xm, ym, s, f)
+        assert launch(k, x, y, s, f) == want, i
+        assert np.array_equal(x, xm) and np.array_equal(y, ym), i
+
+
 def test_kernels_the_fast_path_does_not_cover_go_through_taichi():
     from tikernels._runtime import launch, ti_module
 

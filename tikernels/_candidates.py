@@ -699,7 +699,10 @@ def _run(src, dst, shapes, closes, rows, opts, label_d, packed=False):
     Returns ``(ts, count)``: the thresholds used and the component count (0 without labelling);
     call under LOCK."""
     template, need, c0, c1 = _plan(tuple(shapes), tuple(closes), tuple(rows), opts, label_d, _nbands())
-    seg = template.copy()
+    seg = _SEG.get(len(shapes))
+    if seg is None:  # (one buffer per segment count, reused: the launch then keeps its address)
+        seg = _SEG[len(shapes)] = np.empty_like(template)
+    np.copyto(seg, template)
     k = _kernels_for(need)
     fused = k.fused(opts[0] == 2, opts[5], label_d is not None, packed)
     if label_d is None:
@@ -720,6 +723,7 @@ def _run(src, dst, shapes, closes, rows, opts, label_d, packed=False):
     return seg[:, 263].tolist(), count
 
 
+_SEG = {}  # segment count -> the kernel's per-segment argument (filled from _plan's template; use under LOCK)
 _NO_RUNS = np.zeros((1, 8), np.int32)  # the labelling's arguments when it is not compiled in
 _NO_OUT = np.zeros((1, 5), np.int32)
 

@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import atexit
 import contextlib
+import ctypes
 import dataclasses
 import functools
 import linecache
@@ -496,6 +497,15 @@ def launch(kernel, *args):
         return ret
 
 
+def _address(a: np.ndarray) -> int:
+    """``a.ctypes.data`` in a third of its time (~1 instead of ~3 us); read-only arrays, which
+    ``from_buffer`` refuses, take the slow way."""
+    try:
+        return ctypes.addressof(ctypes.c_char.from_buffer(a))
+    except (TypeError, ValueError):
+        return a.ctypes.data
+
+
 class _FastLaunch:
     """Launch one compiled instance of a Taichi kernel with what Taichi's ``Kernel.launch_kernel``
     does for C-contiguous NumPy arrays and Python ints / floats, and nothing else.
@@ -507,9 +517,15 @@ class _FastLaunch:
     (so the same compiled instance applies), are C-contiguous NumPy arrays, and that the
     scalars are ints / floats: anything else goes through Taichi.  Values are not
     range-checked here: every public function validates its inputs before launching.
+
+    One launch context is kept and reused (calls are serialised by :data:`LOCK`): an
+    argument equal to the one set at the previous launch (an array at the same address with
+    the same size and shape, a scalar of the same value) is not set again.  Setting an array
+    costs ~5 us, a scalar ~1 us; ``detect()`` makes two launches with 7 and 2 arguments, of
+    which the label scratch, the kernels' parameters and often the buffers repeat.
     """
 
-    __slots__ = ("t_kernel", "kinds", "arrays", "ret", "compiled")
+    __slots__ = ("t_kernel", "kinds", "arrays", "ret", "compiled", "ctx", "last")
 
     def __init__(self, t_kernel, kinds, arrays, ret):
         self.t_kernel = t_kernel
@@ -517,6 +533,8 @@ class _FastLaunch:
         self.arrays = arrays  # per argument: (dtype, ndim, element shape) or None
         self.ret = ret  # None, "int" or "float"
         self.compiled = None  # (program, its compiled kernel data), looked up at the first call
+        self.ctx = None  # the launch context, made at the first call and reused
+        self.last = [None] * len(kinds)  # per argument: what the context holds
 
     @classmethod
     def build(cls, kernel, args):
@@ -582,18 +600,27 @@ class _FastLaunch:
             prog = impl.get_runtime().prog  # one program per process (see init): both stay valid
             self.compiled = (prog, prog.compile_kernel(prog.config(), prog.get_device_caps(), self.t_kernel))
         prog, compiled = self.compiled
-        ctx = self.t_kernel.make_launch_context()
+        if self.ctx is None:
+            self.ctx = self.t_kernel.make_launch_context()
+        ctx, last = self.ctx, self.last
         for i, (a, kind) in enumerate(zip(args, self.kinds)):
             k = kind[0]
             if k == "array":
-                shape = a.shape[: a.ndim - kind[1]] if kind[1] else a.shape
-                ctx.set_arg_external_array_with_shape((i,), a.ctypes.data, a.nbytes, shape, 0)
-            elif k == "int":
-                ctx.set_arg_int((i,), a)
-            elif k == "uint":
-                ctx.set_arg_uint((i,), a)
+                held = (_address(a), a.nbytes, a.shape)
+                if held != last[i]:
+                    ctx.set_arg_external_array_with_shape((i,), held[0], held[1],
+                                                          a.shape[: a.ndim - kind[1]] if kind[1] else a.shape, 0)
+                    last[i] = held
             else:
-                ctx.set_arg_float((i,), float(a))
+                held = (type(a), a)
+                if held != last[i]:
+                    if k == "int":
+                        ctx.set_arg_int((i,), a)
+                    elif k == "uint":
+                        ctx.set_arg_uint((i,), a)
+                    else:
+                        ctx.set_arg_float((i,), float(a))
+                    last[i] = held
         prog.launch_kernel(compiled, ctx)
         if self.ret is None:
             return None
