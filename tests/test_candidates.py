@@ -436,6 +436,7 @@ def test_packed_mask_slices_like_an_array(rng):
         sub = pm[y0:y1, x0:x1]
         assert sub.shape == mask[y0:y1, x0:x1].shape
         assert_array_equal(np.asarray(sub), mask[y0:y1, x0:x1])
+        assert_array_equal(sub.bits(), mask[y0:y1, x0:x1] // 255)
         assert_array_equal(np.asarray(sub[1:, 3:]), mask[y0:y1, x0:x1][1:, 3:])  # a window of a window
     assert_array_equal(np.asarray(pm[-5:, :-7]), mask[-5:, :-7])
     assert np.asarray(pm[3:3, :]).shape == (0, 300)

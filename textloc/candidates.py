@@ -20,7 +20,7 @@ import math
 
 import cv2
 import numpy as np
-from tikernels import MAX_SEGMENTS
+from tikernels import MAX_SEGMENTS, PackedMask
 
 from ._image import resize_to
 from .config import Config
@@ -113,7 +113,9 @@ def _component_rect(mask: np.ndarray, x: int, y: int, w: int, h: int):
     bounding box is ``x, y, w, h``: its outer contour is the one whose bounding rectangle is the
     whole crop (8-connected ``cv2.findContours``; the rectangle of a pixel set is that of its
     outer boundary, so this equals ``minAreaRect`` of all its pixels at a tenth of the cost)."""
-    crop = np.asarray(mask[y : y + h, x : x + w])  # (a view of an ndarray; a PackedMask's crop unpacked)
+    crop = mask[y : y + h, x : x + w]
+    if isinstance(crop, PackedMask):  # (the Taichi backend's masks: unpacked to 0 / 1, all OpenCV needs)
+        crop = crop.bits()
     contours, _ = cv2.findContours(crop, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
     if len(contours) == 1:  # (the component always has one: a lone contour is its)
         return cv2.minAreaRect(contours[0])

@@ -889,10 +889,6 @@ def candidate_regions(
     return result
 
 
-#: byte -> its 8 pixels, 0 / 255, lowest bit first
-_BYTE_PIXELS = np.unpackbits(np.arange(256, dtype=np.uint8)[:, None], axis=1, bitorder="little") * np.uint8(255)
-
-
 class PackedMask:
     """A binary mask stored one bit per pixel, as :func:`candidate_regions` with ``packed=True``
     returns it.
@@ -900,22 +896,22 @@ class PackedMask:
     The mask is rows ``y0 .. y0 + h - 1`` and columns ``x0 .. x0 + w - 1`` (``shape = (h, w)``)
     of ``words``, a 2-D uint64 array in which bit ``k`` of word ``j`` of a row is pixel ``64 j +
     k``.  ``mask[r0:r1, c0:c1]`` is the sub-mask (no copy, as for an ndarray) and
-    ``np.asarray(mask)`` the (h, w) uint8 0 / 255 image, unpacked on demand: unpack only the
-    crops you need.
+    ``np.asarray(mask)`` the (h, w) uint8 0 / 255 image (:meth:`bits` the 0 / 1 one), unpacked on
+    demand: unpack only the crops you need.
 
     Examples
     --------
     >>> import numpy as np
     >>> words = np.array([[0b1011], [1 << 63]], np.uint64)
     >>> m = PackedMask(words, 0, 0, (2, 64))
-    >>> np.asarray(m[:, :4]).tolist(), np.asarray(m[1:, 62:]).tolist()
-    ([[255, 255, 0, 255], [0, 0, 0, 0]], [[0, 255]])
+    >>> np.asarray(m[:, :4]).tolist(), np.asarray(m[1:, 62:]).tolist(), m[:1, :3].bits().tolist()
+    ([[255, 255, 0, 255], [0, 0, 0, 0]], [[0, 255]], [[1, 1, 0]])
     """
 
     __slots__ = ("words", "y0", "x0", "shape")
 
     def __init__(self, words: np.ndarray, y0: int, x0: int, shape):
-        self.words, self.y0, self.x0, self.shape = words, y0, x0, tuple(shape)
+        self.words, self.y0, self.x0, self.shape = words, y0, x0, (int(shape[0]), int(shape[1]))
 
     def __getitem__(self, key) -> "PackedMask":
         try:
@@ -928,15 +924,20 @@ class PackedMask:
             raise TypeError(f"a PackedMask takes [rows, cols] slices with step 1, got {key!r}")
         return PackedMask(self.words, self.y0 + r0, self.x0 + c0, (max(r1 - r0, 0), max(c1 - c0, 0)))
 
-    def __array__(self, dtype=None, copy=None):
+    def bits(self) -> np.ndarray:
+        """The (h, w) uint8 mask of 0 / 1 (a view into a fresh array): what a mask is for OpenCV
+        (``findContours`` takes any nonzero value), without :meth:`__array__`'s scaling to 255."""
         h, w = self.shape
         if h == 0 or w == 0:
-            return np.zeros((h, w), dtype or np.uint8)
+            return np.zeros((h, w), np.uint8)
         j0, j1 = self.x0 // 64, -(-(self.x0 + w) // 64)
-        # little-endian words: byte k of a word holds pixels 8 k .. 8 k + 7, lowest bit first; each
-        # byte becomes its 8 pixels through a table (np.take: 2x faster than unpackbits, then * 255)
-        b = self.words[self.y0 : self.y0 + h, j0:j1].view(np.uint8)
-        out = np.take(_BYTE_PIXELS, b, axis=0).reshape(h, -1)[:, self.x0 - 64 * j0 : self.x0 - 64 * j0 + w]
+        # little-endian words: byte k of a word holds pixels 8 k .. 8 k + 7, lowest bit first
+        b = np.unpackbits(self.words[self.y0 : self.y0 + h, j0:j1].view(np.uint8), axis=1, bitorder="little")
+        return b[:, self.x0 - 64 * j0 : self.x0 - 64 * j0 + w]
+
+    def __array__(self, dtype=None, copy=None):
+        out = self.bits()
+        out *= 255
         return out if dtype is None else out.astype(dtype)
 
     def __repr__(self) -> str:
