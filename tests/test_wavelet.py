@@ -438,6 +438,14 @@ IMG = np.zeros((10, 12), np.uint8)
         ([(0, -3, 2, 2)], ValueError, r"rects\[0\] = \(x=0, y=-3"),
         ([(1, 1, 0, 2)], ValueError, r"rects\[0\] = \(x=1, y=1, w=0, h=2\).*w, h >= 1"),
         ([(1, 1, 2, 2), (1, 1, 2, 2), (1, 1, 2, 0)], ValueError, r"rects\[2\] = .*h=0"),
+        # int32 and narrower rectangles take the two-reduction check: each edge once
+        (np.array([[0, 0, 2, 2], [11, 9, 2, 1]], np.int32), ValueError, r"rects\[1\] = \(x=11, y=9, w=2, h=1\)"),
+        (np.array([[0, 0, 2, 2], [5, 5, 1, 6]], np.int32), ValueError, r"rects\[1\] = \(x=5, y=5, w=1, h=6\)"),
+        (np.array([[0, 0, 2, 2], [-1, 0, 2, 2]], np.int16), ValueError, r"rects\[1\] = \(x=-1, y=0"),
+        (np.array([[0, -3, 2, 2]], np.int32), ValueError, r"rects\[0\] = \(x=0, y=-3"),
+        (np.array([[1, 1, 0, 2]], np.int32), ValueError, r"rects\[0\] = \(x=1, y=1, w=0, h=2\)"),
+        (np.array([[1, 1, 2, 0]], np.uint8), ValueError, r"rects\[0\] = \(x=1, y=1, w=2, h=0\)"),
+        (np.array([[0, 0, 2**31 - 1, 1]], np.int32), ValueError, r"w=2147483647"),
         ([(0, 0, 2**63 - 1, 1)], ValueError, r"rects\[0\] = \(x=0, y=0, w=9223372036854775807"),
         (np.array([[0, 0, 2**64 - 1, 1]], np.uint64), ValueError, r"w=18446744073709551615"),
         ([(0, 0, 1e30, 1)], ValueError, r"rects\[0\] = "),
@@ -460,6 +468,14 @@ IMG = np.zeros((10, 12), np.uint8)
 def test_moments_bad_rects(rects, exc, match):
     with pytest.raises(exc, match=match):
         tikernels.dwt_moments(IMG, rects)
+
+
+@pytest.mark.parametrize("dtype", [np.int32, np.int16, np.uint8, np.uint16, np.int64])
+def test_moments_rects_of_any_integer_dtype_up_to_the_edges(dtype):
+    img = (np.arange(120).reshape(10, 12) * 37 % 251).astype(np.uint8)
+    rects = [(0, 0, 12, 10), (11, 9, 1, 1), (3, 2, 9, 8), (0, 9, 12, 1)]
+    want = check_moments(img, rects)  # (a list: the int64 path, against the reference)
+    np.testing.assert_array_equal(tikernels.dwt_moments(img, np.array(rects, dtype), magnitudes=True), want)
 
 
 @pytest.mark.parametrize("bad", [1, "yes", None, np.array([True])])

@@ -199,17 +199,22 @@ def _pack_gap(config: Config) -> int:
 
 
 def _group_image(imgs, gap: int):
-    """One image holding ``imgs`` side by side, ``gap`` columns of constant grey between them."""
+    """One image holding ``imgs`` side by side, ``gap`` columns of constant grey (the first image's
+    mean, rounded down) between them and below the shorter ones."""
     if len(imgs) == 1:
         return imgs[0], [0]
     h = max(g.shape[0] for g in imgs)
     w = sum(g.shape[1] for g in imgs) + gap * (len(imgs) - 1)
-    out = np.full((h, w), int(cv2.mean(imgs[0])[0]), np.uint8)  # (cv2.mean: np.mean's value, 4x faster)
+    fill = int(cv2.sumElems(imgs[0])[0]) // imgs[0].size  # (an exact float64 sum: 2x faster than cv2.mean)
+    out = np.empty((h, w), np.uint8)
     offsets, x = [], 0
     for g in imgs:
-        out[: g.shape[0], x : x + g.shape[1]] = g
+        gh, gw = g.shape
+        out[:gh, x : x + gw] = g
+        out[gh:, x : x + gw] = fill
+        out[:, x + gw : x + gw + gap] = fill
         offsets.append(x)
-        x += g.shape[1] + gap
+        x += gw + gap
     return out, offsets
 
 

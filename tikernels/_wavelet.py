@@ -337,6 +337,10 @@ def _as_rects(rects, shape) -> np.ndarray:
         raise TypeError(f"rects has unsupported dtype {arr.dtype}; expected {accepted}")
     h_img, w_img = shape
     xy, wh = arr_i[:, :2], arr_i[:, 2:]
+    if kind in "iu" and arr.dtype.itemsize <= 4:  # (x + w cannot overflow int64: two reductions, faster)
+        (x0, y0, w0, h0), (x1, y1) = arr_i.min(axis=0).tolist(), (xy + wh).max(axis=0).tolist()
+        if w0 >= 1 and h0 >= 1 and x0 >= 0 and y0 >= 0 and x1 <= w_img and y1 <= h_img:
+            return arr_i
     room = np.array((w_img, h_img)) - wh  # no overflow once wh >= 1 holds
     if wh.min() >= 1 and xy.min() >= 0 and (xy <= room).all():
         return arr_i
