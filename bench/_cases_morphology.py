@@ -95,8 +95,8 @@ def cases(gray: np.ndarray, size_name: str) -> list:
         lambda: ref.candidate_regions(images, close_sizes=closes, **opts), "OpenCV chain + CCL", _same_regions)
     add("maps + labels, 2 passes", regions, separate, "tikernels, 4 launches", _same_regions)
     # as detect() calls it: the masks left one bit per pixel (tikernels.PackedMask)
-    add("maps + labels, 2 passes, packed", lambda: tikernels.candidate_regions(images, close_sizes=closes, packed=True,
-                                                                               **opts),
+    as_detect = lambda: tikernels.candidate_regions(images, close_sizes=closes, packed=True, **opts)  # noqa: E731
+    add("maps + labels, 2 passes, packed", as_detect,
         lambda: ref.candidate_regions(images, close_sizes=closes, **opts), "OpenCV chain + CCL",
         lambda a, b: _same_regions([(np.asarray(m), t, s) for m, t, s in a], b))
     return out
