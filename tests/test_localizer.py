@@ -250,6 +250,11 @@ def test_extended_features_equal_a_direct_computation(rng):
         x, y, w, h, area = stats[i]
         want += [np.log(w / h), area / (w * h), h / heights[i]]
         np.testing.assert_allclose(got[i], want, rtol=1e-9, atol=1e-6)
+    # written into a view of a wider array (what extract_candidates does): the same bits, nothing else touched
+    wide = np.full((4, 21), np.nan)
+    extra_features(tikernels.dwt_moments(img, rects, magnitudes=True), stats, heights, out=wide[:, 9:])
+    np.testing.assert_array_equal(wide[:, 9:], got)
+    assert np.isnan(wide[:, :9]).all()
 
 
 def test_first_close_size_closes_the_first_level_only():

@@ -92,8 +92,7 @@ def region_rules(stats: np.ndarray, config: Config, height) -> np.ndarray:
     >>> region_rules(st, Config(), 100).tolist()
     [True, False, False]
     """
-    w = stats[:, 2].astype(np.float64)
-    h = stats[:, 3].astype(np.float64)
+    w, h = stats[:, 2], stats[:, 3]  # (integers: each product below is float64, as exact as with floats)
     ok = _size_rules(w, h, config, height)
     ok &= w > config.min_aspect * h
     ok &= stats[:, 4] > config.min_density * w * h
@@ -317,7 +316,9 @@ def extract_candidates(gray: np.ndarray, config: Config, ops, *, keep_masks: boo
     rects = pixel_rects(boxes, W, H)
     if config.features == "extended":
         moments = ops.dwt_moments(gray, rects, magnitudes=True)
-        features = np.concatenate([moments[:, :9], extra_features(moments, stats_all, heights)], axis=1)
+        features = np.empty((len(moments), 9 + 12))
+        features[:, :9] = moments[:, :9]
+        extra_features(moments, stats_all, heights, out=features[:, 9:])
     else:
         features = ops.dwt_moments(gray, rects)
     return Candidates(boxes, features, lev, stats_all, tuple(levels))

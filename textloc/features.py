@@ -98,14 +98,16 @@ def feature_names(feature_set: str) -> tuple:
     return FEATURE_SETS[feature_set]
 
 
-def extra_features(moments: np.ndarray, stats: np.ndarray, level_heights: np.ndarray) -> np.ndarray:
+def extra_features(moments: np.ndarray, stats: np.ndarray, level_heights: np.ndarray, *,
+                   out: "np.ndarray | None" = None) -> np.ndarray:
     """The 12 features ``"extended"`` adds to the paper's 9 (see the module docstring).
 
     ``moments`` are the 18 columns of ``dwt_moments(gray, rects,
     magnitudes=True)`` for the candidates' rectangles (the last 9: mean, 2nd
     and 3rd central moment of ``|LH|, |HL|, |HH|``), ``stats`` the
     components' ``x, y, w, h, area`` at their level and ``level_heights``
-    the height of each candidate's level image.
+    the height of each candidate's level image.  ``out``: an (n, 12)
+    float64 array (a view is fine) to write them into, which is returned.
 
     Examples
     --------
@@ -116,17 +118,17 @@ def extra_features(moments: np.ndarray, stats: np.ndarray, level_heights: np.nda
     """
     moments = np.asarray(moments, np.float64).reshape(-1, 18)
     n = len(moments)
-    out = np.empty((n, 12), np.float64)
-    bands = out[:, :9].reshape(n, 3, 3)  # (candidate, band, statistic), a view of out
+    if out is None:
+        out = np.empty((n, 12), np.float64)
     m = moments[:, 9:18].reshape(n, 3, 3)
     mu, var, m3 = m[:, :, 0], m[:, :, 1], m[:, :, 2]
     # A float reference computes exact zeros as ~1e-17 (the kernel's integer sums give exact
     # 0): values within rounding noise of 0 are 0, or the cube root would magnify the noise
     # to ~1e-6 and make the backends disagree.
     e2 = var + mu * mu
-    bands[:, :, 0] = mu
-    bands[:, :, 1] = np.sqrt(np.where(var <= 1e-12 * e2, 0.0, var))
-    bands[:, :, 2] = np.cbrt(np.where(np.abs(m3) <= 1e-10 * e2 ** 1.5, 0.0, m3))
+    out[:, 0:9:3] = mu  # per band: mean, std, cube root of the 3rd central moment
+    out[:, 1:9:3] = np.sqrt(np.where(var <= 1e-12 * e2, 0.0, var))
+    out[:, 2:9:3] = np.cbrt(np.where(np.abs(m3) <= 1e-10 * e2 ** 1.5, 0.0, m3))
     st = np.asarray(stats, np.float64).reshape(-1, 5)
     out[:, 9] = np.log(st[:, 2] / st[:, 3])
     out[:, 10] = st[:, 4] / (st[:, 2] * st[:, 3])
