@@ -236,17 +236,25 @@ def test_fuzz_candidate_regions(images, data):
     if kw["threshold_mode"] == "fixed" and data.draw(st.booleans()):
         kw["threshold_value"] = data.draw(st.integers(-1, 256))
     as_list = data.draw(st.sampled_from([list, tuple, list, list, list, np.array]))
+    packed = data.draw(st.sampled_from([False, True, True, "yes", 1, None]))
     try:
         arg = as_list(images) if as_list is not np.array else np.zeros((2, 4, 4), np.uint8)
-        got = tikernels.candidate_regions(arg, close_sizes=closes, connectivity=connectivity, **kw)
+        got = tikernels.candidate_regions(arg, close_sizes=closes, connectivity=connectivity, packed=packed, **kw)
     except Exception as exc:
         _refuses(exc, TypeError, ValueError)
         return
     u8s = [lossless_u8(g) for g in images]
     assert all(u is not None for u in u8s) and connectivity in (4, 8) and connectivity is not True
+    assert isinstance(packed, bool)
     for u8, cs, (mask, t, stats) in zip(u8s, closes, got):
         ref_mask, ref_t = reference.candidate_map(u8, close_size=cs, **kw)
         assert t == ref_t
+        if packed:  # a tikernels.PackedMask: unpacked whole and as a slice of any bounds
+            assert isinstance(mask, tikernels.PackedMask) and mask.shape == ref_mask.shape
+            rows = slice(*data.draw(st.tuples(st.integers(-50, 50) | st.none(), st.integers(-50, 50) | st.none())))
+            cols = slice(*data.draw(st.tuples(st.integers(-80, 80) | st.none(), st.integers(-80, 80) | st.none())))
+            np.testing.assert_array_equal(np.asarray(mask[rows, cols]), ref_mask[rows, cols])
+            mask = np.asarray(mask)
         np.testing.assert_array_equal(mask, ref_mask)
         np.testing.assert_array_equal(stats, tikernels.label(ref_mask, connectivity=connectivity)[0])
 
@@ -477,7 +485,7 @@ def test_fuzz_image_bytes(data):
 
 def test_every_tikernels_entry_point_is_fuzzed():
     fuzzed = set(MORPH) | {"box_filter", "threshold", "absdiff", "candidate_map", "candidate_regions", "label",
-                           "haar_dwt", "dwt_moments"}
+                           "haar_dwt", "dwt_moments", "PackedMask"}  # (PackedMask: candidate_regions(packed=True))
     runtime = {"RuntimeInfo", "init", "is_initialized", "runtime_info", "MAX_SEGMENTS"}  # not functions of arrays
     assert set(tikernels.__all__) - runtime <= fuzzed, set(tikernels.__all__) - runtime - fuzzed
     assert isinstance(tikernels.is_initialized(), bool)
