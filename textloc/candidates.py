@@ -45,7 +45,7 @@ class Level:
     scale_x: float
     scale_y: float
     threshold: int
-    mask: "np.ndarray | tikernels.PackedMask | None"
+    mask: "np.ndarray | PackedMask | None"
     connectivity: int = 8
 
 
@@ -316,7 +316,7 @@ def extract_candidates(gray: np.ndarray, config: Config, ops, *, keep_masks: boo
     rects = pixel_rects(boxes, W, H)
     if config.features == "extended":
         moments = ops.dwt_moments(gray, rects, magnitudes=True)
-        features = np.empty((len(moments), 9 + 12))
+        features = np.empty((len(moments), len(feature_names(config.features))))
         features[:, :9] = moments[:, :9]
         extra_features(moments, stats_all, heights, out=features[:, 9:])
     else:

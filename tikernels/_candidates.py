@@ -382,7 +382,7 @@ def _kernels(vcap: int):
         """
 
         label_all = _label_kernels(PACKED).label_all if LABEL else None
-        DW = 1 if PACKED else 8  # dst words per 64 pixels
+        DW = 64 // _pixels_per_word(PACKED)  # dst words per 64 pixels
 
         @ti.kernel
         def fused(src: px2, dst: nd2, seg: ti.types.ndarray(dtype=i64, ndim=2), runs: runs_t, out: i32_2d,
@@ -708,7 +708,7 @@ def _run(src, dst, shapes, closes, rows, opts, label_d, packed=False):
     if label_d is None:
         runs, out = _NO_RUNS, _NO_OUT
     else:
-        sc = _LabelScratch.fit(dst.shape[0], dst.shape[1] * (64 if packed else 8))
+        sc = _LabelScratch.fit(dst.shape[0], dst.shape[1] * _pixels_per_word(packed))
         runs, out = sc.runs, sc.out
     count = int(launch(fused, src, dst, seg, runs, out, c0 | 3 << 10, c1))
     if count < 0:  # an Otsu near tie: decide those levels exactly, then make the masks with them
@@ -721,6 +721,11 @@ def _run(src, dst, shapes, closes, rows, opts, label_d, packed=False):
         seg[:, 261] = seg[:, 263]
         count = int(launch(fused, src, dst, seg, runs, out, c0 | 2 << 10, c1))
     return seg[:, 263].tolist(), count
+
+
+def _pixels_per_word(packed: bool) -> int:
+    """Pixels in one uint64 word of the kernel's output: 64 bits with ``packed``, else 8 bytes."""
+    return 64 if packed else 8
 
 
 _SEG = {}  # segment count -> the kernel's per-segment argument (filled from _plan's template; use under LOCK)
@@ -874,7 +879,7 @@ def candidate_regions(
         h, w = g.shape
         src[r : r + h, :w] = g
         src[r : r + h, w:] = 0
-    words = np.empty((y - 1, wp // 64 if packed else wp // 8), np.uint64)
+    words = np.empty((y - 1, wp // _pixels_per_word(packed)), np.uint64)
     shapes = [g.shape for g in imgs]
     with LOCK:
         ts, n = _run(src.reshape(y - 1, wp // LANES, LANES), words, shapes, closes, rows, opts, d, bool(packed))
