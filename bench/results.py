@@ -151,6 +151,8 @@ EXTRA_SECTIONS = (
      "bench/ablation.py  (validation = every 5th image of MSRA-TD500 train and AU-MSTR train, "
      "`textloc.training.validation_split`; models trained on the rest)"),
     ("folds.md", "5-fold check over all the training data", "bench/folds.py"),
+    ("working_side.md", "Working resolution on large photos (`Config.max_side`, training data only)",
+     "bench/working_side.py"),
     ("calibration.md", "Calibrated score (validation split)", "bench/calibration.py"),
     ("orientation.md", "Recall by text-line angle (validation split)", "bench/orientation.py"),
     ("oracle.md", "A perfect verifier on the default's candidates (training data only)", "bench/oracle.py"),
@@ -200,6 +202,10 @@ def main(argv=None) -> int:
     for tag, side in SIDES:
         for preset in PRESET_NAMES:
             resize_inside = textloc_jsonl(args.data, preset, side, OUT / f"textloc_{preset}_{tag}.jsonl") or resize_inside
+    from textloc import get_preset
+
+    shipped = get_preset("default")[0].max_side  # what `default` does with a native photo (Config.max_side)
+    textloc_jsonl(args.data, "default", shipped, OUT / "textloc_default_shipped.jsonl")
     peer_py = HERE / "peers" / ".venv" / "bin" / "python"
     if not peer_py.exists():
         run(["bash", HERE / "peers" / "setup.sh"])
@@ -223,6 +229,8 @@ def main(argv=None) -> int:
             rows.append(row)
         for p, name in PEERS:
             rows.append(score_row(name, tag, OUT / "peers" / f"{p}_{tag}.jsonl", samples)[0])
+    rows.append(score_row("**textloc** `default` as shipped", f"native photo, max_side {shipped}",
+                          OUT / "textloc_default_shipped.jsonl", samples)[0])
 
     kernels = pipeline = ""
     if not args.skip_kernels:
@@ -256,7 +264,9 @@ def main(argv=None) -> int:
         "detections overlapping an earlier one at IoU >= 0.8. ms = time inside the detector per image "
         "(decoding excluded; at 640 the timed call gets the image already at 640, as for the peers, whose "
         "copies `bench/peers/run_peers.py` shrinks outside the timing: textloc's from its grey 640-px image, "
-        "the peers' from a colour one), images/s = the paper's eq. 15 from those times. textloc runs on 2 Taichi "
+        "the peers' from a colour one), images/s = the paper's eq. 15 from those times. textloc's 'native' rows "
+        "detect at full size (`max_side=None`); the shipped `default` downscales photos above "
+        f"{shipped} px (`Config.max_side`), its last row. textloc runs on 2 Taichi "
         "threads, pinned one per CPU (`tikernels._runtime._pin_workers`); PP-OCRv5 on onnxruntime with 2 intra-op threads; PP-OCRv5's own pre-processing caps "
         "its input at 960 px, so its 'native' row is at most 960 px.",
         "",

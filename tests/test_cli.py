@@ -83,9 +83,32 @@ def test_max_side_keeps_original_coordinates(tmp_path):
         assert r["score"] == pytest.approx(s["score"])
 
 
+def test_max_side_defaults_to_the_presets_and_0_means_never(tmp_path):
+    # Without --max-side the default preset works at its Config.max_side (800): the scores of the
+    # 1920x1440 image are those of its 800-px copy; --max-side 0 works at full size, as
+    # TextLocalizer(Config(max_side=None)) does in Python.
+    import dataclasses
+
+    from textloc import Config, TextLocalizer
+    from textloc._image import fit_max_side, to_gray
+
+    big = cv2.resize(cv2.imread(str(EXAMPLE)), None, fx=3, fy=3, interpolation=cv2.INTER_CUBIC)
+    cv2.imwrite(str(tmp_path / "big.png"), big)
+    assert Config().max_side == 800 and Config.paper().max_side is None
+    at_800 = TextLocalizer().detect(fit_max_side(to_gray(big), 800))
+    full = TextLocalizer(dataclasses.replace(Config(), max_side=None)).detect(big)
+    assert [r.score for r in at_800] != [r.score for r in full]  # (the two settings differ here)
+    for flags, want in (([], at_800), (["--max-side", "0"], full)):
+        p = run("detect", tmp_path / "big.png", *flags, "--json", "-")
+        assert p.returncode == 0, p.stderr
+        rec = json.loads(p.stdout)
+        assert (rec["width"], rec["height"]) == (1920, 1440)
+        assert [r["score"] for r in rec["regions"]] == pytest.approx([r.score for r in want])
+
+
 def test_usage_errors_exit_2():
     p = run("detect", EXAMPLE, "--max-side", "abc")
-    assert p.returncode == 2 and "expected a positive integer, got 'abc'" in p.stderr
+    assert p.returncode == 2 and "expected an integer >= 16 or 0, got 'abc'" in p.stderr
     p = run("detect", EXAMPLE, "--model", "/nonexistent.npz")
     assert p.returncode == 3 and "model file not found" in p.stderr  # exit 3: model error (textloc.cli)
 

@@ -107,7 +107,7 @@ def test_exit_2_usage():
     r = run("detect")
     assert r.returncode == cli.EXIT_USAGE == 2 and "usage:" in r.stderr
     r = run("detect", "x.png", "--max-side", "8")
-    assert r.returncode == 2 and "expected an integer >= 16, got 8" in r.stderr
+    assert r.returncode == 2 and "expected an integer >= 16 or 0 (no limit), got 8" in r.stderr
 
 
 def test_exit_3_model(tmp_path):

@@ -201,10 +201,8 @@ def _write_inside(path_out, data: bytes) -> None:
 
 def _cmd_detect(args) -> int:
     from .localizer import TextLocalizer
-    from .presets import get_preset
 
-    config = dataclasses.replace(get_preset(args.preset)[0], max_side=args.max_side)
-    loc = TextLocalizer(config, model=args.model, preset=args.preset)
+    loc = TextLocalizer(preset_config(args.preset, args.max_side), model=args.model, preset=args.preset)
     items = expand_paths(args.paths)
     # compile (or load from the offline cache) before the first image, so that "ms" is the
     # detection time of every image, the first included
@@ -326,6 +324,28 @@ def _fraction(text):
     return value
 
 
+def max_side_arg(text):
+    """``--max-side N``: an int >= 16, or 0 for no limit (returned as 0)."""
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 16 or 0, got {text!r}") from None
+    if v != 0 and v < 16:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 16 or 0 (no limit), got {v}")
+    return v
+
+
+def preset_config(preset: str, max_side):
+    """The preset's :class:`~textloc.Config` with ``--max-side`` applied: ``None`` (not given) keeps
+    the preset's own, 0 is no limit."""
+    from .presets import get_preset
+
+    config = get_preset(preset)[0]
+    if max_side is None:
+        return config
+    return dataclasses.replace(config, max_side=max_side or None)
+
+
 def _positive_int(text):
     try:
         v = int(text)
@@ -346,7 +366,9 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("paths", nargs="+", metavar="PATH", help="image files, folders or glob patterns")
     d.add_argument("--json", metavar="OUT.jsonl", help="write JSON Lines (one object per image); '-' = stdout")
     d.add_argument("--draw", metavar="DIR", help="write each image with its boxes into DIR")
-    d.add_argument("--max-side", type=_positive_int, metavar="N", help="downscale so the longest side is <= N")
+    d.add_argument("--max-side", type=max_side_arg, metavar="N",
+                   help="downscale so the longest side is <= N (default: the preset's, 800 for 'default', "
+                        "none for 'paper'; 0 = never)")
     d.add_argument("--model", metavar="MODEL.npz", help="SVM model file (default: the preset's shipped model)")
     d.add_argument("--preset", default="default", choices=PRESET_NAMES,
                    help="configuration and model: 'default' (best measured) or 'paper' (the paper's method)")
@@ -372,7 +394,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     e = sub.add_parser("eval", help="evaluate detection on an annotated dataset and write a report")
     e.add_argument("--data", required=True, metavar="DIR", help="dataset folder (images/ beside gt/)")
-    e.add_argument("--max-side", type=_positive_int, metavar="N", help="downscale so the longest side is <= N")
+    e.add_argument("--max-side", type=max_side_arg, metavar="N",
+                   help="downscale so the longest side is <= N (default: the preset's, 800 for 'default', "
+                        "none for 'paper'; 0 = never)")
     e.add_argument("--report", metavar="DIR", help="write summary.md/.html, pr_curve.png and a gallery here")
     e.add_argument("--detections", metavar="FILE.jsonl",
                    help="score this JSON Lines file (textloc detect --json format) instead of running textloc")

@@ -260,8 +260,19 @@ class Config:
         Chosen (0.25, 0.05): DetEval F +0.07 on both sources for IoU F
         -0.005.  The paper preset: (0, 0).
     max_side : int or None
-        If set, images whose longest side exceeds it are downscaled before
-        detection (boxes are returned in input pixels).
+        Images whose longest side exceeds it are downscaled before detection
+        (boxes are returned in input pixels; ``None``: never).  The default
+        preset's 800 was chosen by a 5-fold check over the native training
+        photos (421 MSRA-TD500 + AU-MSTR ``train`` images, longest side
+        510-2340 px, median 1600; SVMs trained at 640 as shipped; pooled
+        DetEval F / IoU F; ``bench/working_side.py``):
+        native 0.477 / 0.318 (MSRA-TD500 0.440 / 0.354, AU-MSTR 0.525 /
+        0.256), 640 0.495 / 0.333 (0.469 / 0.408, 0.519 / 0.225), 720 0.499 /
+        0.344, 800 0.504 / 0.343 (0.478 / 0.400, 0.528 / 0.257; above native
+        in 4 folds of 5 on both measures), 960 0.499 / 0.341, 1280 0.491 /
+        0.330, 480 0.459 / 0.279; at full resolution a photo also takes two
+        to three times as long.  Inputs of at most 800 px (a 640x480 camera
+        frame, MSRA-TD500 at 640) are unchanged.  The paper preset: ``None`` (the paper does not resize).
 
     Examples
     --------
@@ -299,7 +310,7 @@ class Config:
     group_lines: bool = False
     group_gap: float = 1.0
     box_pad: tuple = (0.25, 0.05)
-    max_side: "int | None" = None
+    max_side: "int | None" = 800
 
     def __post_init__(self):
         if self.smooth not in _SMOOTH:
@@ -368,14 +379,15 @@ class Config:
         """The paper's method with nothing added (the ``"paper"`` preset).
 
         One scale, the 9 DWT moment features, no size rule beyond 1 px, no
-        NMS (one scale gives disjoint components), no box padding, the closing 3x9 chosen
+        NMS (one scale gives disjoint components), no box padding, no
+        downscaling of large inputs (``max_side=None``), the closing 3x9 chosen
         by candidate recall before the SVM (see ``close_size``).  Where the
         paper is silent it keeps our reading: a 3x4 box mean for "smoothing
         with S(3,4)" and ``T = floor(0.8 * Otsu(D))`` for "a value between
         0.8 and 1.2" (see ``smooth`` and ``threshold_mode``).
         """
         base = dict(scales=(1.0,), min_height=1, min_width=1, max_height_fraction=1.0, close_size=(3, 9),
-                    first_close_size=None, features="paper", nms=False, box_pad=(0.0, 0.0))
+                    first_close_size=None, features="paper", nms=False, box_pad=(0.0, 0.0), max_side=None)
         base.update(overrides)
         return cls(**base)
 

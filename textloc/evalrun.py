@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import sys
 import time
@@ -67,19 +66,19 @@ def run_eval(args) -> int:
         dets = load_detections_jsonl(args.detections)
         name = Path(args.detections).stem
         result = evaluate(samples, dets, missing="empty", rotated=True)
+        side = f"longest side {args.max_side}" if args.max_side else "native resolution"
     else:
+        from .cli import preset_config
         from .localizer import TextLocalizer
 
-        from .presets import get_preset
-
         preset = getattr(args, "preset", "default")
-        config = dataclasses.replace(get_preset(preset)[0], max_side=args.max_side)
+        config = preset_config(preset, args.max_side)
         loc = TextLocalizer(config, model=args.model, preset=preset)
         loc.warmup()
         dets = detect_dataset(samples, loc, show_progress=not args.quiet)
         name = "textloc"
         result = evaluate(samples, dets, rotated=True)
-    side = f"longest side {args.max_side}" if args.max_side else "native resolution"
+        side = f"longest side {config.max_side}" if config.max_side else "native resolution"
     title = f"{name} on {args.data} ({side}; axis-aligned boxes, rotated IoU on the polygons)"
     print(format_summary(result, title))
     if args.json:

@@ -9,6 +9,8 @@ import signal
 import sys
 import threading
 
+from ..cli import max_side_arg
+
 __all__ = ["build_parser", "main", "make_localizer"]
 
 USAGE = """\
@@ -32,7 +34,8 @@ Keys:
 
 
 def make_localizer(preset: str = "default", *, max_side=None, score_threshold=None):
-    """The ``TextLocalizer`` of ``--preset`` with ``--max-side`` / ``--score-threshold`` applied.
+    """The ``TextLocalizer`` of ``--preset`` with ``--max-side`` / ``--score-threshold`` applied
+    (``None``: the preset's; ``max_side=0``: no downscaling).
 
     Uses :mod:`textloc.presets` (configuration and its trained model) when the
     package has it, else ``Config()`` / ``Config.paper()`` with the default model.
@@ -41,6 +44,8 @@ def make_localizer(preset: str = "default", *, max_side=None, score_threshold=No
     --------
     >>> make_localizer("paper", max_side=320).config.scales
     (1.0,)
+    >>> make_localizer().config.max_side, make_localizer(max_side=0).config.max_side is None
+    (800, True)
     """
     from ..config import Config
     from ..localizer import TextLocalizer
@@ -55,21 +60,11 @@ def make_localizer(preset: str = "default", *, max_side=None, score_threshold=No
         config, model = get_preset(preset)[0], load_preset_model(preset)
     changes = {}
     if max_side is not None:
-        changes["max_side"] = max_side
+        changes["max_side"] = max_side or None
     if score_threshold is not None:
         changes["score_threshold"] = score_threshold
     config = dataclasses.replace(config, **changes) if changes else config
     return TextLocalizer(config, model=model)
-
-
-def _max_side(text):
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 16 or 0, got {text!r}") from None
-    if v != 0 and v < 16:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 16 or 0 (no limit), got {v}")
-    return v
 
 
 def _nonneg_float(text):
@@ -95,7 +90,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--input", default="synth:", metavar="SRC",
                     help="camera index, video file, folder of images, or synth:[WxH][@FPS] (default synth:)")
     ap.add_argument("--preset", default="default", choices=("default", "paper"), help="detector settings")
-    ap.add_argument("--max-side", type=_max_side, default=640, metavar="N",
+    ap.add_argument("--max-side", type=max_side_arg, default=640, metavar="N",
                     help="detect at this longest side (default 640; 0 = full size)")
     ap.add_argument("--score-threshold", type=float, metavar="X", help="SVM decision threshold (default: preset's)")
     ap.add_argument("--output", metavar="FILE.mp4", help="write the annotated video (.mp4/.mov/.mkv mp4v, .avi MJPG)")
@@ -178,7 +173,7 @@ def _main(args) -> int:
                 print("textloc demo: warning: the live view is open to the network (no authentication)",
                       file=sys.stderr, flush=True)
         print(f"input: {source.name}", file=sys.stderr, flush=True)
-        localizer = make_localizer(args.preset, max_side=args.max_side or None,
+        localizer = make_localizer(args.preset, max_side=args.max_side,
                                    score_threshold=args.score_threshold).warmup()
         localizer.detect(SynthSource(320, 240).read()[1])  # also compiles what only frames with text reach
         summary = run(source, localizer, tracker=tracker, video=video, jsonl=jsonl, server=server,
