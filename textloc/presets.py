@@ -18,8 +18,9 @@
     closing of D at full resolution and 5x15 at the coarser scales, the
     size rule (h >= 6, w >= 12, h <= 0.8 H), 21 features (the 9 + moments
     of |coefficients| + shape), NMS at IoU 0.5 without the containment
-    rule, and output boxes grown by 0.25 / 0.05 of their height along /
-    across the text (``Config.box_pad``); its SVM is trained with
+    rule, output boxes grown by 0.25 / 0.05 of their height along /
+    across the text (``Config.box_pad``), and photos larger than 800 px
+    downscaled to 800 first (``Config.max_side``); its SVM is trained with
     fragments of characters and lines labelled non-text
     (``textloc.training.MIN_EXTENT``).  Validation DetEval F / IoU F 0.487
     / 0.333 (0.478 / 0.319 with one 5x15 closing, 0.456 / 0.281 with the

@@ -1,0 +1,198 @@
+"""Prototype (not in the package): threshold and mask variants of the candidate stage.
+
+Usage::
+
+    nice .venv/bin/python bench/proto_candidate_variants.py VARIANT...            # validation split
+    nice .venv/bin/python bench/proto_candidate_variants.py --folds VARIANT...    # 5-fold (bench/folds.py)
+    nice .venv/bin/python bench/proto_candidate_variants.py --misses VARIANT...   # bench/candidate_misses.py
+
+A variant replaces ``t`` and the candidate mask ``closing(D, close) > t`` of
+every pass (reference backend, ``tikernels.reference``; the SVM is trained for
+it as ``bench/ablation.py`` trains a row, shipped default otherwise):
+
+* ``floor:K``: ``t = max(floor(0.8 Otsu(D)), K)``;
+* ``local:A:W``: a per-pixel threshold ``max(t, A x mean of D over a W x W
+  window)`` (higher in textured surroundings);
+* ``vline:L``: runs of ``D > t`` at least ``L`` rows tall (vertical edges of
+  windows, poles, frames) removed before the closing: ``closing(m & ~open(m,
+  L x 1))`` with ``m = D > t``, which equals the shipped mask when nothing is
+  removed (thresholding commutes with flat closings);
+* ``union:F``: the candidates of ``T = 0.8 Otsu`` and of ``T = F Otsu`` together.
+
+Results (2026-12-14, shipped default as the baseline: validation DetEval F /
+IoU F 0.493 / 0.326, MSRA-TD500 part 0.485 / 0.407; candidate recall at IoU
+>= 0.5 on the MSRA-TD500 validation part 0.481 with 13.8 candidates per image,
+``--misses``):
+
+=================  ==============  ==========================  ==========================
+variant            validation      MSRA-TD500 part             candidates (recall, per image)
+=================  ==============  ==========================  ==========================
+floor:6            0.489 / 0.318   0.469 / 0.390
+floor:8            0.461 / 0.318   0.440 / 0.387
+floor:12           0.440 / 0.317   0.380 / 0.363
+local:1:31         0.488 / 0.318   0.451 / 0.386
+local:1.5:31       0.499 / 0.325   0.467 / 0.404
+local:2:31         0.506 / 0.332   0.482 / 0.393
+local:1.5:61       0.505 / 0.340   0.493 / 0.419               0.481, 13.9
+local:1.5:121      0.496 / 0.327   0.469 / 0.406
+local:2:61         0.487 / 0.339   0.472 / 0.414
+local:2:121        0.495 / 0.338   0.471 / 0.414
+local:3:61                                                     0.511, 22.6
+vline:15           0.490 / 0.331   0.466 / 0.393               0.511, 16.4
+vline:31           0.496 / 0.337   0.479 / 0.418               0.498, 14.2
+vline:41           0.477 / 0.327   0.469 / 0.403               0.498, 14.0
+union:1.6          0.438 / 0.307   0.405 / 0.346
+=================  ==============  ==========================  ==========================
+
+None is kept.  Low thresholds are what MSRA-TD500 needs (the Otsu level of D
+is 3-12 on its training photos); a floor only loses.  The local threshold
+barely changes the candidates at A = 1.5 (13.8 -> 13.9 per image), so its
++0.012 on validation is the split's noise (about 0.02), and a higher A buys
+recall with many more candidates.  Removing tall vertical runs frees a few
+lines merged with window frames (merged misses 81 -> 75 of 233) without a
+gain after the SVM.  Two thresholds give more candidates, and more false
+alarms, than lines.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
+
+import ablation as A  # noqa: E402  (also puts the repository on sys.path)
+
+import textloc.candidates as C  # noqa: E402
+import textloc.config as CF  # noqa: E402
+import textloc.features as F  # noqa: E402
+import textloc.localizer as L  # noqa: E402
+import textloc.training as T  # noqa: E402
+import tikernels.reference as R  # noqa: E402
+from textloc import Config, training  # noqa: E402
+from textloc._ops import get_ops  # noqa: E402
+
+VARIANTS = {}  # feature-set name -> variant spec
+_CURRENT = [""]  # the variant of the extract_candidates call in progress
+_ORIG_REGIONS = R.candidate_regions
+_ORIG_EXTRACT = C.extract_candidates
+
+
+def _mask(img, close_size, options):
+    """``(mask, t)`` of one pass under the current variant (the reference chain otherwise)."""
+    kind, _, arg = _CURRENT[0].partition(":")
+    s = R.box_filter(img, options["smooth_size"])
+    d = R.absdiff(R.opening(s, options["se_size"]), R.closing(s, options["se_size"]))
+    t = R.candidate_threshold(d, mode=options["threshold_mode"], factor=options["threshold_factor"],
+                              value=options["threshold_value"])
+    if kind == "floor":
+        t = max(t, int(arg))
+        return R.threshold(R.closing(d, close_size), t), t
+    if kind == "local":
+        a, w = (float(v) for v in arg.split(":"))
+        local = cv2.blur(d.astype(np.float32), (int(w), int(w)), borderType=cv2.BORDER_REFLECT)
+        tl = np.maximum(float(t), a * local)
+        return ((R.closing(d, close_size).astype(np.float32) > tl) * 255).astype(np.uint8), t
+    m = ((d > t) * 255).astype(np.uint8)
+    tall = cv2.morphologyEx(m, cv2.MORPH_OPEN, np.ones((int(arg), 1), np.uint8), borderType=cv2.BORDER_CONSTANT,
+                            borderValue=0)
+    return ((R.closing(m & ~tall, close_size) > 0) * 255).astype(np.uint8), t
+
+
+def _regions(images, *, close_sizes, connectivity=8, **options):
+    if not _CURRENT[0] or options.get("smooth") != "box":
+        return _ORIG_REGIONS(images, close_sizes=close_sizes, connectivity=connectivity, **options)
+    out = []
+    for img, close_size in zip(images, close_sizes, strict=True):
+        mask, t = _mask(img, close_size, options)
+        out.append((mask, t, R.label(mask, connectivity=connectivity)[0]))
+    return out
+
+
+def _extract(gray, config, ops, *, keep_masks=True):
+    if config.features not in VARIANTS:
+        return _ORIG_EXTRACT(gray, config, ops, keep_masks=keep_masks)
+    spec = VARIANTS[config.features]
+    width = len(F.FEATURE_SETS[config.features])
+    base = dataclasses.replace(config, features="extended")
+    factors = [base.threshold_factor]
+    if spec.startswith("union:"):
+        factors.append(float(spec.partition(":")[2]))
+    else:
+        _CURRENT[0] = spec
+    try:
+        parts = [_ORIG_EXTRACT(gray, dataclasses.replace(base, threshold_factor=f), ops, keep_masks=keep_masks)
+                 for f in factors]
+    finally:
+        _CURRENT[0] = ""
+    level, levels, off = [], [], 0
+    for c in parts:
+        level.append(c.level + off)
+        off += len(c.levels)
+        levels += list(c.levels)
+    feats = [np.concatenate([c.features, np.ones((len(c), width - c.features.shape[1]))], axis=1) for c in parts]
+    return C.Candidates(np.concatenate([c.boxes for c in parts]), np.concatenate(feats), np.concatenate(level),
+                        np.concatenate([c.stats for c in parts]), tuple(levels))
+
+
+def install(spec: str) -> str:
+    """Register ``spec`` as a feature-set name (the 21 features and constant columns, a distinct count
+    per variant so that each model names its own set) and patch textloc; returns the name."""
+    name = "var_" + spec.replace(":", "_").replace(".", "p")
+    k = len(VARIANTS) + 1
+    CF._FEATURES = CF._FEATURES + (name,)
+    F.FEATURE_SETS[name] = F.FEATURE_SETS["extended"] + tuple(f"const{j}" for j in range(k))
+    VARIANTS[name] = spec
+    R.candidate_regions = _regions
+    C.extract_candidates = T.extract_candidates = L.extract_candidates = _extract
+    return name
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("variants", nargs="+", help="floor:K, local:A:W, vline:L or union:F (module docstring)")
+    ap.add_argument("--folds", action="store_true", help="5-fold check (bench/folds.py) instead of the validation split")
+    ap.add_argument("--misses", action="store_true", help="only the candidate misses (bench/candidate_misses.py)")
+    args = ap.parse_args(argv)
+    for v in args.variants:
+        kind, _, arg = v.partition(":")
+        if kind not in ("floor", "local", "vline", "union") or not arg:
+            ap.error(f"unsupported variant, got {v!r} (accepted: floor:K, local:A:W, vline:L, union:F)")
+    names = [install(v) for v in args.variants]
+    ops = get_ops("reference")
+    if args.misses:
+        import candidate_misses as CM
+
+        for v, name in zip(args.variants, names):
+            print(v)
+            CM.get_ops = lambda backend: ops
+            CM.extract_candidates = _extract
+            CM.main(["--config-json", json.dumps({"features": name})])
+        return 0
+    fl = {"min_extent": training.MIN_EXTENT}
+    rows = [A.Row(v, Config(features=name), "shipped default", fl) for v, name in zip(args.variants, names)]
+    if args.folds:
+        import folds as FO
+
+        items, fold, source = FO.load_all()
+        for r in rows:
+            print(FO.fmt(FO.run_row(r, items, fold, source, ops)), flush=True)
+        return 0
+    sets = A.load_data()
+    for r in rows:
+        res = A.run_row(r, sets, ops)
+        print(json.dumps({k: round(v, 3) if isinstance(v, float) else v for k, v in res.items()
+                          if k in ("name", "deteval_f", "iou_f", "msra_deteval_f", "msra_iou_f", "au_deteval_f",
+                                   "au_iou_f", "det_per_image")}), flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
