@@ -272,7 +272,8 @@ class Config:
         in 4 folds of 5 on both measures), 960 0.499 / 0.341, 1280 0.491 /
         0.330, 480 0.459 / 0.279; at full resolution a photo also takes two
         to three times as long.  Inputs of at most 800 px (a 640x480 camera
-        frame, MSRA-TD500 at 640) are unchanged.  The paper preset: ``None`` (the paper does not resize).
+        frame, MSRA-TD500 at 640) are unchanged.  The paper preset: ``None``
+        (the paper does not resize).
 
     Examples
     --------

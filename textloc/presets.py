@@ -16,7 +16,7 @@
     (``bench/ablation.py``, table in ``bench/out/ablation.md``): ``Config()``
     = the paper's chain at three scales (1, 1/2, 1/4, packed), a 3x15
     closing of D at full resolution and 5x15 at the coarser scales, the
-    size rule (h >= 6, w >= 12, h <= 0.8 H), 21 features (the 9 + moments
+    size rule (h >= 7, w >= 14, h <= 0.8 H), 21 features (the 9 + moments
     of |coefficients| + shape), NMS at IoU 0.5 without the containment
     rule, output boxes grown by 0.25 / 0.05 of their height along /
     across the text (``Config.box_pad``), and photos larger than 800 px
