@@ -46,7 +46,7 @@ def run(cmd, **kw):
     return subprocess.run(list(map(str, cmd)), check=True, text=True, cwd=REPO, **kw)
 
 
-def textloc_jsonl(data: Path, preset: str, side, path: Path):
+def textloc_jsonl(data: Path, preset: str, side, path: Path, *, time_inside: bool = False):
     """Detect over ``data`` with ``preset`` at ``side`` (None: native); write the JSONL.
 
     The detections are those of ``detect(photo)`` with ``max_side=side``, as
@@ -55,6 +55,7 @@ def textloc_jsonl(data: Path, preset: str, side, path: Path):
     and resize done before the timed call, as the peers' resize is; the
     result is identical); for ``default`` returns the median and p95 ms of
     the ``max_side`` call, which includes that conversion and resize.
+    With ``time_inside`` the JSONL keeps those times of the ``max_side`` call.
     """
     import dataclasses
     import statistics
@@ -70,7 +71,7 @@ def textloc_jsonl(data: Path, preset: str, side, path: Path):
     samples = read_dataset(data)
     loc = TextLocalizer(dataclasses.replace(config, max_side=side), preset=preset).warmup()
     dets = detect_dataset(samples, loc)
-    if side is None:
+    if side is None or time_inside:
         save_detections_jsonl(path, dets)
         return None
     inside = [d.ms for d in dets]
@@ -205,7 +206,7 @@ def main(argv=None) -> int:
     from textloc import get_preset
 
     shipped = get_preset("default")[0].max_side  # what `default` does with a native photo (Config.max_side)
-    textloc_jsonl(args.data, "default", shipped, OUT / "textloc_default_shipped.jsonl")
+    textloc_jsonl(args.data, "default", shipped, OUT / "textloc_default_shipped.jsonl", time_inside=True)
     peer_py = HERE / "peers" / ".venv" / "bin" / "python"
     if not peer_py.exists():
         run(["bash", HERE / "peers" / "setup.sh"])
@@ -266,7 +267,8 @@ def main(argv=None) -> int:
         "copies `bench/peers/run_peers.py` shrinks outside the timing: textloc's from its grey 640-px image, "
         "the peers' from a colour one), images/s = the paper's eq. 15 from those times. textloc's 'native' rows "
         "detect at full size (`max_side=None`); the shipped `default` downscales photos above "
-        f"{shipped} px (`Config.max_side`), its last row. textloc runs on 2 Taichi "
+        f"{shipped} px (`Config.max_side`), its last row, whose ms include that grey conversion and resize. "
+        "textloc runs on 2 Taichi "
         "threads, pinned one per CPU (`tikernels._runtime._pin_workers`); PP-OCRv5 on onnxruntime with 2 intra-op threads; PP-OCRv5's own pre-processing caps "
         "its input at 960 px, so its 'native' row is at most 960 px.",
         "",
