@@ -66,7 +66,7 @@ def run_eval(args) -> int:
         dets = load_detections_jsonl(args.detections)
         name = Path(args.detections).stem
         result = evaluate(samples, dets, missing="empty", rotated=True)
-        side = f"longest side {args.max_side}" if args.max_side else "native resolution"
+        limit = args.max_side  # (what the user says the detections were made at)
     else:
         from .cli import preset_config
         from .localizer import TextLocalizer
@@ -78,7 +78,8 @@ def run_eval(args) -> int:
         dets = detect_dataset(samples, loc, show_progress=not args.quiet)
         name = "textloc"
         result = evaluate(samples, dets, rotated=True)
-        side = f"longest side {config.max_side}" if config.max_side else "native resolution"
+        limit = config.max_side
+    side = f"longest side {limit}" if limit else "native resolution"
     title = f"{name} on {args.data} ({side}; axis-aligned boxes, rotated IoU on the polygons)"
     print(format_summary(result, title))
     if args.json:
