@@ -32,7 +32,10 @@ with the per-box ones) still costs +1.32 ms per image (``--time --batched``):
 the boxes hold a median 82,000 pixels per image (the canvas 144,000), and the
 distance transform (0.48 ms) and ridge test (0.63 ms) are per pixel; features
 on box crops scaled to a fixed height would cut the pixels, not the ~20 us of
-per-box calls.  Not shipped: ``detect()`` takes ~3.1 ms with a 3 ms target.  SVMs are trained
+per-box calls.  Shipped since as the kernel ``tikernels.stroke_stats`` (the batched
+definition, features 0, 1, 5, 6: feature set ``"stroke"``, the ``accurate`` preset; 5-fold
+0.515 (0.031) / 0.350 (0.021), 5 of 5 folds up on both, 0.43 ms median per test image),
+not in the default, whose ``detect()`` has a 3 ms target.  SVMs are trained
 and scored exactly as ``bench/ablation.py`` / ``bench/folds.py`` do; the
 shipped default is the baseline.  Results (2026-12-14, DetEval F / IoU F):
 

@@ -70,6 +70,15 @@ def test_backends_agree(taichi_loc):
             assert ra["score"] == pytest.approx(rb["score"], rel=1e-7, abs=1e-9)
 
 
+def test_backends_agree_with_stroke_features():
+    a_loc, r_loc = (TextLocalizer(preset="accurate", backend=b) for b in BACKENDS)
+    for seed in range(3):
+        img, _ = text_scene(200 + seed, dark_text=bool(seed % 2))
+        a, r = a_loc.detect(img), r_loc.detect(img)
+        assert a and [(x.x, x.y, x.w, x.h) for x in a] == [(x.x, x.y, x.w, x.h) for x in r]
+        np.testing.assert_allclose([x.score for x in a], [x.score for x in r], rtol=1e-7, atol=1e-9)
+
+
 def test_bundled_example(taichi_loc):
     img = cv2.imread(str(REPO / "examples" / "doorplate.png"))
     regions = taichi_loc.detect(img)

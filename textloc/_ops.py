@@ -17,7 +17,8 @@ BACKENDS = ("taichi", "reference")
 
 
 def get_ops(backend: str):
-    """A namespace with ``candidate_map``, ``candidate_regions``, ``label`` and ``dwt_moments`` for ``backend``."""
+    """A namespace with ``candidate_map``, ``candidate_regions``, ``label``, ``dwt_moments`` and ``stroke_stats``
+    for ``backend``."""
     if backend == "taichi":
         import tikernels as k
 
@@ -31,4 +32,4 @@ def get_ops(backend: str):
     else:
         raise ValueError(f"unsupported backend, got {backend!r} (accepted: {', '.join(map(repr, BACKENDS))})")
     return types.SimpleNamespace(name=backend, candidate_map=k.candidate_map, candidate_regions=regions,
-                                 label=k.label, dwt_moments=k.dwt_moments)
+                                 label=k.label, dwt_moments=k.dwt_moments, stroke_stats=k.stroke_stats)

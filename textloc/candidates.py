@@ -24,7 +24,7 @@ from tikernels import MAX_SEGMENTS, PackedMask
 
 from ._image import resize_to
 from .config import Config
-from .features import extra_features, feature_names
+from .features import extra_features, feature_names, stroke_features
 
 __all__ = ["Candidates", "Level", "extract_candidates", "pixel_rects", "region_rules", "oriented_rules",
            "oriented_box", "clockwise_corners"]
@@ -314,11 +314,13 @@ def extract_candidates(gray: np.ndarray, config: Config, ops, *, keep_masks: boo
     sxy = np.asarray(scale_xy, np.float64)[lev]
     boxes /= np.concatenate([sxy, sxy], axis=1)
     rects = pixel_rects(boxes, W, H)
-    if config.features == "extended":
+    if config.features != "paper":
         moments = ops.dwt_moments(gray, rects, magnitudes=True)
         features = np.empty((len(moments), len(feature_names(config.features))))
         features[:, :9] = moments[:, :9]
-        extra_features(moments, stats_all, heights, out=features[:, 9:])
+        extra_features(moments, stats_all, heights, out=features[:, 9:21])
+        if config.features == "stroke":
+            stroke_features(ops.stroke_stats(gray, rects), rects[:, 3], out=features[:, 21:])
     else:
         features = ops.dwt_moments(gray, rects)
     return Candidates(boxes, features, lev, stats_all, tuple(levels))

@@ -34,7 +34,7 @@ OUTPUT_FIELDS = ("score_threshold", "nms", "nms_iou", "nms_contain", "group_line
 
 _SMOOTH = ("box", "morph", "none")
 _MODES = ("otsu", "mean", "fixed")
-_FEATURES = ("paper", "extended")
+_FEATURES = ("paper", "extended", "stroke")
 _CONTAIN = ("larger", "score", "off")
 
 
@@ -199,10 +199,13 @@ class Config:
         large text: both lower in every fold for 0.5).  Default 0.8.
     connectivity : {4, 8}
         Connected-component connectivity for labelling.
-    features : {"paper", "extended"}
+    features : {"paper", "extended", "stroke"}
         The verification features (:mod:`textloc.features`): the paper's 9
         DWT moments, or those plus moments of the coefficient magnitudes and
-        the component's shape (21).  Validation DetEval F / IoU F, three
+        the component's shape (21), or those plus 4 stroke statistics (25;
+        the ``accurate`` preset: 5-fold DetEval F / IoU F 0.515 / 0.350
+        against 0.497 / 0.333, higher in 5 of 5 folds on both, for ~0.2-0.4
+        ms more per 640-px image).  Validation DetEval F / IoU F, three
         scales: 0.295 / 0.222 -> 0.354 / 0.244 (CV F1 of the SVM 0.800 ->
         0.847); one scale 0.144 / 0.151 -> 0.150 / 0.151.  Every added
         feature has a positive permutation importance (``bench/out/importance.md``).

@@ -52,13 +52,21 @@ neighbours, radius 1): 0.495 / 0.316; nor the grey level's distribution,
 |skewness|, kurtosis and bimodality coefficient: 0.484 / 0.323, Otsu's
 between-class share of the variance: 0.487 / 0.328, with the relative
 standard deviation: 0.507 / 0.316 (MSRA-TD500 up, AU-MSTR IoU F 0.211 ->
-0.178).  Measured and
-promising but too slow as prototyped (``bench/proto_stroke_features.py``,
-NumPy / OpenCV per box, ~270 us a candidate): stroke widths (distance
-transform of the box's Otsu binarisation) and horizontal stroke runs, 4
-features, 5-fold DetEval F / IoU F 0.512 / 0.349 against 0.497 / 0.333 (higher
-in 4 of 5 folds each; MSRA-TD500 0.483 / 0.433, AU-MSTR 0.538 / 0.231); they
-need a kernel (per-box Otsu, runs) before they can pay for their time.  Of the
+0.178).  ``"stroke"`` (the ``accurate`` preset): the 21, then 4 stroke statistics
+from ``tikernels.stroke_stats`` (one launch for all boxes) inside each box
+on the input grey image: the box's Otsu binarisation with the minority side
+as strokes, the coefficient of variation and the mean relative to the box
+height of the stroke widths (twice the 3x3 chamfer distance transform on its
+ridge, the box's outside counting as background) and of the horizontal
+stroke runs (:func:`stroke_features`).  Text has strokes of one width;
+textures, frames and merged blobs do not.  5-fold DetEval F / IoU F over the
+training data (``bench/folds.py``; the row ``+ stroke features`` of
+``bench/RESULTS.md``): 0.515 / 0.350 against 0.497 / 0.333, higher in 5 of
+5 folds on both (MSRA-TD500 0.487 / 0.436 against 0.471 / 0.411, AU-MSTR
+0.541 / 0.229 against 0.521 / 0.222).  The kernel costs a median 0.43 ms
+per MSRA-TD500 test image at longest side 640 (10 boxes, 77,000 pixels),
+which ``"extended"`` cannot spend within ``detect()``'s 3 ms: it stays the
+default.  (Prototyped first in NumPy / OpenCV, ``bench/proto_stroke_features.py``.)  Of the
 shipped default's unmatched validation detections (its SVM trained on the
 training part) most are not mistaken textures but text at the wrong
 granularity: on MSRA-TD500, 75 of 226 detections are pieces of a ground-truth
@@ -74,13 +82,16 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["FEATURE_NAMES", "FEATURE_SETS", "FEATURE_VERSION", "N_FEATURES", "extra_features", "feature_names"]
+__all__ = ["FEATURE_NAMES", "FEATURE_SETS", "FEATURE_VERSION", "N_FEATURES", "extra_features", "feature_names",
+           "stroke_features"]
 
 FEATURE_NAMES = tuple(f"{band}_{stat}" for band in ("LH", "HL", "HH") for stat in ("mean", "m2", "m3"))
 N_FEATURES = len(FEATURE_NAMES)
 _ABS = tuple(f"{band}_abs_{stat}" for band in ("LH", "HL", "HH") for stat in ("mean", "std", "cbrt_m3"))
 _SHAPE = ("log_aspect", "density", "rel_height")
-FEATURE_SETS = {"paper": FEATURE_NAMES, "extended": FEATURE_NAMES + _ABS + _SHAPE}
+_STROKE = ("width_cv", "width_rel", "run_cv", "run_rel")
+FEATURE_SETS = {"paper": FEATURE_NAMES, "extended": FEATURE_NAMES + _ABS + _SHAPE,
+                "stroke": FEATURE_NAMES + _ABS + _SHAPE + _STROKE}
 #: Bumped whenever the feature definition changes (2: named feature sets, "extended" added).
 FEATURE_VERSION = 2
 
@@ -90,8 +101,8 @@ def feature_names(feature_set: str) -> tuple:
 
     Examples
     --------
-    >>> len(feature_names("paper")), len(feature_names("extended"))
-    (9, 21)
+    >>> len(feature_names("paper")), len(feature_names("extended")), len(feature_names("stroke"))
+    (9, 21, 25)
     """
     if feature_set not in FEATURE_SETS:
         raise ValueError(f"unsupported features, got {feature_set!r} (accepted: {', '.join(map(repr, FEATURE_SETS))})")
@@ -133,4 +144,34 @@ def extra_features(moments: np.ndarray, stats: np.ndarray, level_heights: np.nda
     out[:, 9] = np.log(st[:, 2] / st[:, 3])
     out[:, 10] = st[:, 4] / (st[:, 2] * st[:, 3])
     out[:, 11] = st[:, 3] / np.asarray(level_heights, np.float64)
+    return out
+
+
+def stroke_features(stats: np.ndarray, heights, *, out: "np.ndarray | None" = None) -> np.ndarray:
+    """The 4 features ``"stroke"`` adds to ``"extended"``, from ``tikernels.stroke_stats`` rows.
+
+    Per box: the coefficient of variation (std / mean, population std) of
+    the stroke widths on the distance transform's ridge and their mean
+    relative to the box height, then the same two of the horizontal stroke
+    runs; both pairs are 0 when fewer than 2 samples were counted.
+    ``stats``: the (n, 8) columns of :data:`tikernels.STROKE_STATS`;
+    ``heights``: the boxes' heights in the same pixels.
+
+    Examples
+    --------
+    >>> s = np.array([[0, 11, 4, 11, 31, 1, 1.91, 3.6481]])  # runs 3, 3, 2, 3; one ridge pixel
+    >>> stroke_features(s, [5]).round(3).tolist()
+    [[0.0, 0.0, 0.157, 0.55]]
+    """
+    st = np.asarray(stats, np.float64).reshape(-1, 8)
+    hgt = np.asarray(heights, np.float64)
+    if out is None:
+        out = np.empty((len(st), 4), np.float64)
+    for c, (cnt, s1, s2) in enumerate(((st[:, 5], st[:, 6], st[:, 7]), (st[:, 2], st[:, 3], st[:, 4]))):
+        use = cnt >= 2
+        n = np.where(use, cnt, 1.0)
+        mean = s1 / n
+        std = np.sqrt(np.maximum(s2 / n - mean * mean, 0.0))
+        out[:, 2 * c] = np.where(use, std / (mean + 1e-6), 0.0)
+        out[:, 2 * c + 1] = np.where(use, mean / hgt, 0.0)
     return out

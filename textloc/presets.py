@@ -28,6 +28,13 @@
     / 0.147 for ``"paper"`` (duplicate rate 0 for both).  Model:
     ``textloc/models/textloc_svm.npz`` (``textloc train
     --preset default``).
+``"accurate"``
+    ``"default"`` with 4 stroke-width and stroke-run features added
+    (``Config(features="stroke")``, :mod:`textloc.features`): 5-fold
+    DetEval F / IoU F 0.515 / 0.350 against the default's 0.497 / 0.333
+    (higher in every fold, on both training sources), for ~0.2-0.4 ms more
+    per 640-px image.  Model: ``textloc/models/textloc_accurate_svm.npz``
+    (``textloc train --preset accurate``).
 
 Examples
 --------
@@ -37,7 +44,7 @@ Examples
 >>> get_preset("x")
 Traceback (most recent call last):
 ...
-textloc.errors.ConfigError: unsupported preset, got 'x' (accepted: 'default', 'paper')
+textloc.errors.ConfigError: unsupported preset, got 'x' (accepted: 'default', 'paper', 'accurate')
 """
 
 from __future__ import annotations
@@ -55,11 +62,12 @@ __all__ = ["PRESETS", "TRAINING_OPTIONS", "get_preset", "load_preset_model"]
 PRESETS = {
     "default": (Config(), "textloc_svm.npz"),
     "paper": (Config.paper(), "textloc_paper_svm.npz"),
+    "accurate": (Config(features="stroke"), "textloc_accurate_svm.npz"),
 }
 
 #: name -> options of ``textloc.training.collect`` its shipped model was trained with, where they
 #: differ from the defaults: the paper model keeps the plain cover labels (no fragment rule).
-TRAINING_OPTIONS = {"default": {}, "paper": {"min_extent": 0.0}}
+TRAINING_OPTIONS = {"default": {}, "paper": {"min_extent": 0.0}, "accurate": {}}
 
 
 def _check(name) -> str:
@@ -69,7 +77,7 @@ def _check(name) -> str:
 
 
 def get_preset(name: str):
-    """``(Config, model path)`` of preset ``name`` (``"default"`` or ``"paper"``)."""
+    """``(Config, model path)`` of preset ``name`` (``"default"``, ``"paper"`` or ``"accurate"``)."""
     config, fname = PRESETS[_check(name)]
     return config, Path(str(resources.files("textloc") / "models" / fname))
 

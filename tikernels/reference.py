@@ -43,6 +43,7 @@ __all__ = [
     "haar_dwt",
     "dwt_moments",
     "band_rect",
+    "stroke_stats",
 ]
 
 
@@ -201,4 +202,44 @@ def dwt_moments(image, rects, *, magnitudes=False):
             mu = v.mean()
             dv = v - mu
             out[i, 3 * b : 3 * b + 3] = mu, np.mean(dv * dv), np.mean(dv * dv * dv)
+    return out
+
+
+_K3 = np.ones((3, 3), np.uint8)
+
+
+def _distance_3x3(mask):
+    """``cv2.distanceTransform(mask, DIST_L2, 3)`` by OpenCV's own code (16-bit fixed point), not
+    Intel IPP's float32 version that OpenCV builds with IPP switch to: the two differ by ~1e-6,
+    enough to move ridge pixels."""
+    was = cv2.ipp.useIPP()
+    cv2.ipp.setUseIPP(False)
+    try:
+        return cv2.distanceTransform(mask, cv2.DIST_L2, 3)
+    finally:
+        cv2.ipp.setUseIPP(was)
+
+
+def stroke_stats(image, rects):
+    """Otsu level, stroke pixels, run-length and stroke-width sums per rectangle (:data:`tikernels.STROKE_STATS`).
+
+    On each crop: ``cv2.threshold(..., THRESH_OTSU)``, the minority side as
+    strokes, the lengths of the horizontal stroke runs, then
+    ``cv2.distanceTransform(DIST_L2, 3)`` (OpenCV's fixed-point code) of the strokes padded with one row
+    of background all round and the widths ``2 * dt`` where ``dt`` equals its
+    3x3 dilation (the ridge).
+    """
+    rects = np.asarray(rects).reshape(-1, 4)
+    out = np.empty((len(rects), 8), np.float64)
+    for i, (x, y, w, h) in enumerate(rects.tolist()):
+        t, bw = cv2.threshold(image[y : y + h, x : x + w], 0, 1, cv2.THRESH_BINARY | cv2.THRESH_OTSU)
+        if 2 * int(bw.sum()) > w * h:
+            bw = 1 - bw
+        pad = np.pad(bw, 1)
+        edges = np.diff(pad[1:-1].astype(np.int8), axis=1)
+        runs = (np.flatnonzero(edges == -1) - np.flatnonzero(edges == 1)).astype(np.float64)
+        dt = _distance_3x3(pad)
+        widths = 2.0 * dt[(dt > 0) & (dt >= cv2.dilate(dt, _K3))].astype(np.float64)
+        out[i] = (t, bw.sum(), runs.size, runs.sum(), (runs * runs).sum(),
+                  widths.size, widths.sum(), (widths * widths).sum())
     return out

@@ -9,7 +9,7 @@ import signal
 import sys
 import threading
 
-from ..cli import max_side_arg
+from ..cli import PRESET_NAMES, max_side_arg
 
 __all__ = ["build_parser", "main", "make_localizer"]
 
@@ -50,8 +50,8 @@ def make_localizer(preset: str = "default", *, max_side=None, score_threshold=No
     from ..config import Config
     from ..localizer import TextLocalizer
 
-    if preset not in ("default", "paper"):
-        raise ValueError(f"unsupported preset, got {preset!r} (accepted: 'default', 'paper')")
+    if preset not in PRESET_NAMES:
+        raise ValueError(f"unsupported preset, got {preset!r} (accepted: {', '.join(map(repr, PRESET_NAMES))})")
     try:
         from ..presets import get_preset, load_preset_model
     except ImportError:  # a textloc without presets
@@ -89,7 +89,7 @@ def build_parser() -> argparse.ArgumentParser:
                                  epilog=USAGE.split("\n\n", 1)[1], formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--input", default="synth:", metavar="SRC",
                     help="camera index, video file, folder of images, or synth:[WxH][@FPS] (default synth:)")
-    ap.add_argument("--preset", default="default", choices=("default", "paper"), help="detector settings")
+    ap.add_argument("--preset", default="default", choices=PRESET_NAMES, help="detector settings")
     ap.add_argument("--max-side", type=max_side_arg, default=640, metavar="N",
                     help="detect at this longest side (default 640; 0 = full size)")
     ap.add_argument("--score-threshold", type=float, metavar="X", help="SVM decision threshold (default: preset's)")
