@@ -61,6 +61,7 @@ def rows():
             for f in (0.5, 0.3)]
     out += [A.Row(f"shipped default, labels: pieces (cover < {k:g} of every GT box) non-text", D, shipped,
                   {**FL, "min_complete": k}) for k in (0.2, 0.3, 0.5)]
+    out += [A.Row("shipped default + stroke features = accurate preset", r(D, features="stroke"), shipped, FL)]
     return out
 
 

@@ -325,6 +325,12 @@ def test_fuzz_wavelet(image, data):
     ref = reference.dwt_moments(u8, np.asarray(rects, np.int64).reshape(-1, 4))
     scale = np.maximum(np.abs(ref), 1.0)
     assert np.all(np.abs(moments - ref) <= 1e-9 * scale)
+    # the same image and rectangles (validated by the same code) for the stroke statistics
+    r = np.asarray(rects, np.int64).reshape(-1, 4)
+    got = tikernels.stroke_stats(image, rects)
+    want = reference.stroke_stats(u8, r)
+    np.testing.assert_array_equal(got[:, :6], want[:, :6])
+    np.testing.assert_allclose(got[:, 6:], want[:, 6:], rtol=1e-12, atol=0)
 
 
 # ------------------------------------------------------------------ the public API
@@ -485,8 +491,10 @@ def test_fuzz_image_bytes(data):
 
 def test_every_tikernels_entry_point_is_fuzzed():
     fuzzed = set(MORPH) | {"box_filter", "threshold", "absdiff", "candidate_map", "candidate_regions", "label",
-                           "haar_dwt", "dwt_moments", "PackedMask"}  # (PackedMask: candidate_regions(packed=True))
-    runtime = {"RuntimeInfo", "init", "is_initialized", "runtime_info", "MAX_SEGMENTS"}  # not functions of arrays
+                           "haar_dwt", "dwt_moments", "stroke_stats",
+                           "PackedMask"}  # (PackedMask: candidate_regions(packed=True))
+    runtime = {"RuntimeInfo", "init", "is_initialized", "runtime_info", "MAX_SEGMENTS",
+               "STROKE_STATS"}  # not functions of arrays
     assert set(tikernels.__all__) - runtime <= fuzzed, set(tikernels.__all__) - runtime - fuzzed
     assert isinstance(tikernels.is_initialized(), bool)
     for bad in ({"num_threads": 0}, {"num_threads": "2"}, {"num_threads": True}, {"cache_dir": 5}):
