@@ -91,7 +91,7 @@ def test_minority_side_is_the_strokes():
 
 
 def test_rect_outside_is_background():
-    # the crop's edge is a stroke edge: a full white rect has distance 1 step at its border
+    # a crop that is all stroke has no minority side; around it, the 10 rows of 10 stroke pixels
     img = np.zeros((20, 20), np.uint8)
     img[5:15, 5:15] = 255
     inner = tikernels.stroke_stats(img, [(5, 5, 10, 10)])  # all 255: level 0, no pixel <= 0 ...

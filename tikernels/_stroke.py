@@ -110,8 +110,7 @@ def _build_kernels():
                 base = o + _HIST
                 for q in range((h + 2) * w2):
                     work[base + q] = 0
-                runs = 0
-                run_sum = 0
+                runs = 0  # (their lengths sum to the stroke pixel count)
                 run_sum2 = ti.cast(0, ti.i64)
                 for i in range(h):
                     r = (y + i) * iw + x
@@ -125,13 +124,11 @@ def _build_kernels():
                             work[p] = d
                         elif run > 0:
                             runs += 1
-                            run_sum += run
                             run_sum2 += ti.cast(run, ti.i64) * run
                             run = 0
                         p += 1
                     if run > 0:
                         runs += 1
-                        run_sum += run
                         run_sum2 += ti.cast(run, ti.i64) * run
                 # Backward pass.
                 for ii in range(h):
@@ -166,7 +163,7 @@ def _build_kernels():
                 out[dst, 0] = ti.cast(t, ti.f64)
                 out[dst, 1] = ti.cast(stroke_pixels, ti.f64)
                 out[dst, 2] = ti.cast(runs, ti.f64)
-                out[dst, 3] = ti.cast(run_sum, ti.f64)
+                out[dst, 3] = ti.cast(stroke_pixels, ti.f64)
                 out[dst, 4] = ti.cast(run_sum2, ti.f64)
                 out[dst, 5] = ti.cast(ridge, ti.f64)
                 out[dst, 6] = s1

@@ -9,7 +9,7 @@ import signal
 import sys
 import threading
 
-from ..cli import PRESET_NAMES, max_side_arg
+from ..cli import PRESET_NAMES, max_side_arg, preset_config
 
 __all__ = ["build_parser", "main", "make_localizer"]
 
@@ -37,8 +37,8 @@ def make_localizer(preset: str = "default", *, max_side=None, score_threshold=No
     """The ``TextLocalizer`` of ``--preset`` with ``--max-side`` / ``--score-threshold`` applied
     (``None``: the preset's; ``max_side=0``: no downscaling).
 
-    Uses :mod:`textloc.presets` (configuration and its trained model) when the
-    package has it, else ``Config()`` / ``Config.paper()`` with the default model.
+    Uses :mod:`textloc.presets` (configuration and its trained model) and
+    :func:`textloc.cli.preset_config` (the ``--max-side`` rule).
 
     Examples
     --------
@@ -47,23 +47,13 @@ def make_localizer(preset: str = "default", *, max_side=None, score_threshold=No
     >>> make_localizer().config.max_side, make_localizer(max_side=0).config.max_side is None
     (800, True)
     """
-    from ..config import Config
     from ..localizer import TextLocalizer
+    from ..presets import load_preset_model
 
-    if preset not in PRESET_NAMES:
-        raise ValueError(f"unsupported preset, got {preset!r} (accepted: {', '.join(map(repr, PRESET_NAMES))})")
-    try:
-        from ..presets import get_preset, load_preset_model
-    except ImportError:  # a textloc without presets
-        config, model = (Config() if preset == "default" else Config.paper()), None
-    else:
-        config, model = get_preset(preset)[0], load_preset_model(preset)
-    changes = {}
-    if max_side is not None:
-        changes["max_side"] = max_side or None
+    config = preset_config(preset, max_side)  # (refuses an unknown preset, naming the accepted ones)
     if score_threshold is not None:
-        changes["score_threshold"] = score_threshold
-    config = dataclasses.replace(config, **changes) if changes else config
+        config = dataclasses.replace(config, score_threshold=score_threshold)
+    model = load_preset_model(preset)
     return TextLocalizer(config, model=model)
 
 
