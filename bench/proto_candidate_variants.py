@@ -3,7 +3,7 @@
 Usage::
 
     nice .venv/bin/python bench/proto_candidate_variants.py VARIANT...            # validation split
-    nice .venv/bin/python bench/proto_candidate_variants.py --folds VARIANT...    # 5-fold (bench/folds.py)
+    nice .venv/bin/python bench/proto_candidate_variants.py --folds VARIANT... [--out F.md]  # 5-fold (bench/folds.py)
     nice .venv/bin/python bench/proto_candidate_variants.py --misses VARIANT...   # bench/candidate_misses.py
 
 A variant replaces ``t`` and the candidate mask ``closing(D, close) > t`` of
@@ -17,7 +17,12 @@ it as ``bench/ablation.py`` trains a row, shipped default otherwise):
   windows, poles, frames) removed before the closing: ``closing(m & ~open(m,
   L x 1))`` with ``m = D > t``, which equals the shipped mask when nothing is
   removed (thresholding commutes with flat closings);
-* ``union:F``: the candidates of ``T = 0.8 Otsu`` and of ``T = F Otsu`` together.
+* ``union:F``: the candidates of ``T = 0.8 Otsu`` and of ``T = F Otsu`` together;
+* ``polarity:dark`` / ``polarity:light``: one polarity only, ``D`` replaced by
+  one of the two top-hats it is the sum of (``B - S``: dark strokes on a
+  light ground; ``S - A``: light on dark; ``S`` the smoothed image), with its
+  own threshold by the same rule; ``polarity:split``: the candidates of both
+  maps together (each polarity thresholded and closed on its own).
 
 Results (2026-12-14, shipped default as the baseline: validation DetEval F /
 IoU F 0.493 / 0.326, MSRA-TD500 part 0.485 / 0.407; candidate recall at IoU
@@ -44,7 +49,25 @@ vline:41           0.477 / 0.327   0.469 / 0.403               0.498, 14.0
 union:1.6          0.438 / 0.307   0.405 / 0.346
 =================  ==============  ==========================  ==========================
 
-None is kept.  Low thresholds are what MSRA-TD500 needs (the Otsu level of D
+Polarity, 5-fold (``--folds``; DetEval F / IoU F, fold std in brackets; the
+shipped default, whose ``D = B - A`` holds both: 0.497 (0.030) / 0.333 (0.020)):
+
+=================  ==============================  ==========  ===============  ===============
+variant            5-fold                          folds up    MSRA-TD500       AU-MSTR
+=================  ==============================  ==========  ===============  ===============
+polarity:dark      0.440 (0.021) / 0.320 (0.010)   0, 1 of 5   0.395 / 0.372    0.494 / 0.243
+polarity:light     0.435 (0.019) / 0.321 (0.013)   0, 1 of 5   0.371 / 0.353    0.517 / 0.271
+polarity:split     0.444 (0.008) / 0.313 (0.013)   0, 1 of 5   0.404 / 0.337    0.485 / 0.274
+=================  ==============================  ==========  ===============  ===============
+
+Either polarity alone loses 0.06 DetEval F and 0.01 IoU F, lower in every
+fold on DetEval (MSRA-TD500 has both: light signs on dark, dark print on
+light).  The two maps thresholded and labelled apart give 6.4 detections per
+image (3.5 shipped, 4.0 / 4.3 for one polarity) and lose as much: ``D`` as
+their sum, one map, stays.  (Only AU-MSTR's IoU F, scored on words, rises with
+one map, 0.222 -> 0.24-0.27: fewer words merge into lines.)
+
+None of the threshold and mask variants is kept.  Low thresholds are what MSRA-TD500 needs (the Otsu level of D
 is 3-12 on its training photos); a floor only loses.  The local threshold
 barely changes the candidates at A = 1.5 (13.8 -> 13.9 per image), so its
 +0.012 on validation is the split's noise (about 0.02), and a higher A buys
@@ -89,9 +112,14 @@ def _mask(img, close_size, options):
     """``(mask, t)`` of one pass under the current variant (the reference chain otherwise)."""
     kind, _, arg = _CURRENT[0].partition(":")
     s = R.box_filter(img, options["smooth_size"])
-    d = R.absdiff(R.opening(s, options["se_size"]), R.closing(s, options["se_size"]))
+    if kind == "polarity":  # one top-hat: B - S (dark strokes) or S - A (light strokes); D is their sum
+        d = R.absdiff(R.closing(s, options["se_size"]) if arg == "dark" else R.opening(s, options["se_size"]), s)
+    else:
+        d = R.absdiff(R.opening(s, options["se_size"]), R.closing(s, options["se_size"]))
     t = R.candidate_threshold(d, mode=options["threshold_mode"], factor=options["threshold_factor"],
                               value=options["threshold_value"])
+    if kind == "polarity":
+        return R.threshold(R.closing(d, close_size), t), t
     if kind == "floor":
         t = max(t, int(arg))
         return R.threshold(R.closing(d, close_size), t), t
@@ -122,14 +150,18 @@ def _extract(gray, config, ops, *, keep_masks=True):
     spec = VARIANTS[config.features]
     width = len(F.FEATURE_SETS[config.features])
     base = dataclasses.replace(config, features="extended")
-    factors = [base.threshold_factor]
+    runs = [("", base.threshold_factor)]  # (variant of the pass, its threshold factor)
     if spec.startswith("union:"):
-        factors.append(float(spec.partition(":")[2]))
+        runs.append(("", float(spec.partition(":")[2])))
+    elif spec == "polarity:split":
+        runs = [("polarity:dark", base.threshold_factor), ("polarity:light", base.threshold_factor)]
     else:
-        _CURRENT[0] = spec
+        runs = [(spec, base.threshold_factor)]
+    parts = []
     try:
-        parts = [_ORIG_EXTRACT(gray, dataclasses.replace(base, threshold_factor=f), ops, keep_masks=keep_masks)
-                 for f in factors]
+        for variant, f in runs:
+            _CURRENT[0] = variant
+            parts.append(_ORIG_EXTRACT(gray, dataclasses.replace(base, threshold_factor=f), ops, keep_masks=keep_masks))
     finally:
         _CURRENT[0] = ""
     level, levels, off = [], [], 0
@@ -157,14 +189,19 @@ def install(spec: str) -> str:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("variants", nargs="+", help="floor:K, local:A:W, vline:L or union:F (module docstring)")
+    ap.add_argument("variants", nargs="+",
+                    help="floor:K, local:A:W, vline:L, union:F or polarity:dark|light|split (module docstring)")
     ap.add_argument("--folds", action="store_true", help="5-fold check (bench/folds.py) instead of the validation split")
+    ap.add_argument("--out", help="with --folds: also write the table (markdown) here, e.g. "
+                                  "bench/out/candidate_variants.md")
     ap.add_argument("--misses", action="store_true", help="only the candidate misses (bench/candidate_misses.py)")
     args = ap.parse_args(argv)
     for v in args.variants:
         kind, _, arg = v.partition(":")
-        if kind not in ("floor", "local", "vline", "union") or not arg:
-            ap.error(f"unsupported variant, got {v!r} (accepted: floor:K, local:A:W, vline:L, union:F)")
+        if kind not in ("floor", "local", "vline", "union", "polarity") or not arg or (
+                kind == "polarity" and arg not in ("dark", "light", "split")):
+            ap.error(f"unsupported variant, got {v!r} (accepted: floor:K, local:A:W, vline:L, union:F, "
+                     "polarity:dark|light|split)")
     names = [install(v) for v in args.variants]
     ops = get_ops("reference")
     if args.misses:
@@ -182,8 +219,18 @@ def main(argv=None) -> int:
         import folds as FO
 
         items, fold, source = FO.load_all()
+        base = FO.run_row(A.Row("shipped default", Config(), "", fl), items, fold, source, get_ops("taichi"))
+        lines = [f"5-fold check (`bench/folds.py`'s folds and scoring) of candidate-stage variants, prototypes "
+                 f"not in the package (`bench/proto_candidate_variants.py --folds {' '.join(args.variants)}`; "
+                 "module docstring): each variant's SVM is trained for it, on the reference backend.", "",
+                 FO.HEADER, "|" + "---|" * (FO.HEADER.count("|") - 1), FO.fmt(base)]
+        print("\n".join(lines), flush=True)
         for r in rows:
-            print(FO.fmt(FO.run_row(r, items, fold, source, ops)), flush=True)
+            lines.append(FO.fmt(FO.run_row(r, items, fold, source, ops), base))
+            print(lines[-1], flush=True)
+        if args.out:
+            Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+            Path(args.out).write_text("\n".join(lines) + "\n")
         return 0
     sets = A.load_data()
     for r in rows:

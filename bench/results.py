@@ -15,7 +15,9 @@ In one run, on the same images (MSRA-TD500 test by default) at longest side
    IoU >= 0.5 one-to-one, the paper's criteria), axis-aligned boxes, don't-care lines ignored;
 4. ``bench/kernels.py`` and ``bench/pipeline.py`` are run and their tables copied in;
 5. the outputs of the slower scripts (ablation, tracking, demo speed, fuzz, soak) are copied in
-   from ``bench/out/`` when present, with the command and the time each was made.
+   from ``bench/out/`` when present, with the command and the time each was made; a section whose
+   output is not in ``bench/out/`` (a fresh clone: it is not committed) is carried over unchanged
+   from the existing ``--out`` file, saying so.
 """
 
 from __future__ import annotations
@@ -152,6 +154,9 @@ EXTRA_SECTIONS = (
      "bench/ablation.py  (validation = every 5th image of MSRA-TD500 train and AU-MSTR train, "
      "`textloc.training.validation_split`; models trained on the rest)"),
     ("folds.md", "5-fold check over all the training data", "bench/folds.py"),
+    ("candidate_variants.md", "Candidate-stage variants (5-fold, prototypes)",
+     "bench/proto_candidate_variants.py --folds polarity:dark polarity:light polarity:split "
+     "--out bench/out/candidate_variants.md"),
     ("working_side.md", "Working resolution on large photos (`Config.max_side`, training data only)",
      "bench/working_side.py"),
     ("calibration.md", "Calibrated score (validation split)", "bench/calibration.py"),
@@ -166,11 +171,34 @@ EXTRA_SECTIONS = (
 )
 
 
-def extra_sections():
+def old_sections(path: Path) -> dict:
+    """``title -> lines`` of each ``## `` section of an earlier RESULTS file (none if it is absent)."""
+    out, title = {}, None
+    for line in path.read_text().splitlines() if path.exists() else []:
+        if line.startswith("## "):
+            title = line[3:]
+            out[title] = []
+        elif title is not None:
+            out[title].append(line)
+    return out
+
+
+CARRIED = "(Carried over unchanged from the previous RESULTS.md: `bench/out/{}` was not on this machine.)"
+
+
+def extra_sections(previous: "dict | None" = None):
+    """The EXTRA_SECTIONS as markdown lines: from ``bench/out/`` when there, else from ``previous``
+    (:func:`old_sections`), else left out."""
     md = []
     for fname, title, command in EXTRA_SECTIONS:
         f = OUT / fname
         if not f.exists():
+            old = (previous or {}).get(title)
+            if old:
+                body = [line for line in old if not line.startswith("(Carried over unchanged")]
+                while body and not body[-1].strip():
+                    body.pop()
+                md += [f"## {title}", "", CARRIED.format(fname), *body, ""]
             continue
         when = datetime.datetime.fromtimestamp(f.stat().st_mtime, datetime.timezone.utc).isoformat(timespec="minutes")
         body = f.read_text().rstrip()
@@ -290,7 +318,7 @@ def main(argv=None) -> int:
     if kernels:
         md += ["## Kernels vs OpenCV / NumPy / PyWavelets (`bench/kernels.py`)", "", "```", kernels.rstrip(),
                "```", ""]
-    md += extra_sections()
+    md += extra_sections(old_sections(args.out))
     args.out.write_text("\n".join(md) + "\n")
     print(f"wrote {args.out}", file=sys.stderr)
     return 0
