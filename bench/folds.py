@@ -62,6 +62,12 @@ def rows():
     out += [A.Row(f"shipped default, labels: pieces (cover < {k:g} of every GT box) non-text", D, shipped,
                   {**FL, "min_complete": k}) for k in (0.2, 0.3, 0.5)]
     out += [A.Row("shipped default + stroke features = accurate preset", r(D, features="stroke"), shipped, FL)]
+    out += [A.Row(name, r(D, **kw), shipped, FL) for name, kw in (
+        ("shipped default, opening / closing element S(1,3)", {"se_size": (1, 3)}),
+        ("shipped default, opening / closing element S(1,7)", {"se_size": (1, 7)}),
+        ("shipped default, smoothing S(3,3)", {"smooth_size": (3, 3)}),
+        ("shipped default, smoothing S(2,3)", {"smooth_size": (2, 3)}),
+        ("shipped default, 4-connected labelling", {"connectivity": 4}))]
     return out
 
 

@@ -4,6 +4,7 @@ Usage::
 
     nice .venv/bin/python bench/proto_stroke_features.py --subset 0156           # validation split
     nice .venv/bin/python bench/proto_stroke_features.py --subset 0156 --folds   # 5-fold (bench/folds.py)
+    nice .venv/bin/python bench/proto_stroke_features.py --subset 01569 --split --folds
 
 Inside each candidate's box on the input grey image: Otsu binarisation, the
 minority side taken as the strokes, then (by index for ``--subset``)
@@ -15,7 +16,15 @@ minority side taken as the strokes, then (by index for ``--subset``)
    4. ``cc_h_cv``: std / mean of their heights, 5. ``rl_cv``: std / mean of
    the horizontal stroke runs, 6. ``rl_rel``: their mean / box height,
    7. ``mr_cv`` and 8. ``mr_rel``: the same of the per-pixel shorter of the
-   horizontal and vertical runs (a stroke width without a distance transform).
+   horizontal and vertical runs (a stroke width without a distance transform),
+   9. ``row_valley``, a. ``ink_rows``, b. ``row_bands``: the row profile of
+   the strokes (:func:`row_profile`; is the box one line of text or stacked
+   lines, the commonest merge: 55 of the 81 merged misses of the MSRA-TD500
+   validation part, 88 of 158 on AU-MSTR's).
+
+``--split`` also adds candidates: each candidate's row bands when it has two
+or more (:func:`split_children`), so that stacked lines merged by the
+closing are offered one by one as well.
 
 The features are computed by patching ``textloc.candidates.extract_candidates``
 (a feature set named ``stroke<subset>``), per box in NumPy / OpenCV, far too
@@ -51,7 +60,16 @@ subset    validation      5-fold (std of the folds)    folds up    MSRA 5-fold  
 2         0.491 / 0.323
 34        0.490 / 0.326
 234       0.498 / 0.327
+01569                     0.503 (0.035) / 0.341 (0.020)  2, 4 of 5   0.469 / 0.421   0.536 / 0.230
+01569ab                   0.493 (0.039) / 0.339 (0.017)  2, 3 of 5   0.458 / 0.421   0.527 / 0.225
+01569 S                   0.441 (0.028) / 0.339 (0.015)  0, 4 of 5   0.407 / 0.413   0.473 / 0.235
+0156 S                    0.441 (0.028) / 0.335 (0.018)  0, 3 of 5   0.414 / 0.407   0.463 / 0.234
 ========  ==============  ===========================  ==========  ==============  ==============
+
+(S: ``--split``.)  The row profile does not help the verifier: with it the
+5-fold F is lower than with 0156 alone (0.512 / 0.349, per-box).  The row-band
+children free stacked lines but split many single lines too, and DetEval F
+falls by 0.06: nothing of either is kept.
 """
 
 from __future__ import annotations
@@ -77,7 +95,8 @@ import textloc.training as T  # noqa: E402
 from textloc import Config, training  # noqa: E402
 from textloc._ops import get_ops  # noqa: E402
 
-NAMES = ("sw_cv", "sw_rel", "fg_frac", "cc_rate", "cc_h_cv", "rl_cv", "rl_rel", "mr_cv", "mr_rel")
+NAMES = ("sw_cv", "sw_rel", "fg_frac", "cc_rate", "cc_h_cv", "rl_cv", "rl_rel", "mr_cv", "mr_rel",
+         "row_valley", "ink_rows", "row_bands")
 _K3 = np.ones((3, 3), np.uint8)
 
 
@@ -123,7 +142,29 @@ def stroke_features(gray: np.ndarray, rects: np.ndarray) -> np.ndarray:
         m = np.minimum(_runs(fg), _runs(fg.T.copy()).T)[fg].astype(np.float64)
         if m.size >= 2:
             out[i, 7:9] = m.std() / (m.mean() + 1e-6), m.mean() / h
+        out[i, 9:12] = row_profile(fg)
     return out
+
+
+def _profile(fg: np.ndarray) -> np.ndarray:
+    """The row profile of the strokes: their share of each row, 3-row mean."""
+    return np.convolve(fg.mean(axis=1), np.ones(3) / 3, mode="same")
+
+
+def row_profile(fg: np.ndarray) -> tuple:
+    """9-11 from the row profile (:func:`_profile`): the deepest valley between the top half's and
+    the bottom half's peaks over the lower peak (~1 for one line of text, ~0 for two stacked lines),
+    the share of rows above half the highest peak, and the number of :func:`row_bands`."""
+    h = fg.shape[0]
+    p = _profile(fg)
+    top = int(np.argmax(p[: h // 2])) if h >= 2 else 0
+    bot = h // 2 + int(np.argmax(p[h // 2 :]))
+    peak = min(p[top], p[bot])
+    valley = p[top : bot + 1].min() / (peak + 1e-6) if peak > 0 else 1.0
+    mx = p.max()
+    if mx <= 0:
+        return valley, 0.0, 0.0
+    return valley, float(np.mean(p > 0.5 * mx)), float(len(row_bands(fg)))
 
 
 def stroke_features_batched(gray: np.ndarray, rects: np.ndarray) -> np.ndarray:
@@ -176,14 +217,82 @@ def stroke_features_batched(gray: np.ndarray, rects: np.ndarray) -> np.ndarray:
     return out
 
 
-def install(subset: str, at_level: bool = False):
+def row_bands(fg: np.ndarray, frac: float = 0.3) -> list:
+    """``(r0, r1)`` row ranges where the row profile (:func:`_profile`) is above ``frac`` x its maximum."""
+    p = _profile(fg)
+    if p.max() <= 0:
+        return []
+    d = np.diff(np.r_[False, p > frac * p.max(), False].astype(np.int8))
+    return list(zip(np.flatnonzero(d == 1).tolist(), np.flatnonzero(d == -1).tolist()))
+
+
+def split_children(gray, c, config, ops, name):
+    """Extra candidates: the row bands (:func:`row_bands`) of each candidate that has two or more, each
+    cut to its strokes' columns, kept when it passes the size and aspect rules; features as for the
+    candidates (the component's density taken as the parent's)."""
+    H, W = gray.shape
+    rects = C.pixel_rects(c.boxes, W, H)
+    boxes, parent = [], []
+    for i, (x, y, w, h) in enumerate(rects.tolist()):
+        if h < 2 * config.min_height or w < 3:
+            continue
+        _, bw = cv2.threshold(gray[y : y + h, x : x + w], 0, 255, cv2.THRESH_BINARY | cv2.THRESH_OTSU)
+        if 2 * cv2.countNonZero(bw) > w * h:
+            bw = cv2.bitwise_not(bw)
+        fg = bw > 0
+        bands = row_bands(fg)
+        if len(bands) < 2:
+            continue
+        for r0, r1 in bands:
+            cols = np.flatnonzero(fg[r0:r1].any(axis=0))
+            if r1 - r0 < config.min_height or len(cols) == 0:
+                continue
+            bx0, bx1 = x + int(cols[0]), x + int(cols[-1]) + 1
+            if bx1 - bx0 < config.min_width or bx1 - bx0 <= config.min_aspect * (r1 - r0):
+                continue
+            boxes.append((bx0, y + r0, bx1, y + r1))
+            parent.append(i)
+    if not boxes:
+        return c
+    b = np.array(boxes, np.float64)
+    parent = np.array(parent)
+    lev = c.level[parent]
+    sx = np.array([c.levels[k].scale_x for k in lev])
+    sy = np.array([c.levels[k].scale_y for k in lev])
+    st = np.zeros((len(b), 5), np.int32)
+    st[:, 0], st[:, 1] = np.floor(b[:, 0] * sx), np.floor(b[:, 1] * sy)
+    st[:, 2] = np.maximum(1, np.round((b[:, 2] - b[:, 0]) * sx))
+    st[:, 3] = np.maximum(1, np.round((b[:, 3] - b[:, 1]) * sy))
+    pst = c.stats[parent].astype(np.float64)
+    st[:, 4] = np.maximum(1, np.round(pst[:, 4] / (pst[:, 2] * pst[:, 3]) * st[:, 2] * st[:, 3]))
+    r = C.pixel_rects(b, W, H)
+    mom = ops.dwt_moments(gray, r, magnitudes=True)
+    heights = np.array([H >> round(-np.log2(c.levels[k].scale_y)) for k in lev])  # (levels halve exactly)
+    f = np.empty((len(b), c.features.shape[1]))
+    f[:, :9] = mom[:, :9]
+    F.extra_features(mom, st, heights, out=f[:, 9:21])
+    f[:, 21:-1] = stroke_features(gray, r)[:, SEL[name]]
+    f[:, -1] = 1.0
+    return C.Candidates(np.concatenate([c.boxes, b]), np.concatenate([c.features, f]),
+                        np.concatenate([c.level, lev]), np.concatenate([c.stats, st]), c.levels)
+
+
+SEL = {}  # feature-set name -> the feature indices it adds
+SPLIT = set()  # feature-set names whose candidates get the row-band children
+
+
+def install(subset: str, at_level: bool = False, split: bool = False):
     """Patch textloc so that ``Config(features=name)`` adds the features of ``subset`` (``at_level``:
     computed on each candidate's pyramid level instead of the input image); returns ``(name, the
     unpatched extract_candidates)``."""
-    sel = [int(c) for c in subset]
-    name = "stroke" + subset + ("L" if at_level else "")
+    sel = [int(c, 36) for c in subset]  # (9, a = 10, b = 11)
+    name = "stroke" + subset + ("L" if at_level else "") + ("S" if split else "")
+    SEL[name] = sel
+    if split:
+        SPLIT.add(name)
     CF._FEATURES = CF._FEATURES + (name,)
-    F.FEATURE_SETS[name] = F.FEATURE_SETS["extended"] + tuple(NAMES[i] for i in sel)
+    # (a split variant gets a constant column too: models name their feature set by the column count)
+    F.FEATURE_SETS[name] = F.FEATURE_SETS["extended"] + tuple(NAMES[i] for i in sel) + (("const",) if split else ())
     orig = C.extract_candidates
 
     def extract(gray, config, ops, *, keep_masks=True):
@@ -202,7 +311,10 @@ def install(subset: str, at_level: bool = False):
             extra = extra[:, sel]
         else:
             extra = stroke_features(gray, C.pixel_rects(c.boxes, gray.shape[1], gray.shape[0]))[:, sel]
-        return C.Candidates(c.boxes, np.concatenate([c.features, extra], axis=1), c.level, c.stats, c.levels)
+        if name in SPLIT:
+            extra = np.c_[extra, np.ones(len(extra))]
+        c = C.Candidates(c.boxes, np.concatenate([c.features, extra], axis=1), c.level, c.stats, c.levels)
+        return split_children(gray, c, config, ops, name) if name in SPLIT else c
 
     C.extract_candidates = T.extract_candidates = L.extract_candidates = extract
     return name, orig
@@ -238,6 +350,8 @@ def main(argv=None) -> int:
     ap.add_argument("--subset", default="0156", help="feature indices (module docstring), e.g. 0156")
     ap.add_argument("--folds", action="store_true", help="5-fold check (bench/folds.py) instead of the validation split")
     ap.add_argument("--at-level", action="store_true", help="on each candidate's pyramid level, not the input image")
+    ap.add_argument("--split", action="store_true",
+                    help="add the row bands of candidates with two or more as candidates (split_children)")
     ap.add_argument("--time", action="store_true", help="only time the nine features on MSRA-TD500 test candidates")
     ap.add_argument("--batched", action="store_true",
                     help="stroke_features_batched (features 0, 1, 5, 6 only) instead of the per-box version")
@@ -247,13 +361,14 @@ def main(argv=None) -> int:
         if set(args.subset) - set("0156"):
             ap.error(f"--batched computes features 0, 1, 5 and 6 only, got --subset {args.subset}")
         stroke_features = stroke_features_batched
-    name, orig = install(args.subset, args.at_level)
+    name, orig = install(args.subset, args.at_level, args.split)
     if args.time:
         return time_features(name, orig)
     ops = get_ops("taichi")
     fl = {"min_extent": training.MIN_EXTENT}
     base = A.Row("shipped default", Config(), "", fl)
-    row = A.Row(f"+ stroke features {args.subset}", Config(features=name), base.name, fl)
+    row = A.Row(f"+ stroke features {args.subset}" + (", row-band children" if args.split else ""),
+                Config(features=name), base.name, fl)
     if args.folds:
         import folds as FO
 

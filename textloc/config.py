@@ -71,7 +71,10 @@ class Config:
         DetEval recall (one scale): box 0.242 / 0.303, none 0.249 / 0.288,
         morph 0.038 / 0.010.  We keep the smoothing step, as a box mean.
     smooth_size, se_size : (rows, cols)
-        S(3,4) and S(1,5) (Fig. 6).
+        S(3,4) and S(1,5) (Fig. 6).  5-fold check (``bench/folds.py``,
+        DetEval F / IoU F, shipped default 0.497 / 0.333): S(1,3) 0.470 /
+        0.321, S(1,7) 0.475 / 0.311; smoothing S(3,3) 0.480 / 0.306, S(2,3)
+        0.490 / 0.324.  The paper's sizes stay.
     close_size : (rows, cols)
         The closing of D "to fill gaps between characters"; size not given in
         the paper.  3x9: 0.242 / 0.303 with 12.5 candidates per image; 1x15
@@ -198,7 +201,8 @@ class Config:
         0.5 0.479 / 0.320, 0.3 0.475 / 0.321 (tall components are also
         large text: both lower in every fold for 0.5).  Default 0.8.
     connectivity : {4, 8}
-        Connected-component connectivity for labelling.
+        Connected-component connectivity for labelling.  4-connected: 5-fold
+        0.492 / 0.322 against 0.497 / 0.333 (IoU F higher in none of the folds).
     features : {"paper", "extended", "stroke"}
         The verification features (:mod:`textloc.features`): the paper's 9
         DWT moments, or those plus moments of the coefficient magnitudes and
