@@ -43,11 +43,12 @@ FL = {"min_extent": training.MIN_EXTENT}  # the shipped default's labelling rule
 
 
 def rows():
-    S = Config(min_height=6, min_width=12)  # the shipped default of stop 12 (spelled out: defaults change)
+    S = Config(min_height=6, min_width=12, features="extended")  # the shipped default of stop 12 (spelled out: defaults change)
     r = dataclasses.replace
     base = "stop-12 default (h>=6, w>=12)"
     out = [A.Row(base, S, "", FL)]
-    out += [A.Row(f"size rule h>={h}, w>={w}" + (" = shipped default" if (h, w) == (7, 14) else ""),
+    out += [A.Row(f"size rule h>={h}, w>={w}" + (" = fast preset (the default until 2026-12-14)" if (h, w) == (7, 14)
+                                                 else ""),
                   r(S, min_height=h, min_width=w), base, FL) for h, w in ((8, 16), (8, 12), (7, 14), (8, 20), (10, 20))]
     out += [A.Row(name, r(S, **kw), base, {**FL, **tr}) for name, kw, tr in (
         ("box padding 0.3 along, 0.05 across", {"box_pad": (0.3, 0.05)}, {}),
@@ -56,18 +57,18 @@ def rows():
         ("2000 samples per class", {}, {"max_per_class": 2000}),
         ("NMS IoU 0.4", {"nms_iou": 0.4}, {}))]
     D = r(S, min_height=7, min_width=14)
-    shipped = "size rule h>=7, w>=14 = shipped default"
-    out += [A.Row(f"shipped default + max height fraction {f:g}", r(D, max_height_fraction=f), shipped, FL)
+    shipped = "size rule h>=7, w>=14 = fast preset (the default until 2026-12-14)"
+    out += [A.Row(f"fast + max height fraction {f:g}", r(D, max_height_fraction=f), shipped, FL)
             for f in (0.5, 0.3)]
-    out += [A.Row(f"shipped default, labels: pieces (cover < {k:g} of every GT box) non-text", D, shipped,
+    out += [A.Row(f"fast, labels: pieces (cover < {k:g} of every GT box) non-text", D, shipped,
                   {**FL, "min_complete": k}) for k in (0.2, 0.3, 0.5)]
-    out += [A.Row("shipped default + stroke features = accurate preset", r(D, features="stroke"), shipped, FL)]
+    out += [A.Row("fast + stroke features = shipped default", r(D, features="stroke"), shipped, FL)]
     out += [A.Row(name, r(D, **kw), shipped, FL) for name, kw in (
-        ("shipped default, opening / closing element S(1,3)", {"se_size": (1, 3)}),
-        ("shipped default, opening / closing element S(1,7)", {"se_size": (1, 7)}),
-        ("shipped default, smoothing S(3,3)", {"smooth_size": (3, 3)}),
-        ("shipped default, smoothing S(2,3)", {"smooth_size": (2, 3)}),
-        ("shipped default, 4-connected labelling", {"connectivity": 4}))]
+        ("fast, opening / closing element S(1,3)", {"se_size": (1, 3)}),
+        ("fast, opening / closing element S(1,7)", {"se_size": (1, 7)}),
+        ("fast, smoothing S(3,3)", {"smooth_size": (3, 3)}),
+        ("fast, smoothing S(2,3)", {"smooth_size": (2, 3)}),
+        ("fast, 4-connected labelling", {"connectivity": 4}))]
     return out
 
 

@@ -8,7 +8,7 @@ Usage::
 
 A variant replaces ``t`` and the candidate mask ``closing(D, close) > t`` of
 every pass (reference backend, ``tikernels.reference``; the SVM is trained for
-it as ``bench/ablation.py`` trains a row, shipped default otherwise):
+it as ``bench/ablation.py`` trains a row, the ``fast`` preset's chain otherwise):
 
 * ``floor:K``: ``t = max(floor(0.8 Otsu(D)), K)``;
 * ``local:A:W``: a per-pixel threshold ``max(t, A x mean of D over a W x W
@@ -24,7 +24,8 @@ it as ``bench/ablation.py`` trains a row, shipped default otherwise):
   own threshold by the same rule; ``polarity:split``: the candidates of both
   maps together (each polarity thresholded and closed on its own).
 
-Results (2026-12-14, shipped default as the baseline: validation DetEval F /
+Results (2026-12-14, the shipped default of the time, 21 features, now the ``fast``
+preset, as the baseline: validation DetEval F /
 IoU F 0.493 / 0.326, MSRA-TD500 part 0.485 / 0.407; candidate recall at IoU
 >= 0.5 on the MSRA-TD500 validation part 0.481 with 13.8 candidates per image,
 ``--misses``):
@@ -50,7 +51,7 @@ union:1.6          0.438 / 0.307   0.405 / 0.346
 =================  ==============  ==========================  ==========================
 
 Polarity, 5-fold (``--folds``; DetEval F / IoU F, fold std in brackets; the
-shipped default, whose ``D = B - A`` holds both: 0.497 (0.030) / 0.333 (0.020)):
+21-feature chain (``fast``), whose ``D = B - A`` holds both: 0.497 (0.030) / 0.333 (0.020)):
 
 =================  ==============================  ==========  ===============  ===============
 variant            5-fold                          folds up    MSRA-TD500       AU-MSTR
@@ -214,12 +215,13 @@ def main(argv=None) -> int:
             CM.main(["--config-json", json.dumps({"features": name})])
         return 0
     fl = {"min_extent": training.MIN_EXTENT}
-    rows = [A.Row(v, Config(features=name), "shipped default", fl) for v, name in zip(args.variants, names)]
+    rows = [A.Row(v, Config(features=name), "fast preset (21 features)", fl) for v, name in zip(args.variants, names)]
     if args.folds:
         import folds as FO
 
         items, fold, source = FO.load_all()
-        base = FO.run_row(A.Row("shipped default", Config(), "", fl), items, fold, source, get_ops("taichi"))
+        base = FO.run_row(A.Row("fast preset (21 features)", Config(features="extended"), "", fl), items, fold, source,
+                          get_ops("taichi"))  # (what the variants build on)
         lines = [f"5-fold check (`bench/folds.py`'s folds and scoring) of candidate-stage variants, prototypes "
                  f"not in the package (`bench/proto_candidate_variants.py --folds {' '.join(args.variants)}`; "
                  "module docstring): each variant's SVM is trained for it, on the reference backend.", "",

@@ -42,11 +42,12 @@ the boxes hold a median 82,000 pixels per image (the canvas 144,000), and the
 distance transform (0.48 ms) and ridge test (0.63 ms) are per pixel; features
 on box crops scaled to a fixed height would cut the pixels, not the ~20 us of
 per-box calls.  Shipped since as the kernel ``tikernels.stroke_stats`` (the batched
-definition, features 0, 1, 5, 6: feature set ``"stroke"``, the ``accurate`` preset; 5-fold
-0.515 (0.031) / 0.350 (0.021), 5 of 5 folds up on both, 0.43 ms median per test image),
-not in the default, whose ``detect()`` has a 3 ms target.  SVMs are trained
+definition, features 0, 1, 5, 6: feature set ``"stroke"``; 5-fold 0.515 (0.031) / 0.350
+(0.021), 5 of 5 folds up on both, 0.43 ms median per test image), the default since
+2026-12-14 (``detect()`` stays within its 3 ms target with it).  SVMs are trained
 and scored exactly as ``bench/ablation.py`` / ``bench/folds.py`` do; the
-shipped default is the baseline.  Results (2026-12-14, DetEval F / IoU F):
+shipped default of the time (21 features, now the ``fast`` preset) is the baseline.
+Results (2026-12-14, DetEval F / IoU F):
 
 ========  ==============  ===========================  ==========  ==============  ==============
 subset    validation      5-fold (std of the folds)    folds up    MSRA 5-fold     AU-MSTR 5-fold
@@ -366,7 +367,7 @@ def main(argv=None) -> int:
         return time_features(name, orig)
     ops = get_ops("taichi")
     fl = {"min_extent": training.MIN_EXTENT}
-    base = A.Row("shipped default", Config(), "", fl)
+    base = A.Row("fast preset (21 features)", Config(features="extended"), "", fl)  # what the variants build on
     row = A.Row(f"+ stroke features {args.subset}" + (", row-band children" if args.split else ""),
                 Config(features=name), base.name, fl)
     if args.folds:

@@ -27,7 +27,7 @@ def test_default_is_the_default_preset():
 
     c = Config()
     assert c == get_preset("default")[0]
-    assert c.scales == (1.0, 0.5, 0.25) and c.close_size == (5, 15) and c.features == "extended"
+    assert c.scales == (1.0, 0.5, 0.25) and c.close_size == (5, 15) and c.features == "stroke"
     assert c.nms and c.nms_contain == "off"
 
 

@@ -70,8 +70,8 @@ def test_backends_agree(taichi_loc):
             assert ra["score"] == pytest.approx(rb["score"], rel=1e-7, abs=1e-9)
 
 
-def test_backends_agree_with_stroke_features():
-    a_loc, r_loc = (TextLocalizer(preset="accurate", backend=b) for b in BACKENDS)
+def test_backends_agree_without_stroke_features():
+    a_loc, r_loc = (TextLocalizer(preset="fast", backend=b) for b in BACKENDS)
     for seed in range(3):
         img, _ = text_scene(200 + seed, dark_text=bool(seed % 2))
         a, r = a_loc.detect(img), r_loc.detect(img)

@@ -54,7 +54,7 @@ def test_signed_log1p_is_odd_and_monotone():
     np.testing.assert_array_equal(signed_log1p(-x), -y)
 
 
-@pytest.mark.parametrize("preset", ["default", "paper", "accurate"])
+@pytest.mark.parametrize("preset", ["default", "paper", "fast"])
 def test_shipped_model_loads_without_warnings_and_says_what_it_was_trained_on(train_features, preset):
     from textloc.presets import get_preset
 
@@ -176,7 +176,7 @@ def test_platt_scaling_refuses_bad_input(s, y):
         platt_scaling(s, y)
 
 
-@pytest.mark.parametrize("preset", ["default", "paper", "accurate"])
+@pytest.mark.parametrize("preset", ["default", "paper", "fast"])
 def test_shipped_models_are_calibrated(preset):
     from textloc.presets import load_preset_model
 

@@ -1,4 +1,4 @@
-"""Presets: ``default``, ``paper`` and ``accurate`` configurations with their shipped models, from the API and the CLI."""
+"""Presets: ``default``, ``paper`` and ``fast`` configurations with their shipped models, from the API and the CLI."""
 
 import json
 import os
@@ -28,23 +28,25 @@ def run(*args):
 
 
 def test_names_and_files():
-    assert tuple(PRESETS) == PRESET_NAMES == ("default", "paper", "accurate") == tuple(TRAINING_OPTIONS)
+    assert tuple(PRESETS) == PRESET_NAMES == ("default", "paper", "fast") == tuple(TRAINING_OPTIONS)
     for name in PRESETS:
         config, path = get_preset(name)
         assert isinstance(config, Config) and path.is_file()
     assert get_preset("default")[1].name == "textloc_svm.npz"
     assert get_preset("paper")[1].name == "textloc_paper_svm.npz"
-    assert get_preset("accurate")[1].name == "textloc_accurate_svm.npz"
+    assert get_preset("fast")[1].name == "textloc_fast_svm.npz"
 
 
-def test_accurate_preset_is_default_plus_stroke_features():
-    assert get_preset("accurate")[0] == Config(features="stroke")
-    assert load_preset_model("accurate").n_features == 25
+def test_fast_preset_is_default_without_stroke_features():
+    assert get_preset("default")[0] == Config() and Config().features == "stroke"
+    assert load_preset_model("default").n_features == 25
+    assert get_preset("fast")[0] == Config(features="extended")
+    assert load_preset_model("fast").n_features == 21
 
 
 @pytest.mark.parametrize("name", ["x", "", "Paper", None, 1])
 def test_unknown_preset_is_refused(name):
-    with pytest.raises(ValueError, match=r"unsupported preset, got .*accepted: 'default', 'paper', 'accurate'"):
+    with pytest.raises(ValueError, match=r"unsupported preset, got .*accepted: 'default', 'paper', 'fast'"):
         get_preset(name)
     with pytest.raises(ValueError, match=r"unsupported preset, got "):
         TextLocalizer(preset=name)
@@ -62,7 +64,7 @@ def test_paper_preset_is_the_papers_method():
     assert load_preset_model("paper").n_features == 9
 
 
-@pytest.mark.parametrize("name", ["default", "paper", "accurate"])
+@pytest.mark.parametrize("name", ["default", "paper", "fast"])
 def test_shipped_models_were_trained_with_their_preset(name):
     config, path = get_preset(name)
     model = SVMModel.load(path)

@@ -13,7 +13,7 @@ Both polarities are found by construction: B - A is the sum of the white
 top-hat (light strokes) and the black top-hat (dark strokes) at S(1,5).
 Measured (5-fold, ``bench/proto_candidate_variants.py --folds
 polarity:dark polarity:light polarity:split``, DetEval F / IoU F): the
-shipped sum 0.497 / 0.333; either top-hat alone 0.440 / 0.320 (dark) and
+shipped sum 0.497 / 0.333 (21 features); either top-hat alone 0.440 / 0.320 (dark) and
 0.435 / 0.321 (light); both maps apart, their candidates together, 0.444 /
 0.313.
 """

@@ -57,7 +57,7 @@ EXIT_CODES = """\
   130  interrupted"""
 __doc__ = __doc__.replace("{EXIT_CODES}", EXIT_CODES)
 
-PRESET_NAMES = ("default", "paper", "accurate")  # textloc.presets.PRESETS (not imported here: start-up time)
+PRESET_NAMES = ("default", "paper", "fast")  # textloc.presets.PRESETS (not imported here: start-up time)
 IMAGE_EXTENSIONS = (".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff", ".webp", ".pgm", ".ppm", ".gif")
 
 

@@ -72,7 +72,7 @@ class Config:
         morph 0.038 / 0.010.  We keep the smoothing step, as a box mean.
     smooth_size, se_size : (rows, cols)
         S(3,4) and S(1,5) (Fig. 6).  5-fold check (``bench/folds.py``,
-        DetEval F / IoU F, shipped default 0.497 / 0.333): S(1,3) 0.470 /
+        DetEval F / IoU F, with the 21 features: 0.497 / 0.333): S(1,3) 0.470 /
         0.321, S(1,7) 0.475 / 0.311; smoothing S(3,3) 0.480 / 0.306, S(2,3)
         0.490 / 0.324.  The paper's sizes stay.
     close_size : (rows, cols)
@@ -202,14 +202,15 @@ class Config:
         large text: both lower in every fold for 0.5).  Default 0.8.
     connectivity : {4, 8}
         Connected-component connectivity for labelling.  4-connected: 5-fold
-        0.492 / 0.322 against 0.497 / 0.333 (IoU F higher in none of the folds).
+        0.492 / 0.322 against 0.497 / 0.333 (21 features; IoU F higher in
+        none of the folds).
     features : {"paper", "extended", "stroke"}
         The verification features (:mod:`textloc.features`): the paper's 9
         DWT moments, or those plus moments of the coefficient magnitudes and
-        the component's shape (21), or those plus 4 stroke statistics (25;
-        the ``accurate`` preset: 5-fold DetEval F / IoU F 0.515 / 0.350
-        against 0.497 / 0.333, higher in 5 of 5 folds on both, for ~0.2-0.4
-        ms more per 640-px image).  Validation DetEval F / IoU F, three
+        the component's shape (21, the ``fast`` preset), or those plus 4
+        stroke statistics (25, the default: 5-fold DetEval F / IoU F 0.515 /
+        0.350 against 0.497 / 0.333 with the 21, higher in 5 of 5 folds on
+        both, for ~0.5 ms more per 640-px image).  Validation DetEval F / IoU F, three
         scales: 0.295 / 0.222 -> 0.354 / 0.244 (CV F1 of the SVM 0.800 ->
         0.847); one scale 0.144 / 0.151 -> 0.150 / 0.151.  Every added
         feature has a positive permutation importance (``bench/out/importance.md``).
@@ -310,7 +311,7 @@ class Config:
     min_width: int = 14
     max_height_fraction: float = 0.8
     connectivity: int = 8
-    features: str = "extended"
+    features: str = "stroke"
     score_threshold: float = 0.0
     nms: bool = True
     nms_iou: float = 0.5

@@ -52,7 +52,7 @@ neighbours, radius 1): 0.495 / 0.316; nor the grey level's distribution,
 |skewness|, kurtosis and bimodality coefficient: 0.484 / 0.323, Otsu's
 between-class share of the variance: 0.487 / 0.328, with the relative
 standard deviation: 0.507 / 0.316 (MSRA-TD500 up, AU-MSTR IoU F 0.211 ->
-0.178).  ``"stroke"`` (the ``accurate`` preset): the 21, then 4 stroke statistics
+0.178).  ``"stroke"`` (the default; ``"extended"`` is the ``fast`` preset): the 21, then 4 stroke statistics
 from ``tikernels.stroke_stats`` (one launch for all boxes) inside each box
 on the input grey image: the box's Otsu binarisation with the minority side
 as strokes, the coefficient of variation and the mean relative to the box
@@ -64,9 +64,9 @@ training data (``bench/folds.py``; the row ``+ stroke features`` of
 ``bench/RESULTS.md``): 0.515 / 0.350 against 0.497 / 0.333, higher in 5 of
 5 folds on both (MSRA-TD500 0.487 / 0.436 against 0.471 / 0.411, AU-MSTR
 0.541 / 0.229 against 0.521 / 0.222).  The kernel costs a median 0.43 ms
-per MSRA-TD500 test image at longest side 640 (10 boxes, 77,000 pixels),
-which ``"extended"`` cannot spend within ``detect()``'s 3 ms: it stays the
-default.  (Prototyped first in NumPy / OpenCV, ``bench/proto_stroke_features.py``.)  Of the
+per MSRA-TD500 test image at longest side 640 (10 boxes, 77,000 pixels);
+``detect()`` stays within its 3 ms target with it (``bench/RESULTS.md``),
+and ``"extended"`` ships as the ``fast`` preset.  (Prototyped first in NumPy / OpenCV, ``bench/proto_stroke_features.py``.)  Of the
 shipped default's unmatched validation detections (its SVM trained on the
 training part) most are not mistaken textures but text at the wrong
 granularity: on MSRA-TD500, 75 of 226 detections are pieces of a ground-truth

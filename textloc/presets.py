@@ -16,25 +16,29 @@
     (``bench/ablation.py``, table in ``bench/out/ablation.md``): ``Config()``
     = the paper's chain at three scales (1, 1/2, 1/4, packed), a 3x15
     closing of D at full resolution and 5x15 at the coarser scales, the
-    size rule (h >= 7, w >= 14, h <= 0.8 H), 21 features (the 9 + moments
-    of |coefficients| + shape), NMS at IoU 0.5 without the containment
+    size rule (h >= 7, w >= 14, h <= 0.8 H), 25 features (the 9 + moments
+    of |coefficients| + shape + 4 stroke-width and stroke-run statistics,
+    ``features="stroke"``), NMS at IoU 0.5 without the containment
     rule, output boxes grown by 0.25 / 0.05 of their height along /
     across the text (``Config.box_pad``), and photos larger than 800 px
     downscaled to 800 first (``Config.max_side``); its SVM is trained with
     fragments of characters and lines labelled non-text
-    (``textloc.training.MIN_EXTENT``).  Validation DetEval F / IoU F 0.487
-    / 0.333 (0.478 / 0.319 with one 5x15 closing, 0.456 / 0.281 with the
-    plain labels too, 0.382 / 0.286 without the padding either) vs 0.146
-    / 0.147 for ``"paper"`` (duplicate rate 0 for both).  Model:
-    ``textloc/models/textloc_svm.npz`` (``textloc train
-    --preset default``).
-``"accurate"``
-    ``"default"`` with 4 stroke-width and stroke-run features added
-    (``Config(features="stroke")``, :mod:`textloc.features`): 5-fold
-    DetEval F / IoU F 0.515 / 0.350 against the default's 0.497 / 0.333
-    (higher in every fold, on both training sources), for ~0.2-0.4 ms more
-    per 640-px image.  Model: ``textloc/models/textloc_accurate_svm.npz``
-    (``textloc train --preset accurate``).
+    (``textloc.training.MIN_EXTENT``).  5-fold DetEval F / IoU F over the
+    training images (``bench/folds.py``) 0.515 / 0.350; with the 21
+    features of ``"fast"`` 0.497 / 0.333 (lower in every fold, on both
+    training sources).  Validation DetEval F / IoU F of the 21-feature
+    chain 0.487 / 0.333 (0.478 / 0.319 with one 5x15 closing, 0.456 /
+    0.281 with the plain labels too, 0.382 / 0.286 without the padding
+    either) vs 0.146 / 0.147 for ``"paper"`` (duplicate rate 0 for both).
+    Model: ``textloc/models/textloc_svm.npz`` (``textloc train --preset
+    default``).
+``"fast"``
+    ``"default"`` without the 4 stroke statistics
+    (``Config(features="extended")``, 21 features: the default until
+    2026-12-14): about 0.5 ms less per 640-px image (no
+    ``tikernels.stroke_stats`` launch), for the lower F above.  Model:
+    ``textloc/models/textloc_fast_svm.npz`` (``textloc train --preset
+    fast``).
 
 Examples
 --------
@@ -44,7 +48,7 @@ Examples
 >>> get_preset("x")
 Traceback (most recent call last):
 ...
-textloc.errors.ConfigError: unsupported preset, got 'x' (accepted: 'default', 'paper', 'accurate')
+textloc.errors.ConfigError: unsupported preset, got 'x' (accepted: 'default', 'paper', 'fast')
 """
 
 from __future__ import annotations
@@ -62,12 +66,12 @@ __all__ = ["PRESETS", "TRAINING_OPTIONS", "get_preset", "load_preset_model"]
 PRESETS = {
     "default": (Config(), "textloc_svm.npz"),
     "paper": (Config.paper(), "textloc_paper_svm.npz"),
-    "accurate": (Config(features="stroke"), "textloc_accurate_svm.npz"),
+    "fast": (Config(features="extended"), "textloc_fast_svm.npz"),
 }
 
 #: name -> options of ``textloc.training.collect`` its shipped model was trained with, where they
 #: differ from the defaults: the paper model keeps the plain cover labels (no fragment rule).
-TRAINING_OPTIONS = {"default": {}, "paper": {"min_extent": 0.0}, "accurate": {}}
+TRAINING_OPTIONS = {"default": {}, "paper": {"min_extent": 0.0}, "fast": {}}
 
 
 def _check(name) -> str:
@@ -77,7 +81,7 @@ def _check(name) -> str:
 
 
 def get_preset(name: str):
-    """``(Config, model path)`` of preset ``name`` (``"default"``, ``"paper"`` or ``"accurate"``)."""
+    """``(Config, model path)`` of preset ``name`` (``"default"``, ``"paper"`` or ``"fast"``)."""
     config, fname = PRESETS[_check(name)]
     return config, Path(str(resources.files("textloc") / "models" / fname))
 
