@@ -191,13 +191,13 @@ def extra_sections(previous: "dict | None" = None):
     (:func:`old_sections`), else left out."""
     md = []
     for fname, title, command in EXTRA_SECTIONS:
-        if not (OUT / fname).exists():
+        f = OUT / fname
+        if not f.exists():
             body = "\n".join(line for line in (previous or {}).get(title, [])
                               if not line.startswith("(Carried over unchanged")).strip()
             if body:
                 md += [f"## {title}", "", CARRIED.format(fname), "", body, ""]
             continue
-        f = OUT / fname
         when = datetime.datetime.fromtimestamp(f.stat().st_mtime, datetime.timezone.utc).isoformat(timespec="minutes")
         body = f.read_text().rstrip()
         if body.startswith("# "):  # the script's own title: this file has its own heading
