@@ -116,15 +116,19 @@ def _runs(f: np.ndarray) -> np.ndarray:
     return out
 
 
+def _strokes(gray: np.ndarray, x: int, y: int, w: int, h: int) -> np.ndarray:
+    """The box's Otsu binarisation (0 / 255), the minority side as strokes (255)."""
+    _, bw = cv2.threshold(gray[y : y + h, x : x + w], 0, 255, cv2.THRESH_BINARY | cv2.THRESH_OTSU)
+    return cv2.bitwise_not(bw) if 2 * cv2.countNonZero(bw) > w * h else bw
+
+
 def stroke_features(gray: np.ndarray, rects: np.ndarray) -> np.ndarray:
     """The 9 features (module docstring) of each ``x, y, w, h`` rectangle of ``gray``."""
     out = np.zeros((len(rects), len(NAMES)))
     for i, (x, y, w, h) in enumerate(rects.tolist()):
         if w < 3 or h < 3:
             continue
-        _, bw = cv2.threshold(gray[y : y + h, x : x + w], 0, 255, cv2.THRESH_BINARY | cv2.THRESH_OTSU)
-        if 2 * cv2.countNonZero(bw) > w * h:
-            bw = cv2.bitwise_not(bw)
+        bw = _strokes(gray, x, y, w, h)
         fg = bw > 0
         dt = cv2.distanceTransform(bw, cv2.DIST_L2, 3)
         sw = 2 * dt[fg & (dt >= cv2.dilate(dt, _K3) - 1e-6) & (dt > 0)]
@@ -165,7 +169,7 @@ def row_profile(fg: np.ndarray) -> tuple:
     mx = p.max()
     if mx <= 0:
         return valley, 0.0, 0.0
-    return valley, float(np.mean(p > 0.5 * mx)), float(len(row_bands(fg)))
+    return valley, float(np.mean(p > 0.5 * mx)), float(len(row_bands(p)))
 
 
 def stroke_features_batched(gray: np.ndarray, rects: np.ndarray) -> np.ndarray:
@@ -218,9 +222,8 @@ def stroke_features_batched(gray: np.ndarray, rects: np.ndarray) -> np.ndarray:
     return out
 
 
-def row_bands(fg: np.ndarray, frac: float = 0.3) -> list:
-    """``(r0, r1)`` row ranges where the row profile (:func:`_profile`) is above ``frac`` x its maximum."""
-    p = _profile(fg)
+def row_bands(p: np.ndarray, frac: float = 0.3) -> list:
+    """``(r0, r1)`` row ranges where the row profile ``p`` (:func:`_profile`) is above ``frac`` x its maximum."""
     if p.max() <= 0:
         return []
     d = np.diff(np.r_[False, p > frac * p.max(), False].astype(np.int8))
@@ -237,11 +240,8 @@ def split_children(gray, c, config, ops, name):
     for i, (x, y, w, h) in enumerate(rects.tolist()):
         if h < 2 * config.min_height or w < 3:
             continue
-        _, bw = cv2.threshold(gray[y : y + h, x : x + w], 0, 255, cv2.THRESH_BINARY | cv2.THRESH_OTSU)
-        if 2 * cv2.countNonZero(bw) > w * h:
-            bw = cv2.bitwise_not(bw)
-        fg = bw > 0
-        bands = row_bands(fg)
+        fg = _strokes(gray, x, y, w, h) > 0
+        bands = row_bands(_profile(fg))
         if len(bands) < 2:
             continue
         for r0, r1 in bands:
