@@ -63,6 +63,16 @@ def rows():
     out += [A.Row(f"fast, labels: pieces (cover < {k:g} of every GT box) non-text", D, shipped,
                   {**FL, "min_complete": k}) for k in (0.2, 0.3, 0.5)]
     out += [A.Row("fast + stroke features = shipped default", r(D, features="stroke"), shipped, FL)]
+    DS, ds = r(D, features="stroke"), "fast + stroke features = shipped default"
+    out += [A.Row(f"shipped default, {name}", r(DS, **kw), ds, FL) for name, kw in (
+        ("score > -0.3", {"score_threshold": -0.3}),
+        ("score > -0.15", {"score_threshold": -0.15}),
+        ("score > 0.15", {"score_threshold": 0.15}),
+        ("NMS IoU 0.4", {"nms_iou": 0.4}),
+        ("NMS IoU 0.6", {"nms_iou": 0.6}),
+        ("box padding 0.3 along, 0.05 across", {"box_pad": (0.3, 0.05)}),
+        ("box padding 0.2 along, 0.05 across", {"box_pad": (0.2, 0.05)}),
+        ("box padding 0.25 along, 0.1 across", {"box_pad": (0.25, 0.1)}))]
     out += [A.Row(name, r(D, **kw), shipped, FL) for name, kw in (
         ("fast, opening / closing element S(1,3)", {"se_size": (1, 3)}),
         ("fast, opening / closing element S(1,7)", {"se_size": (1, 7)}),

@@ -218,11 +218,16 @@ class Config:
         (``magnitudes=True``), so the cost over the 9 is small.
     score_threshold : float
         A verified region needs SVM decision value > ``score_threshold``.
+        5-fold (``bench/folds.py``, the stroke-feature default's SVM,
+        DetEval F / IoU F 0.515 / 0.350 at 0): -0.3 0.497 / 0.335, -0.15
+        0.508 / 0.344, 0.15 0.516 / 0.348.
     nms : bool
         Apply :func:`textloc.localizer.nms` to the verified regions.
     nms_iou : float
         Regions found at several scales that overlap at IoU >= ``nms_iou``
-        keep only the highest-scoring one.
+        keep only the highest-scoring one.  5-fold, as for
+        ``score_threshold``: 0.4 0.518 / 0.348, 0.5 0.515 / 0.350, 0.6
+        0.513 / 0.347.
     nms_contain : {"larger", "score", "off"}
         The containment rule of :func:`textloc.localizer.nms`.  ``"larger"``
         keeps a line found at a coarse scale and drops the words inside it,
@@ -266,7 +271,10 @@ class Config:
         0.05) 0.456 / 0.281 (MSRA part 0.341 -> 0.422 / 0.333 -> 0.337, AU
         part 0.432 -> 0.495 / 0.214 -> 0.195); (0.3, 0.05) 0.465 / 0.273.
         Chosen (0.25, 0.05): DetEval F +0.07 on both sources for IoU F
-        -0.005.  The paper preset: (0, 0).
+        -0.005.  Re-checked 5-fold with the stroke-feature default (0.515 /
+        0.350): (0.3, 0.05) 0.519 / 0.346, (0.2, 0.05) 0.515 / 0.351,
+        (0.25, 0.1) 0.526 / 0.343 (DetEval F up, IoU F down in every fold).
+        The paper preset: (0, 0).
     max_side : int or None
         Images whose longest side exceeds it are downscaled before detection
         (boxes are returned in input pixels; ``None``: never).  The default
