@@ -62,8 +62,8 @@ def rows():
             for f in (0.5, 0.3)]
     out += [A.Row(f"fast, labels: pieces (cover < {k:g} of every GT box) non-text", D, shipped,
                   {**FL, "min_complete": k}) for k in (0.2, 0.3, 0.5)]
-    out += [A.Row("fast + stroke features = shipped default", r(D, features="stroke"), shipped, FL)]
     DS, ds = r(D, features="stroke"), "fast + stroke features = shipped default"
+    out += [A.Row(ds, DS, shipped, FL)]
     out += [A.Row(f"shipped default, {name}", r(DS, **kw), ds, FL) for name, kw in (
         ("score > -0.3", {"score_threshold": -0.3}),
         ("score > -0.15", {"score_threshold": -0.15}),
