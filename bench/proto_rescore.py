@@ -24,8 +24,9 @@ lies inside a better box):
    second stage of fold k is fit on the other folds' images.  It replaces
    the SVM score for the threshold and NMS (thresholds 0, -0.5, -1).
 
-Results (2026-12-14; 5-fold DetEval F / IoU F pooled, shipped default 0.497 /
-0.333, MSRA-TD500 0.471 / 0.411, AU-MSTR 0.521 / 0.222):
+Results (2026-12-14; 5-fold DetEval F / IoU F pooled, the shipped default of the
+time (21 features, now the ``fast`` preset) 0.497 / 0.333, MSRA-TD500 0.471 /
+0.411, AU-MSTR 0.521 / 0.222):
 
 ====================================================  ==============  ==============  ==============
 change                                                 all             MSRA-TD500      AU-MSTR
@@ -167,8 +168,8 @@ def second_stage(items, fold, source, ops):
     from sklearn.preprocessing import StandardScaler
     from sklearn.svm import SVC
 
-    config = Config()
-    row = A.Row("shipped default", config, "", {"min_extent": training.MIN_EXTENT})
+    config = Config(features="extended")  # the chain these studies measured (now the fast preset)
+    row = A.Row("fast preset (21 features)", config, "", {"min_extent": training.MIN_EXTENT})
     models = FO.fold_models(row, items, fold, ops)
     recs = []
     for i in np.flatnonzero(fold >= 0).tolist():
@@ -227,7 +228,7 @@ def main(argv=None) -> int:
     F.FEATURE_SETS["agree"] = F.FEATURE_SETS["extended"] + AGREE
     C.extract_candidates = T.extract_candidates = L.extract_candidates = _extract
     fl = {"min_extent": training.MIN_EXTENT}
-    r = FO.run_row(A.Row("agreement features", Config(features="agree"), "shipped default", fl), items, fold, source, ops)
+    r = FO.run_row(A.Row("agreement features", Config(features="agree"), "fast preset (21 features)", fl), items, fold, source, ops)
     print(f"| agreement features | {r['deteval_f']:.3f} / {r['iou_f']:.3f} | {r['msra_deteval_f']:.3f} / "
           f"{r['msra_iou_f']:.3f} | {r['au_deteval_f']:.3f} / {r['au_iou_f']:.3f} |", flush=True)
     if args.study == "both":
