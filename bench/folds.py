@@ -14,7 +14,10 @@ exactly as in ``bench/ablation.py`` on the other four folds and all ICDAR
 pooled and scored with :func:`textloc.evaluate.evaluate`.  The spread is
 the standard deviation of the five folds' own F.  MSRA-TD500 ``test`` is
 never read.  Rows that change only :data:`textloc.config.OUTPUT_FIELDS`
-reuse the fold models of the row they change.
+reuse the fold models of the row they change.  Two training options exist
+only here: ``icdar=False`` leaves the ICDAR 2013 images out of every fold's
+training, and ``augment`` adds training-only copies of every image
+(:func:`augmented`), each in its image's fold.
 """
 
 from __future__ import annotations
@@ -26,6 +29,7 @@ import sys
 import time
 from pathlib import Path
 
+import cv2
 import numpy as np
 
 HERE = Path(__file__).resolve().parent
@@ -79,6 +83,39 @@ def rows():
         ("fast, smoothing S(3,3)", {"smooth_size": (3, 3)}),
         ("fast, smoothing S(2,3)", {"smooth_size": (2, 3)}),
         ("fast, 4-connected labelling", {"connectivity": 4}))]
+    # 2026-12-14, second session: candidate-stage and training variants on the stroke-feature default
+    out += [A.Row(f"shipped default, {name}", r(DS, **kw), ds, {**FL, **tr}) for name, kw, tr in (
+        ("W/H > 1.2 (eq. 8 relaxed)", {"min_aspect": 1.2}, {}),
+        ("W/H > 1.0", {"min_aspect": 1.0}, {}),
+        ("T = 0.7 Otsu(D)", {"threshold_factor": 0.7}, {}),
+        ("T = 0.9 Otsu(D)", {"threshold_factor": 0.9}, {}),
+        ("coarse levels not packed (a threshold each)", {"pack_levels": False}, {}),
+        ("split closing 1x9 at scale 1", {"split_close": (1, 9)}, {}),
+        ("split closing 1x15 at scale 1", {"split_close": (1, 15)}, {}),
+        ("labels: pieces (cover < 0.2 of every GT box) non-text", {}, {"min_complete": 0.2}),
+        ("labels: pieces (cover < 0.3 of every GT box) non-text", {}, {"min_complete": 0.3}),
+        ("SVM C = 3, gamma = 0.03 (fixed)", {}, {"c_grid": (3.0,), "gamma_grid": (0.03,)}),
+        ("SVM C = 10, gamma = 0.01 (fixed)", {}, {"c_grid": (10.0,), "gamma_grid": (0.01,)}),
+        ("SVM C = 30, gamma = 0.03 (fixed)", {}, {"c_grid": (30.0,), "gamma_grid": (0.03,)}),
+        ("SVM C = 10, gamma = 0.1 (fixed)", {}, {"c_grid": (10.0,), "gamma_grid": (0.1,)}),
+        ("trained without ICDAR 2013", {}, {"icdar": False}),
+        ("trained on the images and their blurred copies (Gaussian, sigma 1)", {}, {"augment": ("blur",)}),
+        ("trained on the images and their 3/4-scale copies", {}, {"augment": ("scale0.75",)}))]
+    return out
+
+
+def augmented(items, kind: str) -> list:
+    """Training-only copies of ``items`` (each ``(sample, (grey, scale))``): ``"blur"``, a Gaussian blur of
+    sigma 1 px; ``"scale0.75"``, the grey image resized to 3/4 (area average)."""
+    out = []
+    for s, (g, scale) in items:
+        if kind == "blur":
+            out.append((s, (cv2.GaussianBlur(g, (0, 0), 1.0), scale)))
+        elif kind == "scale0.75":
+            g2 = cv2.resize(g, (round(g.shape[1] * 0.75), round(g.shape[0] * 0.75)), interpolation=cv2.INTER_AREA)
+            out.append((s, (g2, scale * g2.shape[1] / g.shape[1])))
+        else:
+            raise ValueError(f"unsupported augmentation, got {kind!r} (accepted: 'blur', 'scale0.75')")
     return out
 
 
@@ -107,13 +144,16 @@ def fold_models(row, items, fold, ops):
     key = json.dumps([row.config.training_dict(), {k: list(v) if isinstance(v, tuple) else v for k, v in t.items()}],
                      sort_keys=True)
     if key not in _MODELS:
-        ts = A.training_set(row.config, items, t["positive"], t["negative"], ops, t["min_extent"], t["max_extent"],
-                            tag="all folds", min_complete=t["min_complete"])
+        kinds = tuple(t.get("augment", ()))  # (training-only copies of every image, in its image's fold)
+        all_items = list(items) + [it for kind in kinds for it in augmented(items, kind)]
+        all_fold = np.tile(fold, 1 + len(kinds))
+        ts = A.training_set(row.config, all_items, t["positive"], t["negative"], ops, t["min_extent"],
+                            t["max_extent"], tag=" + ".join(("all folds",) + kinds), min_complete=t["min_complete"])
         syn = A.synthetic_set(row.config, t["synthetic"], ops)
         models = []
         for k in range(FOLDS):
-            keep = fold[ts.groups] != k
-            sub = training.TrainingSet(ts.X[keep], ts.y[keep], ts.groups[keep], int(np.sum(fold != k)), 0)
+            keep = (all_fold[ts.groups] != k) & (t.get("icdar", True) | (all_fold[ts.groups] >= 0))
+            sub = training.TrainingSet(ts.X[keep], ts.y[keep], ts.groups[keep], int(np.sum(all_fold != k)), 0)
             model, _ = training.train(sub, synthetic=syn, max_per_class=t["max_per_class"],
                                       synthetic_share=t["synthetic_share"], c_grid=t["c_grid"],
                                       gamma_grid=t["gamma_grid"], show_progress=False,

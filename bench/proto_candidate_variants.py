@@ -22,7 +22,12 @@ it as ``bench/ablation.py`` trains a row, the ``fast`` preset's chain otherwise)
   one of the two top-hats it is the sum of (``B - S``: dark strokes on a
   light ground; ``S - A``: light on dark; ``S`` the smoothed image), with its
   own threshold by the same rule; ``polarity:split``: the candidates of both
-  maps together (each polarity thresholded and closed on its own).
+  maps together (each polarity thresholded and closed on its own);
+* ``rethresh:F``: the shipped candidates plus, inside each component the
+  region rules reject (at least twice the minimum height and width: text
+  merged with its surroundings into a blob, eq. 8 failing), the components of
+  its pixels whose closed D is above ``max(t, F x Otsu of its closed D
+  values)`` that pass the rules (:func:`_rethresh`).
 
 Results (2026-12-14, the shipped default of the time, 21 features, now the ``fast``
 preset, as the baseline: validation DetEval F /
@@ -59,6 +64,8 @@ variant            5-fold                          folds up    MSRA-TD500       
 polarity:dark      0.440 (0.021) / 0.320 (0.010)   0, 1 of 5   0.395 / 0.372    0.494 / 0.243
 polarity:light     0.435 (0.019) / 0.321 (0.013)   0, 1 of 5   0.371 / 0.353    0.517 / 0.271
 polarity:split     0.444 (0.008) / 0.313 (0.013)   0, 1 of 5   0.404 / 0.337    0.485 / 0.274
+rethresh:1.0       0.455 (0.028) / 0.302 (0.012)   0, 0 of 5   0.422 / 0.351    0.501 / 0.222
+rethresh:0.8       0.463 (0.030) / 0.314 (0.015)   0, 0 of 5   0.421 / 0.363    0.518 / 0.236
 =================  ==============================  ==========  ===============  ===============
 
 Either polarity alone loses 0.06 DetEval F and 0.01 IoU F, lower in every
@@ -66,7 +73,10 @@ fold on DetEval (MSRA-TD500 has both: light signs on dark, dark print on
 light).  The two maps thresholded and labelled apart give 6.4 detections per
 image (3.5 shipped, 4.0 / 4.3 for one polarity) and lose as much: ``D`` as
 their sum, one map, stays.  (Only AU-MSTR's IoU F, scored on words, rises with
-one map, 0.222 -> 0.24-0.27: fewer words merge into lines.)
+one map, 0.222 -> 0.24-0.27: fewer words merge into lines.)  Re-thresholding
+the blobs the region rules reject (2026-12-14, second session) adds 1.1-1.5
+detections per image (5.0 / 4.6 against 3.5) and loses on both measures in
+every fold: the blobs' sub-components are mostly not text.
 
 None of the threshold and mask variants is kept.  Low thresholds are what MSRA-TD500 needs (the Otsu level of D
 is 3-12 on its training photos); a floor only loses.  The local threshold
@@ -135,11 +145,43 @@ def _mask(img, close_size, options):
     return ((R.closing(m & ~tall, close_size) > 0) * 255).astype(np.uint8), t
 
 
+def _rethresh(img, close_size, connectivity, options, factor):
+    """``(mask, t, stats)`` of the shipped pass plus, for each component the region rules reject (at least
+    twice the minimum size), the components of its pixels above ``max(t, factor x Otsu level of its closed
+    D values)`` that pass the rules (``rethresh:F``; the rules are the default's, with the packed image's
+    height for the height rule)."""
+    s = R.box_filter(img, options["smooth_size"])
+    d = R.absdiff(R.opening(s, options["se_size"]), R.closing(s, options["se_size"]))
+    t = R.candidate_threshold(d, mode=options["threshold_mode"], factor=options["threshold_factor"],
+                              value=options["threshold_value"])
+    cd = R.closing(d, close_size)
+    mask = R.threshold(cd, t)
+    stats, labels = R.label(mask, connectivity=connectivity, return_labels=True)
+    cfg = Config()
+    ok = C.region_rules(stats, cfg, img.shape[0])
+    parts = [stats]
+    for k in np.flatnonzero(~ok & (stats[:, 3] >= 2 * cfg.min_height) & (stats[:, 2] >= 2 * cfg.min_width)):
+        x, y, w, h, _ = stats[k].tolist()
+        mine = labels[y : y + h, x : x + w] == k + 1
+        vals = cd[y : y + h, x : x + w][mine].reshape(1, -1)
+        level, _ = cv2.threshold(vals, 0, 255, cv2.THRESH_BINARY + cv2.THRESH_OTSU)
+        sub = (mine & (cd[y : y + h, x : x + w] > max(int(level * factor), int(t)))).astype(np.uint8)
+        st = R.label(sub, connectivity=connectivity)[0]
+        st[:, 0] += x
+        st[:, 1] += y
+        parts.append(st[C.region_rules(st, cfg, img.shape[0])])
+    return mask, t, np.ascontiguousarray(np.concatenate(parts), dtype=np.int32)
+
+
 def _regions(images, *, close_sizes, connectivity=8, **options):
     if not _CURRENT[0] or options.get("smooth") != "box":
         return _ORIG_REGIONS(images, close_sizes=close_sizes, connectivity=connectivity, **options)
     out = []
     for img, close_size in zip(images, close_sizes, strict=True):
+        kind, _, arg = _CURRENT[0].partition(":")
+        if kind == "rethresh":
+            out.append(_rethresh(img, close_size, connectivity, options, float(arg)))
+            continue
         mask, t = _mask(img, close_size, options)
         out.append((mask, t, R.label(mask, connectivity=connectivity)[0]))
     return out
@@ -179,7 +221,9 @@ def install(spec: str) -> str:
     """Register ``spec`` as a feature-set name (the 21 features and constant columns, a distinct count
     per variant so that each model names its own set) and patch textloc; returns the name."""
     name = "var_" + spec.replace(":", "_").replace(".", "p")
-    k = len(VARIANTS) + 1
+    k, taken = 1, {len(v) for v in F.FEATURE_SETS.values()}  # (a count no other feature set has)
+    while len(F.FEATURE_SETS["extended"]) + k in taken:
+        k += 1
     CF._FEATURES = CF._FEATURES + (name,)
     F.FEATURE_SETS[name] = F.FEATURE_SETS["extended"] + tuple(f"const{j}" for j in range(k))
     VARIANTS[name] = spec
@@ -191,7 +235,8 @@ def install(spec: str) -> str:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("variants", nargs="+",
-                    help="floor:K, local:A:W, vline:L, union:F or polarity:dark|light|split (module docstring)")
+                    help="floor:K, local:A:W, vline:L, union:F, polarity:dark|light|split or rethresh:F "
+                         "(module docstring)")
     ap.add_argument("--folds", action="store_true", help="5-fold check (bench/folds.py) instead of the validation split")
     ap.add_argument("--out", help="with --folds: also write the table (markdown) here, e.g. "
                                   "bench/out/candidate_variants.md")
@@ -199,10 +244,10 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     for v in args.variants:
         kind, _, arg = v.partition(":")
-        if kind not in ("floor", "local", "vline", "union", "polarity") or not arg or (
+        if kind not in ("floor", "local", "vline", "union", "polarity", "rethresh") or not arg or (
                 kind == "polarity" and arg not in ("dark", "light", "split")):
             ap.error(f"unsupported variant, got {v!r} (accepted: floor:K, local:A:W, vline:L, union:F, "
-                     "polarity:dark|light|split)")
+                     "polarity:dark|light|split, rethresh:F)")
     names = [install(v) for v in args.variants]
     ops = get_ops("reference")
     if args.misses:

@@ -104,7 +104,9 @@ class Config:
         (its mean is 0.1-1.7 on training images) so a factor near 1 keeps
         almost every pixel (0.108 / 0.227, 38 candidates per image); ``"fixed"``
         uses ``threshold_value``.  Otsu factors 0.8, 1.0, 1.2 gave 0.242 / 0.303,
-        0.223 / 0.246, 0.212 / 0.220: we use 0.8.
+        0.223 / 0.246, 0.212 / 0.220: we use 0.8.  Re-checked 5-fold with the
+        stroke-feature default (``bench/folds.py``; 0.515 / 0.350): 0.7
+        0.498 / 0.330, 0.9 0.510 / 0.349.
     threshold_value : int or None
         The threshold when ``threshold_mode="fixed"`` (0..255).
     scales : tuple of float
@@ -134,7 +136,9 @@ class Config:
         gets one candidate map (one threshold) and one labelling: one
         segment of ``tikernels.candidate_regions`` instead of two (less
         fixed work per image; all passes share one launch either way).
-        Candidate recall 0.378 / 0.414 packed vs 0.386 / 0.414 separate.
+        Candidate recall 0.378 / 0.414 packed vs 0.386 / 0.414 separate;
+        5-fold with the stroke-feature default (``bench/folds.py``) packed
+        0.515 / 0.350, separate 0.495 / 0.339 (lower in every fold).
     split_close : (rows, cols) or None
         A second, smaller closing of D at scale 1 (the same threshold ``t``:
         thresholding commutes with the closing), whose components are added
@@ -150,7 +154,9 @@ class Config:
         58 and 60-62) none 0.456 / 0.281, 1x9 0.452 / 0.268, 1x15 0.449 /
         0.253, 3x15 0.412 / 0.258 (8.1 / 6.8 / 5.1 detections per image
         against 4.0); adding only pieces inside components the region rules
-        rejected was worse (1x9 0.391 / 0.243).  Off (None) by default.
+        rejected was worse (1x9 0.391 / 0.243).  5-fold with the
+        stroke-feature default (``bench/folds.py``; 0.515 / 0.350): 1x9
+        0.489 / 0.340, 1x15 0.467 / 0.317.  Off (None) by default.
         Also tried and not kept: splitting a component (taller than twice
         ``min_height``) at the rows whose mean grey gradient (|dx| + |dy|
         over its mask pixels) is below a factor of the median over its
@@ -165,7 +171,18 @@ class Config:
         verified regions that way (same SVM) was no better: 0.484 / 0.334
         (factor 0.3), 0.480 / 0.329 (0.4), 0.473 / 0.324 (0.5).
     min_aspect : float
-        Keep a region if W/H > ``min_aspect`` (eq. 8, 1.5).
+        Keep a region if W/H > ``min_aspect`` (eq. 8, 1.5).  Of the 967
+        MSRA-TD500 training lines, 147 have no candidate covering more than
+        0.3 of them (the default's candidates, 2026-12-14, scratch count);
+        for 27 the best raw component matches the line at IoU >= 0.5 but
+        fails this rule (W/H 0.7-1.5: short words), and 83 lie in larger
+        components that fail it (text merged with its surroundings).  Relaxing it still loses (5-fold, ``bench/folds.py``,
+        against 0.515 / 0.350): 1.2 0.492 / 0.329, 1.0 0.492 / 0.327
+        (3.7 and 4.2 detections per image against 3.1); so does adding the
+        sub-components of the rejected components above their own Otsu level
+        of the closed D (``bench/proto_candidate_variants.py --folds
+        rethresh:1.0 rethresh:0.8``, 21 features, against 0.497 / 0.333:
+        0.455 / 0.302 and 0.463 / 0.314, lower in every fold).
     min_density : float
         Keep a region if area / (W H) > ``min_density`` (eq. 9, 0.1).
     oriented_rules : bool
@@ -274,6 +291,15 @@ class Config:
         -0.005.  Re-checked 5-fold with the stroke-feature default (0.515 /
         0.350): (0.3, 0.05) 0.519 / 0.346, (0.2, 0.05) 0.515 / 0.351,
         (0.25, 0.1) 0.526 / 0.343 (DetEval F up, IoU F down in every fold).
+        Nor is a learned box worth it: a ridge regression of the four edge
+        offsets (relative to the height) from the 25 features, the level,
+        the log height and aspect and the vertical position, fitted per fold
+        on the candidates within IoU 0.3 of a ground-truth box (scratch
+        prototype, 2026-12-14), explained 0.2-17% of the offsets' variance
+        per edge and read 0.459-0.476 / 0.352-0.356 in place of the padding
+        (0.486-0.494 / 0.346-0.349 with 0.15 along added): the median ideal
+        offsets are what the padding already adds across the text
+        (0.05 h) and half of it along (0.1 h).
         The paper preset: (0, 0).
     max_side : int or None
         Images whose longest side exceeds it are downscaled before detection

@@ -54,6 +54,14 @@ ICDAR 2013 images (58 % of the text candidates) pay although they are not
 photographs: default preset without them 0.465 / 0.306, with a random 30 % /
 60 % of their candidates 0.468 / 0.312 and 0.481 / 0.323, with all 0.493 /
 0.326 (``/tmp`` script on ``bench/ablation.py``'s cached training set).
+5-fold with the stroke-feature default (``bench/folds.py``, 0.515 / 0.350):
+without ICDAR 2013 0.477 / 0.328, lower in every fold; with training copies
+of every image blurred (Gaussian, sigma 1 px) 0.497 / 0.333, or at 3/4
+scale 0.509 / 0.347; with C and gamma fixed instead of the CV grid (which
+picks gamma = 0.03 on every fold, C = 10 on two and 3 on three) C = 3,
+gamma = 0.03 0.511 / 0.348;
+C = 10, gamma = 0.01 0.509 / 0.344; C = 30, gamma = 0.03 0.503 / 0.340;
+C = 10, gamma = 0.1 0.477 / 0.324.
 """
 
 from __future__ import annotations
