@@ -17,7 +17,10 @@ never read.  Rows that change only :data:`textloc.config.OUTPUT_FIELDS`
 reuse the fold models of the row they change.  Two training options exist
 only here: ``icdar=False`` leaves the ICDAR 2013 images out of every fold's
 training, and ``augment`` adds training-only copies of every image
-(:func:`augmented`), each in its image's fold.
+(:func:`augmented`), each in its image's fold.  ``seed`` is the seed of
+``textloc.training.train`` (the class balancing's sampling and the folds of
+its C / gamma search; 0 in every other row): the rows with seeds 1-5 measure
+how much of a row's F is that draw.
 """
 
 from __future__ import annotations
@@ -101,6 +104,13 @@ def rows():
         ("trained without ICDAR 2013", {}, {"icdar": False}),
         ("trained on the images and their blurred copies (Gaussian, sigma 1)", {}, {"augment": ("blur",)}),
         ("trained on the images and their 3/4-scale copies", {}, {"augment": ("scale0.75",)}))]
+    # the noise of training: the same rows with other seeds of textloc.training.train (seed 0 above)
+    out += [A.Row(f"shipped default, training seed {k}", DS, ds, {**FL, "seed": k}) for k in range(1, 6)]
+    out += [A.Row(f"fast, training seed {k}", D, shipped, {**FL, "seed": k}) for k in range(1, 6)]
+    out += [A.Row(f"shipped default, {n} samples per class, training seed {k}", DS, ds,
+                  {**FL, "max_per_class": n, "seed": k}) for n, seeds in ((2000, 3), (4000, 2)) for k in range(seeds)]
+    out += [A.Row(f"shipped default, labels: pieces (cover < 0.2 of every GT box) non-text, training seed {k}", DS, ds,
+                  {**FL, "min_complete": 0.2, "seed": k}) for k in range(1, 6)]
     return out
 
 
@@ -156,7 +166,7 @@ def fold_models(row, items, fold, ops):
             sub = training.TrainingSet(ts.X[keep], ts.y[keep], ts.groups[keep], int(np.sum(all_fold != k)), 0)
             model, _ = training.train(sub, synthetic=syn, max_per_class=t["max_per_class"],
                                       synthetic_share=t["synthetic_share"], c_grid=t["c_grid"],
-                                      gamma_grid=t["gamma_grid"], show_progress=False,
+                                      gamma_grid=t["gamma_grid"], show_progress=False, seed=t.get("seed", 0),
                                       hard_negative_share=t["hard_negative_share"])
             models.append(model)
         _MODELS[key] = models

@@ -61,7 +61,15 @@ scale 0.509 / 0.347; with C and gamma fixed instead of the CV grid (which
 picks gamma = 0.03 on every fold, C = 10 on two and 3 on three) C = 3,
 gamma = 0.03 0.511 / 0.348;
 C = 10, gamma = 0.01 0.509 / 0.344; C = 30, gamma = 0.03 0.503 / 0.340;
-C = 10, gamma = 0.1 0.477 / 0.324.
+C = 10, gamma = 0.1 0.477 / 0.324.  Those rows are single draws: the seed
+of :func:`train` (its class balancing's sampling and CV folds) moves the
+5-fold F of one configuration as much as most of them differ
+(``bench/folds.py``, rows "training seed"): the shipped default 0.515 /
+0.350 at seed 0, 0.488-0.504 / 0.336-0.343 at seeds 1-5; the ``fast``
+preset 0.497 / 0.333 and 0.480-0.489 / 0.324-0.329 (the stroke features
+are up at every seed).  More samples per class narrow the spread: 2000
+0.500-0.511 / 0.342-0.344 (seeds 0-2), 4000 0.506-0.513 / 0.347-0.348
+(seeds 0-1), for two to four times the support vectors.
 """
 
 from __future__ import annotations
@@ -228,7 +236,12 @@ def label_candidates(boxes: np.ndarray, text: np.ndarray, dont_care: np.ndarray,
     0.338 (0.3), 0.503 / 0.323 (0.5), 0.487 / 0.321 (0.7) against 0.493 /
     0.326; 5-fold (``bench/folds.py``) 0.499 / 0.335 (0.2), 0.502 / 0.335
     (0.3; DetEval F up in 4 folds of 5, IoU F in 2), 0.500 / 0.323 (0.5)
-    against 0.497 / 0.333.  Not used (0); nor did 3 context features
+    against 0.497 / 0.333.  With the stroke-feature default and over six
+    training seeds (``bench/folds.py`` rows "training seed"; one seed is
+    not enough, see the module docstring) 0.2 reads 0.515 / 0.349 on average
+    against 0.500 / 0.341: paired by seed +0.015 / +0.008 (up at 5 and 6 of
+    6 seeds), MSRA-TD500 +0.014 / +0.019 (6 and 6 of 6), AU-MSTR +0.010 /
+    -0.003 (4 and 2 of 6).  Not used yet (0); nor did 3 context features
     (edge energy beside and above / below the box relative to inside, from
     the same DWT launch) help with it: 0.486 / 0.326 at 0.3, nor NMS
     containment (``Config.nms_contain``) with it: "score" 0.468 / 0.296,
