@@ -176,8 +176,9 @@ class Config:
         0.3 of them (the default's candidates, 2026-12-14, scratch count);
         for 27 the best raw component matches the line at IoU >= 0.5 but
         fails this rule (W/H 0.7-1.5: short words), and 83 lie in larger
-        components that fail it (text merged with its surroundings).  Relaxing it still loses (5-fold, ``bench/folds.py``,
-        against 0.515 / 0.350): 1.2 0.492 / 0.329, 1.0 0.492 / 0.327
+        components that fail it (text merged with its surroundings).
+        Relaxing it still loses (5-fold, ``bench/folds.py``, against 0.515 /
+        0.350): 1.2 0.492 / 0.329, 1.0 0.492 / 0.327
         (3.7 and 4.2 detections per image against 3.1); so does adding the
         sub-components of the rejected components above their own Otsu level
         of the closed D (``bench/proto_candidate_variants.py --folds

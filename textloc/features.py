@@ -66,7 +66,7 @@ training data (``bench/folds.py``; the row ``+ stroke features`` of
 0.541 / 0.229 against 0.521 / 0.222).  The kernel costs a median 0.43 ms
 per MSRA-TD500 test image at longest side 640 (10 boxes, 77,000 pixels);
 ``detect()`` stays within its 3 ms target with it (``bench/RESULTS.md``),
-and ``"extended"`` ships as the ``fast`` preset.  Tried on top of the 25
+and ``"extended"`` ships as the ``fast`` preset.  (Prototyped first in NumPy / OpenCV, ``bench/proto_stroke_features.py``.)  Tried on top of the 25
 and not kept (5-fold, ``bench/folds.py``'s scoring, scratch prototypes,
 against 0.515 / 0.350): per detail band the log of the mean and standard
 deviation of ``|c|`` over the box's grey standard deviation (contrast-
@@ -75,7 +75,7 @@ normalised edge energy, for faint and blurred text) 0.500 / 0.343, lower in
 relative to the image's 0.503 / 0.338.  Fewer features do not help either:
 without the 6 signed moments of least permutation importance 0.506 /
 0.342, without all signed moments but the three m2 0.506 / 0.343, without
-the density 0.502 / 0.342.  (Prototyped first in NumPy / OpenCV, ``bench/proto_stroke_features.py``.)  Of the
+the density 0.502 / 0.342.  Of the
 shipped default's unmatched validation detections (its SVM trained on the
 training part) most are not mistaken textures but text at the wrong
 granularity: on MSRA-TD500, 75 of 226 detections are pieces of a ground-truth

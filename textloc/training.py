@@ -67,9 +67,8 @@ of :func:`train` (its class balancing's sampling and CV folds) moves the
 (``bench/folds.py``, rows "training seed"): the shipped default 0.515 /
 0.350 at seed 0, 0.488-0.504 / 0.336-0.343 at seeds 1-5; the ``fast``
 preset 0.497 / 0.333 and 0.480-0.489 / 0.324-0.329 (the stroke features
-are up at every seed).  More samples per class narrow the spread: 2000
-0.500-0.511 / 0.342-0.344 (seeds 0-2), 4000 0.506-0.513 / 0.347-0.348
-(seeds 0-1), for two to four times the support vectors.
+are up at every seed).  More samples per class: 2000 0.500-0.511 /
+0.342-0.344 (seeds 0-2), 4000 0.506-0.513 / 0.347-0.348 (seeds 0-1).
 """
 
 from __future__ import annotations
