@@ -177,8 +177,8 @@ def _regions(images, *, close_sizes, connectivity=8, **options):
     if not _CURRENT[0] or options.get("smooth") != "box":
         return _ORIG_REGIONS(images, close_sizes=close_sizes, connectivity=connectivity, **options)
     out = []
+    kind, _, arg = _CURRENT[0].partition(":")
     for img, close_size in zip(images, close_sizes, strict=True):
-        kind, _, arg = _CURRENT[0].partition(":")
         if kind == "rethresh":
             out.append(_rethresh(img, close_size, connectivity, options, float(arg)))
             continue
