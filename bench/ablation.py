@@ -48,6 +48,10 @@ from textloc.datasets import read_dataset  # noqa: E402
 from textloc.evaluate import ImageDetections, evaluate  # noqa: E402
 from textloc.features import FEATURE_VERSION  # noqa: E402
 from textloc import training  # noqa: E402
+from textloc.presets import TRAINING_OPTIONS  # noqa: E402
+
+#: How the shipped default's SVM is labelled (``textloc train --preset default``).
+SHIPPED_LABELS = {"min_extent": training.MIN_EXTENT, "min_complete": 0.0, **TRAINING_OPTIONS["default"]}
 
 DATA = REPO.parent / "shared" / "data"
 CACHE = Path("/tmp/textloc_ablation")
@@ -293,7 +297,7 @@ def shipped_model(config, sets, ops):
     negatives, CV grid) on the training part of the split."""
     train_items = training_items(sets)
     ts = training_set(config, train_items, training.POSITIVE_COVER, training.NEGATIVE_COVER, ops,
-                      training.MIN_EXTENT)
+                      SHIPPED_LABELS["min_extent"], min_complete=SHIPPED_LABELS["min_complete"])
     return training.train(ts, synthetic=synthetic_set(config, 400, ops), show_progress=False)[0]
 
 

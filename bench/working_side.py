@@ -31,7 +31,7 @@ sys.path.insert(0, str(HERE))
 import ablation as A  # noqa: E402  (also puts the repository on sys.path)
 import folds as FO  # noqa: E402
 
-from textloc import Config, TextLocalizer, training  # noqa: E402
+from textloc import Config, TextLocalizer  # noqa: E402
 from textloc._ops import get_ops  # noqa: E402
 from textloc.evaluate import ImageDetections, evaluate  # noqa: E402
 
@@ -45,7 +45,7 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     ops = get_ops("taichi")
     items, fold, source = FO.load_all()
-    row = A.Row("shipped default", Config(), "", {"min_extent": training.MIN_EXTENT})
+    row = A.Row("shipped default", Config(), "", A.SHIPPED_LABELS)
     models = FO.fold_models(row, items, fold, ops)
     held = np.flatnonzero(fold >= 0)
     photos = {i: cv2.imread(str(items[i][0].image), cv2.IMREAD_GRAYSCALE | cv2.IMREAD_IGNORE_ORIENTATION)

@@ -123,7 +123,8 @@ def test_train_is_deterministic_and_its_model_is_usable(tmp_path):
         assert p.returncode == 0, p.stderr
         outs.append(out)
     assert "cross-validation" in p.stdout and "support vectors" in p.stdout
-    assert SVMModel.load(outs[0]).metadata["min_extent"] == 0.4  # training.MIN_EXTENT for the default preset
+    meta = SVMModel.load(outs[0]).metadata
+    assert (meta["min_extent"], meta["min_complete"]) == (0.4, 0.2)  # the default preset's TRAINING_OPTIONS
     assert "calibrated score: Platt" in p.stdout
     assert SVMModel.load(outs[0]).metadata["calibration"] == SVMModel.load(outs[1]).metadata["calibration"]
     with np.load(outs[0]) as a, np.load(outs[1]) as b:

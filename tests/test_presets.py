@@ -75,6 +75,8 @@ def test_shipped_models_were_trained_with_their_preset(name):
     assert set(model.metadata["config"]) <= set(config.to_dict())
     assert model.metadata["preset"] == name
     assert model.metadata["min_extent"] == TRAINING_OPTIONS[name].get("min_extent", MIN_EXTENT)
+    # (models trained before the piece rule existed have no "min_complete": they used 0)
+    assert model.metadata.get("min_complete", 0.0) == TRAINING_OPTIONS[name].get("min_complete", 0.0)
     assert model.feature_set == config.features
     assert load_preset_model(name) is load_preset_model(name)
 

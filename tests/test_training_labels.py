@@ -2,12 +2,18 @@
 
 import argparse
 
+import cv2
 import numpy as np
 import pytest
 
-from textloc.cli import _fraction
-from textloc.datasets import Sample
-from textloc.training import MIN_EXTENT, _masks, label_candidates
+from _synth import write_icdar_dataset
+from textloc import Config
+from textloc._image import fit_max_side
+from textloc._ops import get_ops
+from textloc.candidates import extract_candidates
+from textloc.cli import _fraction, main
+from textloc.datasets import Sample, read_dataset
+from textloc.training import MIN_EXTENT, _masks, collect, gt_cover, label_candidates
 
 
 def test_masks_hold_each_texts_height():
@@ -75,7 +81,42 @@ def test_min_complete_makes_pieces_of_a_box_non_text():
     assert label_candidates(boxes, text, 0 * text, gt_boxes=gt[:0], min_complete=0.3).tolist() == [0, 0, 0, 0]
 
 
+def test_collect_makes_pieces_non_text_at_the_detection_scale(tmp_path):
+    # 320 x 240 scenes read at max_side 160: boxes and ground truth meet at scale 0.5.  Each line's
+    # ground truth is made 1, 2 or 3 times as long as its ink, so a candidate on the ink covers about
+    # all, half or a third of it; the unchanged box is added as don't care, which must not count.
+    write_icdar_dataset(tmp_path, 3, 700, h=240, w=320, lines=3)
+    samples = []
+    for s in read_dataset(tmp_path):
+        long = s.boxes * [1, 1, 0, 1] + s.boxes[:, 2:3] * np.c_[[1, 2, 3][: len(s.boxes)]] * [0, 0, 1, 0]
+        samples.append(Sample(image=s.image, boxes=np.r_[long, s.boxes],
+                              dont_care=[False] * len(s.boxes) + [True] * len(s.boxes)))
+    config = Config()
+    plain = collect(samples, config, max_side=160, show_progress=False)
+    pieces = collect(samples, config, max_side=160, min_complete=0.6, show_progress=False)
+    np.testing.assert_array_equal(plain.X, pieces.X)  # the same candidates are used, only labels change
+    np.testing.assert_array_equal(plain.groups, pieces.groups)
+    want = []
+    for s in samples:  # the plain labels, then the piece rule by hand at scale 0.5
+        gray = fit_max_side(cv2.imread(str(s.image), cv2.IMREAD_GRAYSCALE), 160)
+        cands = extract_candidates(gray, config, get_ops("taichi"), keep_masks=False)
+        text, dc, height = _masks(s, gray.shape, 0.5)
+        lab = label_candidates(cands.boxes, text, dc, height=height, min_extent=MIN_EXTENT)
+        lab[(lab == 1) & (gt_cover(cands.boxes, s.boxes[~s.dont_care] * 0.5, config.box_pad) < 0.6)] = 0
+        want.append(lab[lab >= 0])
+    np.testing.assert_array_equal(pieces.y, np.concatenate(want))
+    assert 0 < pieces.y.sum() < plain.y.sum()  # some pieces, and some complete lines
+
+
 @pytest.mark.parametrize("bad", ["-0.1", "1.5", "abc", "nan"])
 def test_cli_min_extent_must_be_a_fraction(bad):
     with pytest.raises(argparse.ArgumentTypeError, match=f"expected a number in \\[0, 1\\], got '{bad}'"):
         _fraction(bad)
+
+
+@pytest.mark.parametrize("flag", ["--min-extent", "--min-complete"])
+def test_cli_train_refuses_a_label_rule_out_of_range(flag, tmp_path, capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["train", "--data", str(tmp_path), "--out", str(tmp_path / "m.npz"), flag, "1.5"])
+    assert exc.value.code == 2
+    assert f"argument {flag}: expected a number in [0, 1], got '1.5'" in capsys.readouterr().err

@@ -268,10 +268,11 @@ def _cmd_train(args) -> int:
     print(f"training images: {len(samples)} from {', '.join(args.data)}", file=sys.stderr)
     config = get_preset(args.preset)[0]
     t0 = time.monotonic()
-    min_extent = args.min_extent
-    if min_extent is None:
-        min_extent = TRAINING_OPTIONS[args.preset].get("min_extent", MIN_EXTENT)
-    ts = collect(samples, config, max_side=args.max_side, min_extent=min_extent, show_progress=not args.quiet)
+    opts = TRAINING_OPTIONS[args.preset]
+    min_extent = opts.get("min_extent", MIN_EXTENT) if args.min_extent is None else args.min_extent
+    min_complete = opts.get("min_complete", 0.0) if args.min_complete is None else args.min_complete
+    ts = collect(samples, config, max_side=args.max_side, min_extent=min_extent, min_complete=min_complete,
+                 show_progress=not args.quiet)
     syn = collect_synthetic(args.synthetic, config, seed=args.seed + 1)
     meta = {
         "trained_on": [os.path.normpath(d) for d in args.data],
@@ -281,6 +282,7 @@ def _cmd_train(args) -> int:
         "config": config.to_dict(),
         "synthetic_negative_images": args.synthetic,
         "min_extent": min_extent,
+        "min_complete": min_complete,
     }
     model, summary = train(ts, synthetic=syn, seed=args.seed, folds=args.folds, max_per_class=args.max_per_class, metadata=meta,
                            show_progress=not args.quiet)
@@ -389,6 +391,10 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--min-extent", type=_fraction, default=None, metavar="K",
                    help="label as non-text a candidate on text whose short side is < K x that text's height "
                         "(a fragment; default 0.4, 0 for --preset paper: see textloc.training)")
+    t.add_argument("--min-complete", type=_fraction, default=None, metavar="K",
+                   help="label as non-text a candidate on text that, padded as detect pads it, covers < K of "
+                        "every ground-truth box (a piece of a word or line; default 0.2 for --preset default, "
+                        "0 for paper and fast: see textloc.training.label_candidates)")
     t.add_argument("--quiet", action="store_true", help="no progress bars")
     t.set_defaults(func=_cmd_train)
 

@@ -70,8 +70,10 @@ PRESETS = {
 }
 
 #: name -> options of ``textloc.training.collect`` its shipped model was trained with, where they
-#: differ from the defaults: the paper model keeps the plain cover labels (no fragment rule).
-TRAINING_OPTIONS = {"default": {}, "paper": {"min_extent": 0.0}, "fast": {}}
+#: differ from the defaults: the paper model keeps the plain cover labels (no fragment rule); the
+#: default's labels make pieces of a word or line non-text too (``min_complete``, measured over six
+#: training seeds in ``textloc.training.label_candidates``).
+TRAINING_OPTIONS = {"default": {"min_complete": 0.2}, "paper": {"min_extent": 0.0}, "fast": {}}
 
 
 def _check(name) -> str:

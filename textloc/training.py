@@ -17,9 +17,13 @@
    0.142 -> 0.150.  A text box whose short side is less than ``MIN_EXTENT``
    (0.4) times the height of the text it covers (a piece of a character or
    line) is non-text too: validation DetEval F / IoU F 0.456 / 0.281 ->
-   0.478 / 0.319 (``label_candidates``).  ``textloc train --preset paper``
-   uses the plain cover rule (``--min-extent 0``), as its shipped model was
-   trained (``textloc.presets.TRAINING_OPTIONS``).
+   0.478 / 0.319 (``label_candidates``).  For the default preset a text box
+   that, padded as ``detect`` pads it, covers less than 0.2 of every
+   ground-truth box (a piece of a word or line) is non-text as well
+   (``--min-complete``; measured over six training seeds in
+   ``label_candidates``).  ``textloc train --preset paper`` uses the plain
+   cover rule (``--min-extent 0``), as its shipped model was trained
+   (``textloc.presets.TRAINING_OPTIONS``).
 3. Classes are balanced by sampling the larger class down to the smaller one
    (seeded), capped at ``max_per_class`` samples each: the number of support
    vectors, hence the cost of ``detect``, grows with the training set.
@@ -240,9 +244,10 @@ def label_candidates(boxes: np.ndarray, text: np.ndarray, dont_care: np.ndarray,
     not enough, see the module docstring) 0.2 reads 0.515 / 0.349 on average
     against 0.500 / 0.341: paired by seed +0.015 / +0.008 (up at 5 and 6 of
     6 seeds), MSRA-TD500 +0.014 / +0.019 (6 and 6 of 6), AU-MSTR +0.010 /
-    -0.003 (4 and 2 of 6).  Not used yet (0); nor did 3 context features
-    (edge energy beside and above / below the box relative to inside, from
-    the same DWT launch) help with it: 0.486 / 0.326 at 0.3, nor NMS
+    -0.003 (4 and 2 of 6): the default preset's 0.2 (``textloc train
+    --min-complete``, ``textloc.presets.TRAINING_OPTIONS``).  Neither did 3
+    context features (edge energy beside and above / below the box relative
+    to inside, from the same DWT launch) help with it: 0.486 / 0.326 at 0.3, nor NMS
     containment (``Config.nms_contain``) with it: "score" 0.468 / 0.296,
     "larger" 0.457 / 0.275 (without it 0.468 / 0.305 and 0.445 / 0.264).
 
@@ -312,8 +317,12 @@ def gt_cover(boxes: np.ndarray, gt_boxes: np.ndarray, pad=(0.0, 0.0)) -> np.ndar
 
 
 def collect(samples, config: Config, *, max_side: int = 640, backend: str = "taichi",
-            min_extent: float = MIN_EXTENT, show_progress: bool = True) -> TrainingSet:
-    """Candidates, features and labels of every sample (see module docstring)."""
+            min_extent: float = MIN_EXTENT, min_complete: float = 0.0, show_progress: bool = True) -> TrainingSet:
+    """Candidates, features and labels of every sample (see module docstring).
+
+    ``min_extent`` and ``min_complete`` are those of :func:`label_candidates`;
+    ``textloc train`` takes them from ``textloc.presets.TRAINING_OPTIONS``.
+    """
     ops = get_ops(backend)
 
     def grays():
@@ -324,7 +333,8 @@ def collect(samples, config: Config, *, max_side: int = 640, backend: str = "tai
             gray = fit_max_side(img, max_side)
             yield gray, gray.shape[1] / img.shape[1]
 
-    return collect_images(samples, grays(), config, ops, min_extent=min_extent, show_progress=show_progress)
+    return collect_images(samples, grays(), config, ops, min_extent=min_extent, min_complete=min_complete,
+                          show_progress=show_progress)
 
 
 def collect_images(samples, grays, config: Config, ops, *, positive: float = POSITIVE_COVER,
