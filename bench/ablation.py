@@ -298,7 +298,8 @@ def shipped_model(config, sets, ops):
     train_items = training_items(sets)
     ts = training_set(config, train_items, training.POSITIVE_COVER, training.NEGATIVE_COVER, ops,
                       SHIPPED_LABELS["min_extent"], min_complete=SHIPPED_LABELS["min_complete"])
-    return training.train(ts, synthetic=synthetic_set(config, 400, ops), show_progress=False)[0]
+    return training.train(ts, synthetic=synthetic_set(config, 400, ops), show_progress=False,
+                          metadata={"config": config.to_dict()})[0]
 
 
 def validate(loc, val_items):
@@ -332,6 +333,7 @@ def run_row(row, sets, ops):
                       t["max_extent"], min_complete=t["min_complete"])
     syn = synthetic_set(row.config, t["synthetic"], ops)
     model, summary = training.train(ts, synthetic=syn, max_per_class=t["max_per_class"],
+                                    metadata={"config": row.config.to_dict()},
                                     synthetic_share=t["synthetic_share"], c_grid=t["c_grid"],
                                     gamma_grid=t["gamma_grid"], show_progress=False,
                                     hard_negative_share=t["hard_negative_share"])
@@ -366,7 +368,8 @@ def importance(row, sets, ops, repeats=5):
     t.update(row.train)
     train_items = training_items(sets)
     ts = training_set(row.config, train_items, training.POSITIVE_COVER, training.NEGATIVE_COVER, ops)
-    model, _ = training.train(ts, synthetic=synthetic_set(row.config, t["synthetic"], ops), show_progress=False)
+    model, _ = training.train(ts, synthetic=synthetic_set(row.config, t["synthetic"], ops), show_progress=False,
+                              metadata={"config": row.config.to_dict()})
     val_items = sets["msra"][1] + sets["au"][1]
     vs = training.collect_images([s for s, _ in val_items], (g for _, g in val_items), row.config, ops)
     X, y = vs.X, vs.y
@@ -401,7 +404,8 @@ def timing(names, sets, ops, repeats=5):
     for n in names:
         row = next(r for r in rows() if r.name == n)
         ts = training_set(row.config, train_items, training.POSITIVE_COVER, training.NEGATIVE_COVER, ops)
-        model, _ = training.train(ts, synthetic=synthetic_set(row.config, 400, ops), show_progress=False)
+        model, _ = training.train(ts, synthetic=synthetic_set(row.config, 400, ops), show_progress=False,
+                                  metadata={"config": row.config.to_dict()})
         locs.append(TextLocalizer(row.config, model, backend=ops.name).warmup())
     val = [g for _, (g, _) in sets["msra"][1] + sets["au"][1]]
     per = [[] for _ in locs]

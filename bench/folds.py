@@ -46,7 +46,7 @@ from textloc.datasets import _natural_key, read_dataset  # noqa: E402
 from textloc.evaluate import evaluate  # noqa: E402
 
 FOLDS = training.VALIDATION_EVERY
-FL = {"min_extent": training.MIN_EXTENT}  # the shipped default's labelling rule
+FL = {"min_extent": training.MIN_EXTENT}  # the labelling rule of the defaults until 2026-12-15 (fragments)
 
 
 def rows():
@@ -69,9 +69,9 @@ def rows():
             for f in (0.5, 0.3)]
     out += [A.Row(f"fast, labels: pieces (cover < {k:g} of every GT box) non-text", D, shipped,
                   {**FL, "min_complete": k}) for k in (0.2, 0.3, 0.5)]
-    DS, ds = r(D, features="stroke"), "fast + stroke features = shipped default"
+    DS, ds = r(D, features="stroke"), "fast + stroke features = stroke default (shipped until 2026-12-15)"
     out += [A.Row(ds, DS, shipped, FL)]
-    out += [A.Row(f"shipped default, {name}", r(DS, **kw), ds, FL) for name, kw in (
+    out += [A.Row(f"stroke default, {name}", r(DS, **kw), ds, FL) for name, kw in (
         ("score > -0.3", {"score_threshold": -0.3}),
         ("score > -0.15", {"score_threshold": -0.15}),
         ("score > 0.15", {"score_threshold": 0.15}),
@@ -87,7 +87,7 @@ def rows():
         ("fast, smoothing S(2,3)", {"smooth_size": (2, 3)}),
         ("fast, 4-connected labelling", {"connectivity": 4}))]
     # 2026-12-14, second session: candidate-stage and training variants on the stroke-feature default
-    out += [A.Row(f"shipped default, {name}", r(DS, **kw), ds, {**FL, **tr}) for name, kw, tr in (
+    out += [A.Row(f"stroke default, {name}", r(DS, **kw), ds, {**FL, **tr}) for name, kw, tr in (
         ("W/H > 1.2 (eq. 8 relaxed)", {"min_aspect": 1.2}, {}),
         ("W/H > 1.0", {"min_aspect": 1.0}, {}),
         ("T = 0.7 Otsu(D)", {"threshold_factor": 0.7}, {}),
@@ -95,7 +95,7 @@ def rows():
         ("coarse levels not packed (a threshold each)", {"pack_levels": False}, {}),
         ("split closing 1x9 at scale 1", {"split_close": (1, 9)}, {}),
         ("split closing 1x15 at scale 1", {"split_close": (1, 15)}, {}),
-        ("labels: pieces (cover < 0.2 of every GT box) non-text", {}, {"min_complete": 0.2}),
+        ("labels: pieces (cover < 0.2 of every GT box) non-text = shipped default", {}, {"min_complete": 0.2}),
         ("labels: pieces (cover < 0.3 of every GT box) non-text", {}, {"min_complete": 0.3}),
         ("SVM C = 3, gamma = 0.03 (fixed)", {}, {"c_grid": (3.0,), "gamma_grid": (0.03,)}),
         ("SVM C = 10, gamma = 0.01 (fixed)", {}, {"c_grid": (10.0,), "gamma_grid": (0.01,)}),
@@ -105,12 +105,20 @@ def rows():
         ("trained on the images and their blurred copies (Gaussian, sigma 1)", {}, {"augment": ("blur",)}),
         ("trained on the images and their 3/4-scale copies", {}, {"augment": ("scale0.75",)}))]
     # the noise of training: the same rows with other seeds of textloc.training.train (seed 0 above)
-    out += [A.Row(f"shipped default, training seed {k}", DS, ds, {**FL, "seed": k}) for k in range(1, 6)]
+    out += [A.Row(f"stroke default, training seed {k}", DS, ds, {**FL, "seed": k}) for k in range(1, 6)]
     out += [A.Row(f"fast, training seed {k}", D, shipped, {**FL, "seed": k}) for k in range(1, 6)]
-    out += [A.Row(f"shipped default, {n} samples per class, training seed {k}", DS, ds,
+    out += [A.Row(f"stroke default, {n} samples per class, training seed {k}", DS, ds,
                   {**FL, "max_per_class": n, "seed": k}) for n, seeds in ((2000, 3), (4000, 2)) for k in range(seeds)]
-    out += [A.Row(f"shipped default, labels: pieces (cover < 0.2 of every GT box) non-text, training seed {k}", DS, ds,
+    out += [A.Row(f"stroke default, labels: pieces (cover < 0.2 of every GT box) non-text, training seed {k}", DS, ds,
                   {**FL, "min_complete": 0.2, "seed": k}) for k in range(1, 6)]
+    # 2026-12-15: output settings retried on the shipped default (its fold models, labels changed)
+    sd, SL = "stroke default, labels: pieces (cover < 0.2 of every GT box) non-text = shipped default", A.SHIPPED_LABELS
+    out += [A.Row(f"shipped default, {name}", r(DS, **kw), sd, SL) for name, kw in (
+        ("score > -0.15", {"score_threshold": -0.15}),
+        ("score > 0.15", {"score_threshold": 0.15}),
+        ("NMS IoU 0.4", {"nms_iou": 0.4}),
+        ("NMS IoU 0.6", {"nms_iou": 0.6}),
+        ("box padding 0.3 along, 0.05 across", {"box_pad": (0.3, 0.05)}))]
     return out
 
 
@@ -160,11 +168,11 @@ def fold_models(row, items, fold, ops):
         ts = A.training_set(row.config, all_items, t["positive"], t["negative"], ops, t["min_extent"],
                             t["max_extent"], tag=" + ".join(("all folds",) + kinds), min_complete=t["min_complete"])
         syn = A.synthetic_set(row.config, t["synthetic"], ops)
-        models = []
+        models, meta = [], {"config": row.config.to_dict()}
         for k in range(FOLDS):
             keep = (all_fold[ts.groups] != k) & (t.get("icdar", True) | (all_fold[ts.groups] >= 0))
             sub = training.TrainingSet(ts.X[keep], ts.y[keep], ts.groups[keep], int(np.sum(all_fold != k)), 0)
-            model, _ = training.train(sub, synthetic=syn, max_per_class=t["max_per_class"],
+            model, _ = training.train(sub, synthetic=syn, max_per_class=t["max_per_class"], metadata=meta,
                                       synthetic_share=t["synthetic_share"], c_grid=t["c_grid"],
                                       gamma_grid=t["gamma_grid"], show_progress=False, seed=t.get("seed", 0),
                                       hard_negative_share=t["hard_negative_share"])

@@ -494,7 +494,20 @@ def train(ts: TrainingSet, *, synthetic: "np.ndarray | None" = None, seed: int =
     With ``hard_negative_share`` > 0 (hard-negative mining), that share of
     the non-text samples is then replaced by the highest-scoring non-text
     candidates not yet used, and the SVM refitted with the same C and gamma.
+    The model's feature set is ``metadata["config"]["features"]``, or without
+    it the one set with as many features as ``ts.X`` has columns.
     """
+    meta = dict(metadata or {})
+    feature_set = (meta.get("config") or {}).get("features")
+    if feature_set is None:  # by the number of columns, when that names one set
+        fits = [k for k, v in FEATURE_SETS.items() if len(v) == ts.X.shape[1]]
+        if len(fits) != 1:
+            raise ValueError(f"cannot tell the feature set of X with {ts.X.shape[1]} columns (sets of that size: "
+                             f"{fits or 'none'}); pass metadata={{'config': config.to_dict()}}")
+        feature_set = fits[0]
+    if len(feature_names(feature_set)) != ts.X.shape[1]:
+        raise ValueError(f"features {feature_set!r} have {len(feature_names(feature_set))} columns, "
+                         f"got X with {ts.X.shape[1]}")
     if synthetic is not None and len(synthetic):
         syn_groups = -1 - (np.arange(len(synthetic)) % 97)
         ts = dataclasses.replace(
@@ -538,13 +551,6 @@ def train(ts: TrainingSet, *, synthetic: "np.ndarray | None" = None, seed: int =
     sample_prior = float(np.mean(y == 1))
     pb += math.log(prior / (1.0 - prior)) - math.log(sample_prior / (1.0 - sample_prior))
     calibration = {"method": "platt", "a": pa, "b": pb, "prior": prior}
-    meta = dict(metadata or {})
-    feature_set = (meta.get("config") or {}).get("features")
-    if feature_set is None:  # by the number of columns
-        feature_set = next(k for k, v in FEATURE_SETS.items() if len(v) == ts.X.shape[1])
-    if len(feature_names(feature_set)) != ts.X.shape[1]:
-        raise ValueError(f"features {feature_set!r} have {len(feature_names(feature_set))} columns, "
-                         f"got X with {ts.X.shape[1]}")
     meta.update(
         feature_version=FEATURE_VERSION,
         feature_set=feature_set,
