@@ -50,8 +50,9 @@ from textloc.features import FEATURE_VERSION  # noqa: E402
 from textloc import training  # noqa: E402
 from textloc.presets import TRAINING_OPTIONS  # noqa: E402
 
-#: How the shipped default's SVM is labelled (``textloc train --preset default``).
-SHIPPED_LABELS = {"min_extent": training.MIN_EXTENT, "min_complete": 0.0, **TRAINING_OPTIONS["default"]}
+#: How the shipped default's SVM is trained (``textloc train --preset default``): labels and samples per class.
+SHIPPED_TRAINING = {"min_extent": training.MIN_EXTENT, "min_complete": 0.0, "max_per_class": 1000,
+                    **TRAINING_OPTIONS["default"]}
 
 DATA = REPO.parent / "shared" / "data"
 CACHE = Path("/tmp/textloc_ablation")
@@ -297,9 +298,9 @@ def shipped_model(config, sets, ops):
     negatives, CV grid) on the training part of the split."""
     train_items = training_items(sets)
     ts = training_set(config, train_items, training.POSITIVE_COVER, training.NEGATIVE_COVER, ops,
-                      SHIPPED_LABELS["min_extent"], min_complete=SHIPPED_LABELS["min_complete"])
+                      SHIPPED_TRAINING["min_extent"], min_complete=SHIPPED_TRAINING["min_complete"])
     return training.train(ts, synthetic=synthetic_set(config, 400, ops), show_progress=False,
-                          metadata={"config": config.to_dict()})[0]
+                          max_per_class=SHIPPED_TRAINING["max_per_class"], metadata={"config": config.to_dict()})[0]
 
 
 def validate(loc, val_items):

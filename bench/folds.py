@@ -112,13 +112,31 @@ def rows():
     out += [A.Row(f"stroke default, labels: pieces (cover < 0.2 of every GT box) non-text, training seed {k}", DS, ds,
                   {**FL, "min_complete": 0.2, "seed": k}) for k in range(1, 6)]
     # 2026-12-15: output settings retried on the shipped default (its fold models, labels changed)
-    sd, SL = "stroke default, labels: pieces (cover < 0.2 of every GT box) non-text = shipped default", A.SHIPPED_LABELS
+    sd = "stroke default, labels: pieces (cover < 0.2 of every GT box) non-text = shipped default"
+    SL = {**FL, "min_complete": 0.2}  # (1000 samples per class)
     out += [A.Row(f"shipped default, {name}", r(DS, **kw), sd, SL) for name, kw in (
         ("score > -0.15", {"score_threshold": -0.15}),
         ("score > 0.15", {"score_threshold": 0.15}),
         ("NMS IoU 0.4", {"nms_iou": 0.4}),
         ("NMS IoU 0.6", {"nms_iou": 0.6}),
         ("box padding 0.3 along, 0.05 across", {"box_pad": (0.3, 0.05)}))]
+    out += [A.Row(f"shipped default, NMS IoU 0.4, training seed {k}", r(DS, nms_iou=0.4),
+                  f"stroke default, labels: pieces (cover < 0.2 of every GT box) non-text, training seed {k}",
+                  {**SL, "seed": k}) for k in range(1, 6)]
+    fp = "fast, labels: pieces (cover < 0.2 of every GT box) non-text"
+    out += [A.Row(f"{fp}, training seed {k}", D, f"fast, training seed {k}", {**FL, "min_complete": 0.2, "seed": k})
+            for k in range(1, 6)]
+    out += [A.Row(f"shipped default, 2000 samples per class, training seed {k}", DS,
+                  f"stroke default, labels: pieces (cover < 0.2 of every GT box) non-text, training seed {k}" if k
+                  else sd, {**SL, "max_per_class": 2000, "seed": k}) for k in range(6)]
+    out += [A.Row(f"shipped default, 4000 samples per class (all text candidates), training seed {k}", DS,
+                  f"shipped default, 2000 samples per class, training seed {k}", {**SL, "max_per_class": 4000, "seed": k})
+            for k in range(6)]
+    out += [A.Row(f"{fp}, 2000 samples per class, training seed {k}", D, f"{fp}, training seed {k}" if k else fp,
+                  {**FL, "min_complete": 0.2, "max_per_class": 2000, "seed": k}) for k in range(6)]
+    out += [A.Row(f"{fp}, 4000 samples per class (all text candidates), training seed {k}", D,
+                  f"{fp}, training seed {k}" if k else fp, {**FL, "min_complete": 0.2, "max_per_class": 4000, "seed": k})
+            for k in range(6)]
     return out
 
 

@@ -45,7 +45,7 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     ops = get_ops("taichi")
     items, fold, source = FO.load_all()
-    row = A.Row("shipped default", Config(), "", A.SHIPPED_LABELS)
+    row = A.Row("shipped default", Config(), "", A.SHIPPED_TRAINING)
     models = FO.fold_models(row, items, fold, ops)
     held = np.flatnonzero(fold >= 0)
     photos = {i: cv2.imread(str(items[i][0].image), cv2.IMREAD_GRAYSCALE | cv2.IMREAD_IGNORE_ORIENTATION)

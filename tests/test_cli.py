@@ -124,7 +124,8 @@ def test_train_is_deterministic_and_its_model_is_usable(tmp_path):
         outs.append(out)
     assert "cross-validation" in p.stdout and "support vectors" in p.stdout
     meta = SVMModel.load(outs[0]).metadata
-    assert (meta["min_extent"], meta["min_complete"]) == (0.4, 0.2)  # the default preset's TRAINING_OPTIONS
+    # the default preset's TRAINING_OPTIONS
+    assert (meta["min_extent"], meta["min_complete"], meta["max_per_class"]) == (0.4, 0.2, 4000)
     assert "calibrated score: Platt" in p.stdout
     assert SVMModel.load(outs[0]).metadata["calibration"] == SVMModel.load(outs[1]).metadata["calibration"]
     with np.load(outs[0]) as a, np.load(outs[1]) as b:

@@ -77,6 +77,8 @@ def test_shipped_models_were_trained_with_their_preset(name):
     assert model.metadata["min_extent"] == TRAINING_OPTIONS[name].get("min_extent", MIN_EXTENT)
     # (models trained before the piece rule existed have no "min_complete": they used 0)
     assert model.metadata.get("min_complete", 0.0) == TRAINING_OPTIONS[name].get("min_complete", 0.0)
+    per_class = TRAINING_OPTIONS[name].get("max_per_class", 1000)
+    assert model.metadata.get("max_per_class", 1000) == per_class and model.metadata["n_per_class"] <= per_class
     assert model.feature_set == config.features
     assert load_preset_model(name) is load_preset_model(name)
 

@@ -114,9 +114,18 @@ def test_cli_min_extent_must_be_a_fraction(bad):
         _fraction(bad)
 
 
-@pytest.mark.parametrize("flag", ["--min-extent", "--min-complete"])
-def test_cli_train_refuses_a_label_rule_out_of_range(flag, tmp_path, capsys):
+@pytest.mark.parametrize("flag, value, message", [
+    ("--min-extent", "1.5", "expected a number in [0, 1], got '1.5'"),
+    ("--min-complete", "1.5", "expected a number in [0, 1], got '1.5'"),
+    ("--min-complete", "-0.2", "expected a number in [0, 1], got '-0.2'"),
+    ("--max-per-class", "5", "expected an integer >= 16, got 5"),
+    ("--max-per-class", "many", "expected a positive integer, got 'many'"),
+    ("--folds", "1", "expected an integer >= 2, got '1'"),
+    ("--seed", "-1", "expected an integer >= 0, got '-1'"),
+    ("--synthetic", "x", "expected an integer >= 0, got 'x'"),
+])
+def test_cli_train_refuses_an_option_out_of_range(flag, value, message, tmp_path, capsys):
     with pytest.raises(SystemExit) as exc:
-        main(["train", "--data", str(tmp_path), "--out", str(tmp_path / "m.npz"), flag, "1.5"])
+        main(["train", "--data", str(tmp_path), "--out", str(tmp_path / "m.npz"), flag, value])
     assert exc.value.code == 2
-    assert f"argument {flag}: expected a number in [0, 1], got '1.5'" in capsys.readouterr().err
+    assert f"argument {flag}: {message}" in capsys.readouterr().err

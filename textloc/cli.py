@@ -271,6 +271,7 @@ def _cmd_train(args) -> int:
     opts = TRAINING_OPTIONS[args.preset]
     min_extent = opts.get("min_extent", MIN_EXTENT) if args.min_extent is None else args.min_extent
     min_complete = opts.get("min_complete", 0.0) if args.min_complete is None else args.min_complete
+    max_per_class = opts.get("max_per_class", 1000) if args.max_per_class is None else args.max_per_class
     ts = collect(samples, config, max_side=args.max_side, min_extent=min_extent, min_complete=min_complete,
                  show_progress=not args.quiet)
     syn = collect_synthetic(args.synthetic, config, seed=args.seed + 1)
@@ -283,8 +284,9 @@ def _cmd_train(args) -> int:
         "synthetic_negative_images": args.synthetic,
         "min_extent": min_extent,
         "min_complete": min_complete,
+        "max_per_class": max_per_class,
     }
-    model, summary = train(ts, synthetic=syn, seed=args.seed, folds=args.folds, max_per_class=args.max_per_class, metadata=meta,
+    model, summary = train(ts, synthetic=syn, seed=args.seed, folds=args.folds, max_per_class=max_per_class, metadata=meta,
                            show_progress=not args.quiet)
     model.save(args.out)
     total = time.monotonic() - t0
@@ -358,6 +360,21 @@ def _positive_int(text):
     return v
 
 
+def _int_at_least(lo: int):
+    """An argparse type: an int >= ``lo``."""
+
+    def parse(text):
+        try:
+            v = int(text)
+        except ValueError:
+            v = None
+        if v is None or v < lo:
+            raise argparse.ArgumentTypeError(f"expected an integer >= {lo}, got {text!r}")
+        return v
+
+    return parse
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="textloc", description="Real-time scene-text localization (arXiv 1709.09634).",
                                  epilog="exit status:\n" + EXIT_CODES, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -379,12 +396,15 @@ def build_parser() -> argparse.ArgumentParser:
     t = sub.add_parser("train", help="train the verification SVM on annotated datasets")
     t.add_argument("--data", nargs="+", required=True, metavar="DIR", help="dataset folders (images/ beside gt/)")
     t.add_argument("--out", required=True, metavar="MODEL.npz", help="model file to write")
-    t.add_argument("--seed", type=int, default=0)
-    t.add_argument("--folds", type=int, default=5)
+    t.add_argument("--seed", type=_int_at_least(0), default=0, help="seed of the class sampling and the CV folds")
+    t.add_argument("--folds", type=_int_at_least(2), default=5, metavar="K",
+                   help="K-fold cross-validation of C and gamma (default 5)")
     t.add_argument("--max-side", type=_positive_int, default=640, metavar="N",
                    help="images are downscaled to this longest side, as for detection (default 640)")
-    t.add_argument("--max-per-class", type=int, default=1000, metavar="N")
-    t.add_argument("--synthetic", type=int, default=400, metavar="N",
+    t.add_argument("--max-per-class", type=_positive_int, default=None, metavar="N",
+                   help="at most N samples of each class (default: the preset's, 4000 for 'default', 1000 for "
+                        "'paper' and 'fast'; more support vectors as N grows)")
+    t.add_argument("--synthetic", type=_int_at_least(0), default=400, metavar="N",
                    help="text-free synthetic images (grilles, stripes...) whose candidates are hard negatives")
     t.add_argument("--preset", default="default", choices=PRESET_NAMES,
                    help="train the SVM for this preset's configuration (default: 'default')")

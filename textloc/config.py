@@ -238,14 +238,20 @@ class Config:
         A verified region needs SVM decision value > ``score_threshold``.
         5-fold (``bench/folds.py``, the stroke-feature default's SVM,
         DetEval F / IoU F 0.515 / 0.350 at 0): -0.3 0.497 / 0.335, -0.15
-        0.508 / 0.344, 0.15 0.516 / 0.348.
+        0.508 / 0.344, 0.15 0.516 / 0.348; with an SVM of the piece labels
+        (``textloc.training.label_candidates``, 1000 samples per class;
+        0.514 / 0.352 at 0): -0.15 0.515 / 0.352, 0.15 0.515 / 0.352.
     nms : bool
         Apply :func:`textloc.localizer.nms` to the verified regions.
     nms_iou : float
         Regions found at several scales that overlap at IoU >= ``nms_iou``
         keep only the highest-scoring one.  5-fold, as for
         ``score_threshold``: 0.4 0.518 / 0.348, 0.5 0.515 / 0.350, 0.6
-        0.513 / 0.347.
+        0.513 / 0.347; with the piece-label SVM of 1000 per class 0.4 0.519
+        / 0.352, 0.5 0.514 / 0.352, 0.6 0.511 / 0.349.  Over six training
+        seeds 0.4 is, paired by seed, +0.004 DetEval F (up at 6 of 6, all of
+        it on AU-MSTR: +0.009, MSRA-TD500 0.000) and -0.001 IoU F (down at 5
+        of 6): 0.5 stays.
     nms_contain : {"larger", "score", "off"}
         The containment rule of :func:`textloc.localizer.nms`.  ``"larger"``
         keeps a line found at a coarse scale and drops the words inside it,
@@ -291,7 +297,9 @@ class Config:
         Chosen (0.25, 0.05): DetEval F +0.07 on both sources for IoU F
         -0.005.  Re-checked 5-fold with the stroke-feature default (0.515 /
         0.350): (0.3, 0.05) 0.519 / 0.346, (0.2, 0.05) 0.515 / 0.351,
-        (0.25, 0.1) 0.526 / 0.343 (DetEval F up, IoU F down in every fold).
+        (0.25, 0.1) 0.526 / 0.343 (DetEval F up, IoU F down in every fold);
+        with the piece-label SVM of 1000 per class (0.514 / 0.352) (0.3,
+        0.05) 0.516 / 0.348.
         Nor is a learned box worth it: a ridge regression of the four edge
         offsets (relative to the height) from the 25 features, the level,
         the log height and aspect and the vertical position, fitted per fold

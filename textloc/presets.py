@@ -23,10 +23,15 @@
     across the text (``Config.box_pad``), and photos larger than 800 px
     downscaled to 800 first (``Config.max_side``); its SVM is trained with
     fragments of characters and lines labelled non-text
-    (``textloc.training.MIN_EXTENT``).  5-fold DetEval F / IoU F over the
-    training images (``bench/folds.py``) 0.515 / 0.350; with the 21
-    features of ``"fast"`` 0.497 / 0.333 (lower in every fold, on both
-    training sources).  Validation DetEval F / IoU F of the 21-feature
+    (``textloc.training.MIN_EXTENT``), pieces of words and lines too
+    (``min_complete`` 0.2, ``textloc.training.label_candidates``), and on
+    all text candidates (``TRAINING_OPTIONS``).  5-fold DetEval F / IoU F
+    over the training images (``bench/folds.py``) 0.529 / 0.352 (the mean
+    of six training seeds 0.525 / 0.354); trained as before 2026-12-15
+    (fragment labels only, 1000 samples per class) 0.515 / 0.350 (mean of
+    six seeds 0.500 / 0.341); with the 21 features of ``"fast"`` and those
+    older labels 0.497 / 0.333 (lower in every fold, on both training
+    sources).  Validation DetEval F / IoU F of the 21-feature
     chain 0.487 / 0.333 (0.478 / 0.319 with one 5x15 closing, 0.456 /
     0.281 with the plain labels too, 0.382 / 0.286 without the padding
     either) vs 0.146 / 0.147 for ``"paper"`` (duplicate rate 0 for both).
@@ -69,11 +74,13 @@ PRESETS = {
     "fast": (Config(features="extended"), "textloc_fast_svm.npz"),
 }
 
-#: name -> options of ``textloc.training.collect`` its shipped model was trained with, where they
-#: differ from the defaults: the paper model keeps the plain cover labels (no fragment rule); the
-#: default's labels make pieces of a word or line non-text too (``min_complete``, measured over six
-#: training seeds in ``textloc.training.label_candidates``).
-TRAINING_OPTIONS = {"default": {"min_complete": 0.2}, "paper": {"min_extent": 0.0}, "fast": {}}
+#: name -> options of ``textloc.training.collect`` and ``train`` its shipped model was trained with
+#: (``textloc train --preset``), where they differ from their defaults: the paper model keeps the
+#: plain cover labels (no fragment rule); the default's labels make pieces of a word or line
+#: non-text too (``min_complete``, measured over six training seeds in
+#: ``textloc.training.label_candidates``), and its SVM learns from all text candidates (4000 per
+#: class at most; the training data holds 2801).
+TRAINING_OPTIONS = {"default": {"min_complete": 0.2, "max_per_class": 4000}, "paper": {"min_extent": 0.0}, "fast": {}}
 
 
 def _check(name) -> str:

@@ -26,7 +26,11 @@
    (``textloc.presets.TRAINING_OPTIONS``).
 3. Classes are balanced by sampling the larger class down to the smaller one
    (seeded), capped at ``max_per_class`` samples each: the number of support
-   vectors, hence the cost of ``detect``, grows with the training set.
+   vectors grows with the training set.  The default preset's cap (4000) is
+   above its 2801 text candidates, so all of them are used: 1391 support
+   vectors against 589 at 1000, for no measurable cost in ``detect`` (the
+   ratio of per-image median times 1.00, IQR 0.98-1.03, 60 MSRA-TD500
+   training images at 640).
    Synthetic hard negatives (:func:`synthetic_negatives`: grilles, stripes,
    gratings, checkerboards, dot and window grids on textured walls; no text)
    fill up to ``synthetic_share`` of the non-text quota: regular man-made
@@ -72,7 +76,13 @@ of :func:`train` (its class balancing's sampling and CV folds) moves the
 0.350 at seed 0, 0.488-0.504 / 0.336-0.343 at seeds 1-5; the ``fast``
 preset 0.497 / 0.333 and 0.480-0.489 / 0.324-0.329 (the stroke features
 are up at every seed).  More samples per class: 2000 0.500-0.511 /
-0.342-0.344 (seeds 0-2), 4000 0.506-0.513 / 0.347-0.348 (seeds 0-1).
+0.342-0.344 (seeds 0-2), 4000 0.506-0.513 / 0.347-0.348 (seeds 0-1).  With
+the piece labels (``label_candidates``, ``min_complete`` 0.2) and over six
+seeds each: 1000 per class 0.515 / 0.349 on average, 2000 0.522 / 0.353
+(paired by seed +0.007 / +0.0035, up at 6 and 5 of 6), 4000, i.e. all
+text candidates, 0.525 / 0.354 (+0.010 / +0.0045 over 1000, up at 6 and 4
+of 6; MSRA-TD500 +0.009 / +0.006, AU-MSTR +0.013 / +0.001): the default
+preset's.
 """
 
 from __future__ import annotations
