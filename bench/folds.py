@@ -54,8 +54,8 @@ def rows():
     r = dataclasses.replace
     base = "stop-12 default (h>=6, w>=12)"
     out = [A.Row(base, S, "", FL)]
-    out += [A.Row(f"size rule h>={h}, w>={w}" + (" = fast preset (the default until 2026-12-14)" if (h, w) == (7, 14)
-                                                 else ""),
+    fast_note = " = fast (the default until 2026-12-14, the fast preset until 2026-12-15)"
+    out += [A.Row(f"size rule h>={h}, w>={w}" + (fast_note if (h, w) == (7, 14) else ""),
                   r(S, min_height=h, min_width=w), base, FL) for h, w in ((8, 16), (8, 12), (7, 14), (8, 20), (10, 20))]
     out += [A.Row(name, r(S, **kw), base, {**FL, **tr}) for name, kw, tr in (
         ("box padding 0.3 along, 0.05 across", {"box_pad": (0.3, 0.05)}, {}),
@@ -64,7 +64,7 @@ def rows():
         ("2000 samples per class", {}, {"max_per_class": 2000}),
         ("NMS IoU 0.4", {"nms_iou": 0.4}, {}))]
     D = r(S, min_height=7, min_width=14)
-    shipped = "size rule h>=7, w>=14 = fast preset (the default until 2026-12-14)"
+    shipped = "size rule h>=7, w>=14 = fast (the default until 2026-12-14, the fast preset until 2026-12-15)"
     out += [A.Row(f"fast + max height fraction {f:g}", r(D, max_height_fraction=f), shipped, FL)
             for f in (0.5, 0.3)]
     out += [A.Row(f"fast, labels: pieces (cover < {k:g} of every GT box) non-text", D, shipped,
@@ -95,7 +95,7 @@ def rows():
         ("coarse levels not packed (a threshold each)", {"pack_levels": False}, {}),
         ("split closing 1x9 at scale 1", {"split_close": (1, 9)}, {}),
         ("split closing 1x15 at scale 1", {"split_close": (1, 15)}, {}),
-        ("labels: pieces (cover < 0.2 of every GT box) non-text = shipped default", {}, {"min_complete": 0.2}),
+        ("labels: pieces (cover < 0.2 of every GT box) non-text", {}, {"min_complete": 0.2}),
         ("labels: pieces (cover < 0.3 of every GT box) non-text", {}, {"min_complete": 0.3}),
         ("SVM C = 3, gamma = 0.03 (fixed)", {}, {"c_grid": (3.0,), "gamma_grid": (0.03,)}),
         ("SVM C = 10, gamma = 0.01 (fixed)", {}, {"c_grid": (10.0,), "gamma_grid": (0.01,)}),
@@ -111,32 +111,27 @@ def rows():
                   {**FL, "max_per_class": n, "seed": k}) for n, seeds in ((2000, 3), (4000, 2)) for k in range(seeds)]
     out += [A.Row(f"stroke default, labels: pieces (cover < 0.2 of every GT box) non-text, training seed {k}", DS, ds,
                   {**FL, "min_complete": 0.2, "seed": k}) for k in range(1, 6)]
-    # 2026-12-15: output settings retried on the shipped default (its fold models, labels changed)
-    sd = "stroke default, labels: pieces (cover < 0.2 of every GT box) non-text = shipped default"
-    SL = {**FL, "min_complete": 0.2}  # (1000 samples per class)
-    out += [A.Row(f"shipped default, {name}", r(DS, **kw), sd, SL) for name, kw in (
+    # 2026-12-15: on the piece labels (1000 samples per class): output settings (the same fold models),
+    # more samples per class; the shipped default and fast preset are the rows "... 4000 ..., training seed 0"
+    pl = "stroke default, labels: pieces (cover < 0.2 of every GT box) non-text"
+    PL = {**FL, "min_complete": 0.2}
+    seeded = lambda base, k: f"{base}, training seed {k}" if k else base  # noqa: E731
+    out += [A.Row(f"piece labels, {name}", r(DS, **kw), pl, PL) for name, kw in (
         ("score > -0.15", {"score_threshold": -0.15}),
         ("score > 0.15", {"score_threshold": 0.15}),
         ("NMS IoU 0.4", {"nms_iou": 0.4}),
         ("NMS IoU 0.6", {"nms_iou": 0.6}),
         ("box padding 0.3 along, 0.05 across", {"box_pad": (0.3, 0.05)}))]
-    out += [A.Row(f"shipped default, NMS IoU 0.4, training seed {k}", r(DS, nms_iou=0.4),
-                  f"stroke default, labels: pieces (cover < 0.2 of every GT box) non-text, training seed {k}",
-                  {**SL, "seed": k}) for k in range(1, 6)]
+    out += [A.Row(f"piece labels, NMS IoU 0.4, training seed {k}", r(DS, nms_iou=0.4), seeded(pl, k),
+                  {**PL, "seed": k}) for k in range(1, 6)]
     fp = "fast, labels: pieces (cover < 0.2 of every GT box) non-text"
-    out += [A.Row(f"{fp}, training seed {k}", D, f"fast, training seed {k}", {**FL, "min_complete": 0.2, "seed": k})
-            for k in range(1, 6)]
-    out += [A.Row(f"shipped default, 2000 samples per class, training seed {k}", DS,
-                  f"stroke default, labels: pieces (cover < 0.2 of every GT box) non-text, training seed {k}" if k
-                  else sd, {**SL, "max_per_class": 2000, "seed": k}) for k in range(6)]
-    out += [A.Row(f"shipped default, 4000 samples per class (all text candidates), training seed {k}", DS,
-                  f"shipped default, 2000 samples per class, training seed {k}", {**SL, "max_per_class": 4000, "seed": k})
-            for k in range(6)]
-    out += [A.Row(f"{fp}, 2000 samples per class, training seed {k}", D, f"{fp}, training seed {k}" if k else fp,
-                  {**FL, "min_complete": 0.2, "max_per_class": 2000, "seed": k}) for k in range(6)]
-    out += [A.Row(f"{fp}, 4000 samples per class (all text candidates), training seed {k}", D,
-                  f"{fp}, training seed {k}" if k else fp, {**FL, "min_complete": 0.2, "max_per_class": 4000, "seed": k})
-            for k in range(6)]
+    out += [A.Row(f"{fp}, training seed {k}", D, f"fast, training seed {k}", {**PL, "seed": k}) for k in range(1, 6)]
+    for name, cfg, base in (("piece labels", DS, pl), (fp, D, fp)):
+        out += [A.Row(f"{name}, 2000 samples per class, training seed {k}", cfg, seeded(base, k),
+                      {**PL, "max_per_class": 2000, "seed": k}) for k in range(6)]
+        out += [A.Row(f"{name}, 4000 samples per class (all text candidates), training seed {k}"
+                      + (" = " + ("shipped default" if cfg is DS else "fast preset") if k == 0 else ""), cfg,
+                      seeded(base, k), {**PL, "max_per_class": 4000, "seed": k}) for k in range(6)]
     return out
 
 

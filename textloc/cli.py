@@ -402,8 +402,8 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--max-side", type=_positive_int, default=640, metavar="N",
                    help="images are downscaled to this longest side, as for detection (default 640)")
     t.add_argument("--max-per-class", type=_positive_int, default=None, metavar="N",
-                   help="at most N samples of each class (default: the preset's, 4000 for 'default', 1000 for "
-                        "'paper' and 'fast'; more support vectors as N grows)")
+                   help="at most N samples of each class (default: the preset's, 4000 for 'default' and 'fast', "
+                        "1000 for 'paper'; more support vectors as N grows)")
     t.add_argument("--synthetic", type=_int_at_least(0), default=400, metavar="N",
                    help="text-free synthetic images (grilles, stripes...) whose candidates are hard negatives")
     t.add_argument("--preset", default="default", choices=PRESET_NAMES,
@@ -413,8 +413,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "(a fragment; default 0.4, 0 for --preset paper: see textloc.training)")
     t.add_argument("--min-complete", type=_fraction, default=None, metavar="K",
                    help="label as non-text a candidate on text that, padded as detect pads it, covers < K of "
-                        "every ground-truth box (a piece of a word or line; default 0.2 for --preset default, "
-                        "0 for paper and fast: see textloc.training.label_candidates)")
+                        "every ground-truth box (a piece of a word or line; default 0.2, 0 for --preset paper: "
+                        "see textloc.training.label_candidates)")
     t.add_argument("--quiet", action="store_true", help="no progress bars")
     t.set_defaults(func=_cmd_train)
 

@@ -40,8 +40,11 @@
 ``"fast"``
     ``"default"`` without the 4 stroke statistics
     (``Config(features="extended")``, 21 features: the default until
-    2026-12-14): about 0.5 ms less per 640-px image (no
-    ``tikernels.stroke_stats`` launch), for the lower F above.  Model:
+    2026-12-14), its SVM trained as the default's: about 0.5 ms less per
+    640-px image (no ``tikernels.stroke_stats`` launch), for a lower F.
+    5-fold over six training seeds 0.505 / 0.340 on average (the default
+    0.525 / 0.354: lower at every seed on both measures; trained as before
+    2026-12-15, 0.485 / 0.327).  Model:
     ``textloc/models/textloc_fast_svm.npz`` (``textloc train --preset
     fast``).
 
@@ -76,11 +79,12 @@ PRESETS = {
 
 #: name -> options of ``textloc.training.collect`` and ``train`` its shipped model was trained with
 #: (``textloc train --preset``), where they differ from their defaults: the paper model keeps the
-#: plain cover labels (no fragment rule); the default's labels make pieces of a word or line
-#: non-text too (``min_complete``, measured over six training seeds in
-#: ``textloc.training.label_candidates``), and its SVM learns from all text candidates (4000 per
+#: plain cover labels (no fragment rule); the labels of the default and fast models make pieces of
+#: a word or line non-text too (``min_complete``, measured over six training seeds in
+#: ``textloc.training.label_candidates``), and their SVMs learn from all text candidates (4000 per
 #: class at most; the training data holds 2801).
-TRAINING_OPTIONS = {"default": {"min_complete": 0.2, "max_per_class": 4000}, "paper": {"min_extent": 0.0}, "fast": {}}
+TRAINING_OPTIONS = {"default": {"min_complete": 0.2, "max_per_class": 4000}, "paper": {"min_extent": 0.0},
+                    "fast": {"min_complete": 0.2, "max_per_class": 4000}}
 
 
 def _check(name) -> str:
