@@ -1,9 +1,10 @@
-"""textloc.training.train: which feature set a model is given, and its refusals."""
+"""textloc.training.train and ``textloc train``: which feature set a model is given, and their refusals."""
 
 import numpy as np
 import pytest
 
 from textloc import features, training
+from textloc.cli import main
 
 
 def _set(n_cols, n=40, seed=0):
@@ -34,3 +35,20 @@ def test_train_refuses_a_width_two_sets_share(monkeypatch):
     monkeypatch.setitem(features.FEATURE_SETS, "paper_copy", features.FEATURE_SETS["paper"])
     with pytest.raises(ValueError, match=r"sets of that size: \['paper', 'paper_copy'\]\); pass metadata"):
         training.train(_set(9), folds=2, show_progress=False)
+
+
+@pytest.mark.parametrize("flag, value, message", [
+    ("--min-extent", "1.5", "expected a number in [0, 1], got '1.5'"),
+    ("--min-complete", "1.5", "expected a number in [0, 1], got '1.5'"),
+    ("--min-complete", "-0.2", "expected a number in [0, 1], got '-0.2'"),
+    ("--max-per-class", "5", "expected an integer >= 16, got 5"),
+    ("--max-per-class", "many", "expected a positive integer, got 'many'"),
+    ("--folds", "1", "expected an integer >= 2, got '1'"),
+    ("--seed", "-1", "expected an integer >= 0, got '-1'"),
+    ("--synthetic", "x", "expected an integer >= 0, got 'x'"),
+])
+def test_cli_train_refuses_an_option_out_of_range(flag, value, message, tmp_path, capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["train", "--data", str(tmp_path), "--out", str(tmp_path / "m.npz"), flag, value])
+    assert exc.value.code == 2
+    assert f"argument {flag}: {message}" in capsys.readouterr().err

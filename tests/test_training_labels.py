@@ -11,7 +11,7 @@ from textloc import Config
 from textloc._image import fit_max_side
 from textloc._ops import get_ops
 from textloc.candidates import extract_candidates
-from textloc.cli import _fraction, main
+from textloc.cli import _fraction
 from textloc.datasets import Sample, read_dataset
 from textloc.training import MIN_EXTENT, _masks, collect, gt_cover, label_candidates
 
@@ -112,20 +112,3 @@ def test_collect_makes_pieces_non_text_at_the_detection_scale(tmp_path):
 def test_cli_min_extent_must_be_a_fraction(bad):
     with pytest.raises(argparse.ArgumentTypeError, match=f"expected a number in \\[0, 1\\], got '{bad}'"):
         _fraction(bad)
-
-
-@pytest.mark.parametrize("flag, value, message", [
-    ("--min-extent", "1.5", "expected a number in [0, 1], got '1.5'"),
-    ("--min-complete", "1.5", "expected a number in [0, 1], got '1.5'"),
-    ("--min-complete", "-0.2", "expected a number in [0, 1], got '-0.2'"),
-    ("--max-per-class", "5", "expected an integer >= 16, got 5"),
-    ("--max-per-class", "many", "expected a positive integer, got 'many'"),
-    ("--folds", "1", "expected an integer >= 2, got '1'"),
-    ("--seed", "-1", "expected an integer >= 0, got '-1'"),
-    ("--synthetic", "x", "expected an integer >= 0, got 'x'"),
-])
-def test_cli_train_refuses_an_option_out_of_range(flag, value, message, tmp_path, capsys):
-    with pytest.raises(SystemExit) as exc:
-        main(["train", "--data", str(tmp_path), "--out", str(tmp_path / "m.npz"), flag, value])
-    assert exc.value.code == 2
-    assert f"argument {flag}: {message}" in capsys.readouterr().err

@@ -128,8 +128,9 @@ class Config:
         (10-60 degrees) are found as often as flat ones (MSRA-TD500
         validation, ``bench/orientation.py``: candidate recall 0.545 for 66
         tilted lines against 0.538 for 143 flat ones, detection recall
-        0.439 against 0.448; the 1x5 element still sees their strokes and
-        the closing still joins their characters); only vertical columns
+        0.439 against 0.448, 0.455 and 0.455 with the SVM of 2026-12-15;
+        the 1x5 element still sees their strokes and the closing still
+        joins their characters); only vertical columns
         are missed (the transposed-level study above).
     pack_levels : bool
         Pack the levels after the first side by side into one image that

@@ -47,7 +47,9 @@
    On the validation split's candidates (``bench/calibration.py``, model
    trained on the rest) the expected calibration error (10 bins) was 0.030
    with the prior moved, 0.053 without, 0.117 for a plain sigmoid of the
-   decision value.
+   decision value; for the SVM of the piece labels and all text candidates
+   (the default since 2026-12-15) 0.027, 0.024 and 0.095 (Brier 0.061,
+   0.061, 0.071): moving the prior no longer pays there, nor costs.
 
 Measured on the fixed validation split (:func:`validation_split`,
 ``bench/ablation.py``, DetEval F / IoU F; paper preset unless said): the
@@ -243,8 +245,9 @@ def label_candidates(boxes: np.ndarray, text: np.ndarray, dont_care: np.ndarray,
     candidates on the validation split, MSRA-TD500 DetEval F / IoU F) the
     training labels give 0.501 / 0.455, with ``min_complete`` 0.3 0.551 /
     0.526 and 0.5 0.583 / 0.561 (AU-MSTR 0.624 -> 0.628 DetEval F), against
-    0.485 / 0.407 for the shipped SVM: the verifier, not the candidates,
-    loses most there.  But an SVM trained on those labels does not learn the
+    0.485 / 0.407 for the shipped SVM (0.498 / 0.439 for the SVM of the
+    piece labels and all text candidates): the verifier, not the
+    candidates, loses most there.  But an SVM trained on those labels does not learn the
     difference from the features: validation (``bench/ablation.py``) 0.503 /
     0.338 (0.3), 0.503 / 0.323 (0.5), 0.487 / 0.321 (0.7) against 0.493 /
     0.326; 5-fold (``bench/folds.py``) 0.499 / 0.335 (0.2), 0.502 / 0.335
