@@ -323,8 +323,13 @@ class Config:
         0.344, 800 0.504 / 0.343 (0.478 / 0.400, 0.528 / 0.257; above native
         in 4 folds of 5 on both measures), 960 0.499 / 0.341, 1280 0.491 /
         0.330, 480 0.459 / 0.279; at full resolution a photo also takes two
-        to three times as long.  Inputs of at most 800 px (a 640x480 camera
-        frame, MSRA-TD500 at 640) are unchanged.  The paper preset: ``None``
+        to three times as long.  Re-run with the SVMs of 2026-12-15 (piece
+        labels, all text candidates): native 0.507 / 0.352, 480 0.476 /
+        0.291, 640 0.525 / 0.352, 720 0.535 / 0.364, 800 0.519 / 0.365, 960
+        0.532 / 0.374, 1280 0.518 / 0.363: 640-1280 within 0.02 of each
+        other with no trend (one draw of the fold SVMs), so 800 stays.
+        Inputs of at most 800 px (a 640x480 camera frame, MSRA-TD500 at 640)
+        are unchanged.  The paper preset: ``None``
         (the paper does not resize).
 
     Examples
