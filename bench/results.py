@@ -159,6 +159,7 @@ EXTRA_SECTIONS = (
      "rethresh:0.8 --out bench/out/candidate_variants.md"),
     ("working_side.md", "Working resolution on large photos (`Config.max_side`, training data only)",
      "bench/working_side.py"),
+    ("seed_spread.md", "The training seed and the test score (MSRA-TD500 test)", "bench/seed_spread.py"),
     ("calibration.md", "Calibrated score (validation split)", "bench/calibration.py"),
     ("orientation.md", "Recall by text-line angle (validation split)", "bench/orientation.py"),
     ("oracle.md", "A perfect verifier on the default's candidates (training data only)", "bench/oracle.py"),
