@@ -83,7 +83,7 @@ the piece labels (``label_candidates``, ``min_complete`` 0.2) and over six
 seeds each: 1000 per class 0.515 / 0.349 on average, 2000 0.522 / 0.353
 (paired by seed +0.007 / +0.0035, up at 6 and 5 of 6), 4000, i.e. all
 text candidates, 0.525 / 0.354 (+0.010 / +0.0045 over 1000, up at 6 and 4
-of 6; MSRA-TD500 +0.009 / +0.006, AU-MSTR +0.013 / +0.001): the default
+of 6; MSRA-TD500 +0.0095 / +0.006, AU-MSTR +0.013 / +0.001): the default
 preset's.
 """
 
