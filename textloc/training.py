@@ -17,8 +17,8 @@
    0.142 -> 0.150.  A text box whose short side is less than ``MIN_EXTENT``
    (0.4) times the height of the text it covers (a piece of a character or
    line) is non-text too: validation DetEval F / IoU F 0.456 / 0.281 ->
-   0.478 / 0.319 (``label_candidates``).  For the default preset a text box
-   that, padded as ``detect`` pads it, covers less than 0.2 of every
+   0.478 / 0.319 (``label_candidates``).  For the default and fast presets a
+   text box that, padded as ``detect`` pads it, covers less than 0.2 of every
    ground-truth box (a piece of a word or line) is non-text as well
    (``--min-complete``; measured over six training seeds in
    ``label_candidates``).  ``textloc train --preset paper`` uses the plain
@@ -245,24 +245,24 @@ def label_candidates(boxes: np.ndarray, text: np.ndarray, dont_care: np.ndarray,
     candidates on the validation split, MSRA-TD500 DetEval F / IoU F) the
     training labels give 0.501 / 0.455, with ``min_complete`` 0.3 0.551 /
     0.526 and 0.5 0.583 / 0.561 (AU-MSTR 0.624 -> 0.628 DetEval F), against
-    0.485 / 0.407 for the shipped SVM (0.498 / 0.439 for the SVM of the
-    piece labels and all text candidates): the verifier, not the
-    candidates, loses most there.  But an SVM trained on those labels does not learn the
+    0.485 / 0.407 for the shipped SVM (0.498 / 0.439 for the SVM of the piece
+    labels and all text candidates): the verifier, not the candidates, loses
+    most there.  But an SVM trained on those labels does not learn the
     difference from the features: validation (``bench/ablation.py``) 0.503 /
     0.338 (0.3), 0.503 / 0.323 (0.5), 0.487 / 0.321 (0.7) against 0.493 /
-    0.326; 5-fold (``bench/folds.py``) 0.499 / 0.335 (0.2), 0.502 / 0.335
-    (0.3; DetEval F up in 4 folds of 5, IoU F in 2), 0.500 / 0.323 (0.5)
-    against 0.497 / 0.333.  With the stroke-feature default and over six
-    training seeds (``bench/folds.py`` rows "training seed"; one seed is
-    not enough, see the module docstring) 0.2 reads 0.515 / 0.349 on average
-    against 0.500 / 0.341: paired by seed +0.015 / +0.008 (up at 5 and 6 of
-    6 seeds), MSRA-TD500 +0.014 / +0.019 (6 and 6 of 6), AU-MSTR +0.010 /
-    -0.003 (4 and 2 of 6): the default preset's 0.2 (``textloc train
-    --min-complete``, ``textloc.presets.TRAINING_OPTIONS``).  Neither did 3
-    context features (edge energy beside and above / below the box relative
-    to inside, from the same DWT launch) help with it: 0.486 / 0.326 at 0.3, nor NMS
-    containment (``Config.nms_contain``) with it: "score" 0.468 / 0.296,
-    "larger" 0.457 / 0.275 (without it 0.468 / 0.305 and 0.445 / 0.264).
+    0.326; 5-fold (``bench/folds.py``) 0.499 / 0.335 (0.2), 0.502 / 0.335 (0.3;
+    DetEval F up in 4 folds of 5, IoU F in 2), 0.500 / 0.323 (0.5) against
+    0.497 / 0.333.  With the stroke-feature default and over six training seeds
+    (``bench/folds.py`` rows "training seed"; one seed is not enough, see the
+    module docstring) 0.2 reads 0.515 / 0.349 on average against 0.500 / 0.341:
+    paired by seed +0.015 / +0.008 (up at 5 and 6 of 6 seeds), MSRA-TD500
+    +0.014 / +0.019 (6 and 6 of 6), AU-MSTR +0.010 / -0.003 (4 and 2 of 6): the
+    0.2 of the default and fast presets (``textloc train --min-complete``,
+    ``textloc.presets.TRAINING_OPTIONS``).  Neither did 3 context features
+    (edge energy beside and above / below the box relative to inside, from the
+    same DWT launch) help with it: 0.486 / 0.326 at 0.3, nor NMS containment
+    (``Config.nms_contain``) with it: "score" 0.468 / 0.296, "larger" 0.457 /
+    0.275 (without it 0.468 / 0.305 and 0.445 / 0.264).
 
     Examples
     --------
