@@ -48,11 +48,10 @@ from textloc.datasets import read_dataset  # noqa: E402
 from textloc.evaluate import ImageDetections, evaluate  # noqa: E402
 from textloc.features import FEATURE_VERSION  # noqa: E402
 from textloc import training  # noqa: E402
-from textloc.presets import TRAINING_OPTIONS  # noqa: E402
+from textloc.presets import training_options  # noqa: E402
 
 #: How the shipped default's SVM is trained (``textloc train --preset default``): labels and samples per class.
-SHIPPED_TRAINING = {"min_extent": training.MIN_EXTENT, "min_complete": 0.0, "max_per_class": 1000,
-                    **TRAINING_OPTIONS["default"]}
+SHIPPED_TRAINING = training_options("default")
 
 DATA = REPO.parent / "shared" / "data"
 CACHE = Path("/tmp/textloc_ablation")

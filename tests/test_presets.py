@@ -13,8 +13,7 @@ import pytest
 from textloc import Config, TextLocalizer
 from textloc.cli import PRESET_NAMES
 from textloc.model import SVMModel
-from textloc.presets import PRESETS, TRAINING_OPTIONS, get_preset, load_preset_model
-from textloc.training import MIN_EXTENT
+from textloc.presets import PRESETS, TRAINING_OPTIONS, get_preset, load_preset_model, training_options
 from _synth import text_scene, write_icdar_dataset
 
 REPO = Path(__file__).resolve().parents[1]
@@ -50,6 +49,8 @@ def test_unknown_preset_is_refused(name):
         get_preset(name)
     with pytest.raises(ValueError, match=r"unsupported preset, got "):
         TextLocalizer(preset=name)
+    with pytest.raises(ValueError, match=r"unsupported preset, got "):
+        training_options(name)
 
 
 def test_paper_preset_is_the_papers_method():
@@ -74,11 +75,11 @@ def test_shipped_models_were_trained_with_their_preset(name):
     assert Config.from_dict(model.metadata["config"]).training_dict() == config.training_dict()
     assert set(model.metadata["config"]) <= set(config.to_dict())
     assert model.metadata["preset"] == name
-    assert model.metadata["min_extent"] == TRAINING_OPTIONS[name].get("min_extent", MIN_EXTENT)
-    # (models trained before the piece rule existed have no "min_complete": they used 0)
-    assert model.metadata.get("min_complete", 0.0) == TRAINING_OPTIONS[name].get("min_complete", 0.0)
-    per_class = TRAINING_OPTIONS[name].get("max_per_class", 1000)
-    assert model.metadata.get("max_per_class", 1000) == per_class and model.metadata["n_per_class"] <= per_class
+    opts = training_options(name)
+    assert model.metadata["min_extent"] == opts["min_extent"]
+    # (a model trained before these options were recorded has neither key: it used 0 and 1000)
+    assert model.metadata.get("min_complete", 0.0) == opts["min_complete"]
+    assert model.metadata.get("max_per_class", 1000) == opts["max_per_class"] >= model.metadata["n_per_class"]
     assert model.feature_set == config.features
     assert load_preset_model(name) is load_preset_model(name)
 

@@ -259,8 +259,8 @@ def _cmd_detect(args) -> int:
 
 def _cmd_train(args) -> int:
     from .datasets import read_dataset
-    from .presets import TRAINING_OPTIONS, get_preset
-    from .training import MIN_EXTENT, collect, collect_synthetic, train
+    from .presets import get_preset, training_options
+    from .training import collect, collect_synthetic, train
 
     samples = []
     for d in args.data:
@@ -268,10 +268,10 @@ def _cmd_train(args) -> int:
     print(f"training images: {len(samples)} from {', '.join(args.data)}", file=sys.stderr)
     config = get_preset(args.preset)[0]
     t0 = time.monotonic()
-    opts = TRAINING_OPTIONS[args.preset]
-    min_extent = opts.get("min_extent", MIN_EXTENT) if args.min_extent is None else args.min_extent
-    min_complete = opts.get("min_complete", 0.0) if args.min_complete is None else args.min_complete
-    max_per_class = opts.get("max_per_class", 1000) if args.max_per_class is None else args.max_per_class
+    opts = training_options(args.preset)  # what a command-line option leaves unset
+    min_extent = opts["min_extent"] if args.min_extent is None else args.min_extent
+    min_complete = opts["min_complete"] if args.min_complete is None else args.min_complete
+    max_per_class = opts["max_per_class"] if args.max_per_class is None else args.max_per_class
     ts = collect(samples, config, max_side=args.max_side, min_extent=min_extent, min_complete=min_complete,
                  show_progress=not args.quiet)
     syn = collect_synthetic(args.synthetic, config, seed=args.seed + 1)
@@ -350,16 +350,6 @@ def preset_config(preset: str, max_side):
     return dataclasses.replace(config, max_side=max_side or None)
 
 
-def _positive_int(text):
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
-    if v < 16:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 16, got {v}")
-    return v
-
-
 def _int_at_least(lo: int):
     """An argparse type: an int >= ``lo``."""
 
@@ -399,9 +389,9 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--seed", type=_int_at_least(0), default=0, help="seed of the class sampling and the CV folds")
     t.add_argument("--folds", type=_int_at_least(2), default=5, metavar="K",
                    help="K-fold cross-validation of C and gamma (default 5)")
-    t.add_argument("--max-side", type=_positive_int, default=640, metavar="N",
+    t.add_argument("--max-side", type=_int_at_least(16), default=640, metavar="N",
                    help="images are downscaled to this longest side, as for detection (default 640)")
-    t.add_argument("--max-per-class", type=_positive_int, default=None, metavar="N",
+    t.add_argument("--max-per-class", type=_int_at_least(16), default=None, metavar="N",
                    help="at most N samples of each class (default: the preset's, 4000 for 'default' and 'fast', "
                         "1000 for 'paper'; more support vectors as N grows)")
     t.add_argument("--synthetic", type=_int_at_least(0), default=400, metavar="N",

@@ -68,7 +68,7 @@ from pathlib import Path
 from .config import Config
 from .errors import ConfigError
 
-__all__ = ["PRESETS", "TRAINING_OPTIONS", "get_preset", "load_preset_model"]
+__all__ = ["PRESETS", "TRAINING_OPTIONS", "get_preset", "load_preset_model", "training_options"]
 
 #: name -> (Config, model file name inside ``textloc/models``)
 PRESETS = {
@@ -97,6 +97,20 @@ def get_preset(name: str):
     """``(Config, model path)`` of preset ``name`` (``"default"``, ``"paper"`` or ``"fast"``)."""
     config, fname = PRESETS[_check(name)]
     return config, Path(str(resources.files("textloc") / "models" / fname))
+
+
+def training_options(name: str) -> dict:
+    """How preset ``name``'s shipped model was trained: ``min_extent``, ``min_complete`` (of
+    ``textloc.training.collect``) and ``max_per_class`` (of ``textloc.training.train``).
+
+    Examples
+    --------
+    >>> training_options("paper")
+    {'min_extent': 0.0, 'min_complete': 0.0, 'max_per_class': 1000}
+    """
+    from .training import MIN_EXTENT
+
+    return {"min_extent": MIN_EXTENT, "min_complete": 0.0, "max_per_class": 1000, **TRAINING_OPTIONS[_check(name)]}
 
 
 def load_preset_model(name: str):
