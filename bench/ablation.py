@@ -46,7 +46,7 @@ from textloc._image import fit_max_side  # noqa: E402
 from textloc._ops import get_ops  # noqa: E402
 from textloc.datasets import read_dataset  # noqa: E402
 from textloc.evaluate import ImageDetections, evaluate  # noqa: E402
-from textloc.features import FEATURE_VERSION  # noqa: E402
+from textloc.features import FEATURE_VERSION, feature_names  # noqa: E402
 from textloc import training  # noqa: E402
 from textloc.presets import training_options  # noqa: E402
 
@@ -250,8 +250,10 @@ def training_items(sets):
 # -- one row ---------------------------------------------------------------------------------------
 
 def _key(config, extra):
-    """Cache key of a training set: what training depends on (``Config.training_dict``) and ``extra``."""
-    blob = json.dumps([config.training_dict(), extra, FEATURE_VERSION], sort_keys=True).encode()
+    """Cache key of a training set: what training depends on (``Config.training_dict``), the feature
+    columns (a prototype's set may change under the same name) and ``extra``."""
+    blob = json.dumps([config.training_dict(), list(feature_names(config.features)), extra, FEATURE_VERSION],
+                      sort_keys=True).encode()
     return hashlib.sha1(blob).hexdigest()[:16]
 
 

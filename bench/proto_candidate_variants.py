@@ -218,14 +218,11 @@ def _extract(gray, config, ops, *, keep_masks=True):
 
 
 def install(spec: str) -> str:
-    """Register ``spec`` as a feature-set name (the 21 features and constant columns, a distinct count
-    per variant so that each model names its own set) and patch textloc; returns the name."""
+    """Register ``spec`` as a feature-set name (the 21 features and a constant column, which the SVM's
+    scaling zeroes; the models are told their set by the row's config) and patch textloc; returns the name."""
     name = "var_" + spec.replace(":", "_").replace(".", "p")
-    k, taken = 1, {len(v) for v in F.FEATURE_SETS.values()}  # (a count no other feature set has)
-    while len(F.FEATURE_SETS["extended"]) + k in taken:
-        k += 1
     CF._FEATURES = CF._FEATURES + (name,)
-    F.FEATURE_SETS[name] = F.FEATURE_SETS["extended"] + tuple(f"const{j}" for j in range(k))
+    F.FEATURE_SETS[name] = F.FEATURE_SETS["extended"] + ("const0",)
     VARIANTS[name] = spec
     R.candidate_regions = _regions
     C.extract_candidates = T.extract_candidates = L.extract_candidates = _extract

@@ -26,6 +26,9 @@ from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 REPO = HERE.parent
+sys.path.insert(0, str(HERE))
+
+import ablation as A  # noqa: E402
 DATA = REPO.parent / "shared" / "data"
 TRAIN = [DATA / "msra-td500" / "train", DATA / "au-mstr-latin" / "train", DATA / "icdar2013-born-digital"]
 TEST = DATA / "msra-td500" / "test"
@@ -73,10 +76,7 @@ def main(argv=None) -> int:
     fs = [[r["deteval"]["f"], r["iou"]["f"]] for _, r in rows]
     lines += ["", f"DetEval F {min(f[0] for f in fs):.3f}-{max(f[0] for f in fs):.3f}, "
               f"IoU F {min(f[1] for f in fs):.3f}-{max(f[1] for f in fs):.3f} over {len(fs)} seeds."]
-    text = "\n".join(lines)
-    print(text)
-    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-    Path(args.out).write_text(text + "\n")
+    A.emit(lines, args.out)
     return 0
 
 

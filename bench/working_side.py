@@ -86,10 +86,7 @@ def main(argv=None) -> int:
         lines.append(f"| {side or 'none'}{shipped} | {pooled.deteval.f:.3f} | {pooled.iou.f:.3f} | {up} | "
                      f"{res['msra'].deteval.f:.3f} | {res['msra'].iou.f:.3f} | {res['au'].deteval.f:.3f} | "
                      f"{res['au'].iou.f:.3f} | {ms:.1f} |")
-    text = "\n".join(lines)
-    print(text)
-    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-    Path(args.out).write_text(text + "\n")
+    A.emit(lines, args.out)
     return 0
 
 
