@@ -138,7 +138,7 @@ def test_oriented_box_follows_rotated_text(taichi_loc):
 def test_box_corner_order_equals_the_sorting_rule():
     """The oriented box orders cv2.boxPoints' corners without sorting; the result must be that of
     clockwise_corners (sort by angle around the centre, start at the smallest x + y), ties included."""
-    from textloc.candidates import _cyclic_clockwise, clockwise_corners
+    from textloc.boxes import clockwise_corners, cyclic_clockwise as _cyclic_clockwise
 
     rng = np.random.default_rng(5)
     angles = [0.0, 90.0, -90.0, 45.0, -45.0, 30.0]

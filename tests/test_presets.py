@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from textloc import Config, TextLocalizer
-from textloc.cli import PRESET_NAMES
+from textloc.presets import PRESET_NAMES
 from textloc.model import SVMModel
 from textloc.presets import PRESETS, TRAINING_OPTIONS, get_preset, load_preset_model, training_options
 from _synth import text_scene, write_icdar_dataset

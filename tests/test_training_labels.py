@@ -11,7 +11,7 @@ from textloc import Config
 from textloc._image import fit_max_side
 from textloc._ops import get_ops
 from textloc.candidates import extract_candidates
-from textloc.cli import _fraction
+from textloc._cmdline import fraction
 from textloc.datasets import Sample, read_dataset
 from textloc.training import MIN_EXTENT, _masks, collect, gt_cover, label_candidates
 
@@ -111,4 +111,4 @@ def test_collect_makes_pieces_non_text_at_the_detection_scale(tmp_path):
 @pytest.mark.parametrize("bad", ["-0.1", "1.5", "abc", "nan"])
 def test_cli_min_extent_must_be_a_fraction(bad):
     with pytest.raises(argparse.ArgumentTypeError, match=f"expected a number in \\[0, 1\\], got '{bad}'"):
-        _fraction(bad)
+        fraction(bad)

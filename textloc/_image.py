@@ -30,8 +30,8 @@ from tikernels._validate import MAX_WIDTH
 
 from .errors import ImageError, ImageFileError, ImageTooLargeError, ImageTypeError
 
-__all__ = ["to_gray", "resize_to", "fit_max_side", "read_image", "image_size", "MAX_FILE_PIXELS",
-           "MAX_ARRAY_PIXELS", "MAX_SIDE"]
+__all__ = ["to_gray", "resize_to", "fit_max_side", "read_image", "image_size", "list_images", "IMAGE_EXTENSIONS",
+           "MAX_FILE_PIXELS", "MAX_ARRAY_PIXELS", "MAX_SIDE"]
 
 ACCEPTED = "a uint8 array of shape (H, W) grey, (H, W, 3) BGR or (H, W, 4) BGRA"
 
@@ -41,6 +41,26 @@ MAX_FILE_PIXELS = 1 << 26
 MAX_ARRAY_PIXELS = 1 << 28
 #: Longest side accepted for arrays (the kernels pack the row width in 20 bits).
 MAX_SIDE = MAX_WIDTH
+#: File name extensions (lower case) that folder inputs of ``textloc detect`` and the demo take as images.
+IMAGE_EXTENSIONS = (".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff", ".webp", ".pgm", ".ppm", ".gif")
+
+
+def list_images(folder) -> "list[str]":
+    """The image files (by :data:`IMAGE_EXTENSIONS`) under ``folder``, recursively, sorted as strings.
+
+    Examples
+    --------
+    >>> import tempfile, pathlib
+    >>> with tempfile.TemporaryDirectory() as d:
+    ...     for name in ("b.PNG", "a/c.jpg", "notes.txt"):
+    ...         (pathlib.Path(d) / name).parent.mkdir(exist_ok=True)
+    ...         (pathlib.Path(d) / name).touch()
+    ...     [os.path.relpath(f, d) for f in list_images(d)]
+    ['a/c.jpg', 'b.PNG']
+    """
+    from pathlib import Path
+
+    return sorted(str(f) for f in Path(folder).rglob("*") if f.is_file() and f.suffix.lower() in IMAGE_EXTENSIONS)
 
 
 def to_gray(image, name: str = "image") -> np.ndarray:

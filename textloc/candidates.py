@@ -28,11 +28,12 @@ import numpy as np
 from tikernels import MAX_SEGMENTS, PackedMask
 
 from ._image import resize_to
+from .boxes import cyclic_clockwise
 from .config import Config
 from .features import extra_features, feature_names, stroke_features
 
 __all__ = ["Candidates", "Level", "extract_candidates", "pixel_rects", "region_rules", "oriented_rules",
-           "oriented_box", "clockwise_corners"]
+           "oriented_box", "oriented_corners"]
 
 #: Levels smaller than this (either side, in pixels) are skipped.
 MIN_LEVEL_SIDE = 8
@@ -351,41 +352,7 @@ def pixel_rects(boxes: np.ndarray, width: int, height: int) -> np.ndarray:
     return out
 
 
-def clockwise_corners(corners) -> np.ndarray:
-    """4 corners of a rectangle (any order) as a (4, 2) float64 array, clockwise on screen from
-    the top-left one (the first with the smallest ``x + y``).
-
-    Examples
-    --------
-    >>> clockwise_corners([(0, 2), (3, 0), (0, 0), (3, 2)]).tolist()
-    [[0.0, 0.0], [3.0, 0.0], [3.0, 2.0], [0.0, 2.0]]
-    """
-    pts = [(float(px), float(py)) for px, py in corners]
-    cx = sum(p[0] for p in pts) / 4.0
-    cy = sum(p[1] for p in pts) / 4.0
-    pts.sort(key=lambda p: math.atan2(p[1] - cy, p[0] - cx))  # stable, as np.argsort(kind="stable")
-    start = min(range(4), key=lambda k: pts[k][0] + pts[k][1])
-    return np.array(pts[start:] + pts[:start], np.float64)
-
-
-def _cyclic_clockwise(pts: list) -> list:
-    """:func:`clockwise_corners` of a rectangle's 4 corners given in order around it (as
-    ``cv2.boxPoints`` gives them), as a list of 4 ``(x, y)`` float pairs, without sorting:
-    reversed if counter-clockwise on screen, then rotated to start at the one with the smallest
-    ``x + y`` (a tie goes to the general rule)."""
-    (x0, y0), (x1, y1), (x2, y2), _ = pts
-    cross = (x1 - x0) * (y2 - y1) - (y1 - y0) * (x2 - x1)  # > 0: clockwise on screen (y down)
-    if cross < 0:
-        pts = pts[::-1]
-    s = [px + py for px, py in pts]
-    m = min(s)
-    if cross == 0 or s.count(m) != 1:
-        return [tuple(p) for p in clockwise_corners(pts).tolist()]
-    k = s.index(m)
-    return pts[k:] + pts[:k]
-
-
-def _oriented_corners(cands: Candidates, i: int) -> list:
+def oriented_corners(cands: Candidates, i: int) -> list:
     """:func:`oriented_box` as a list of 4 ``(x, y)`` float pairs."""
     level = cands.levels[cands.level[i]]
     if level.mask is None:
@@ -395,7 +362,7 @@ def _oriented_corners(cands: Candidates, i: int) -> list:
     (cx, cy), (rw, rh), angle = _component_rect(level.mask, x, y, w, h)
     corners = cv2.boxPoints(((cx + x + 0.5, cy + y + 0.5), (rw + 1.0, rh + 1.0), angle)).tolist()
     sx, sy = level.scale_x, level.scale_y
-    return _cyclic_clockwise([(px / sx, py / sy) for px, py in corners])
+    return cyclic_clockwise([(px / sx, py / sy) for px, py in corners])
 
 
 def oriented_box(cands: Candidates, i: int) -> np.ndarray:
@@ -407,4 +374,4 @@ def oriented_box(cands: Candidates, i: int) -> np.ndarray:
     (:func:`_component_rect`).  Without a mask the axis-aligned box is
     returned.
     """
-    return np.array(_oriented_corners(cands, i), np.float64)
+    return np.array(oriented_corners(cands, i), np.float64)

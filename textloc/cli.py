@@ -25,16 +25,15 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import dataclasses
 import glob
 import json
-import math
 import os
 import sys
 import time
-from pathlib import Path
 
+from ._cmdline import fraction, int_at_least, max_side_arg, stdout_reserved
 from .errors import ImageFileError, TextlocError
+from .presets import PRESET_NAMES
 
 __all__ = ["main", "expand_paths", "EXIT_OK", "EXIT_INPUTS_FAILED", "EXIT_USAGE", "EXIT_MODEL", "EXIT_DATA",
            "EXIT_INTERNAL", "EXIT_INTERRUPTED"]
@@ -57,8 +56,10 @@ EXIT_CODES = """\
   130  interrupted"""
 __doc__ = __doc__.replace("{EXIT_CODES}", EXIT_CODES)
 
-PRESET_NAMES = ("default", "paper", "fast")  # textloc.presets.PRESETS (not imported here: start-up time)
-IMAGE_EXTENSIONS = (".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff", ".webp", ".pgm", ".ppm", ".gif")
+
+#: --preset's help, for every command that takes it
+PRESET_HELP = ("configuration and model: 'default' (best measured), 'paper' (the paper's method) or 'fast' "
+               "('default' without the stroke statistics: a little faster, a little less accurate)")
 
 
 def expand_paths(paths):
@@ -67,12 +68,12 @@ def expand_paths(paths):
     A pattern or path that matches nothing is kept, so that it is reported as
     an error in the output rather than silently dropped.
     """
+    from ._image import list_images
+
     out = []
     for p in paths:
         if os.path.isdir(p):
-            found = sorted(
-                str(f) for f in Path(p).rglob("*") if f.is_file() and f.suffix.lower() in IMAGE_EXTENSIONS
-            )
+            found = list_images(p)
             out.extend((f, f) for f in found) if found else out.append((p, p))  # an empty folder is reported
         elif os.path.exists(p):
             out.append((p, p))
@@ -82,24 +83,6 @@ def expand_paths(paths):
         else:
             out.append((p, p))
     return out
-
-
-@contextlib.contextmanager
-def _stdout_reserved():
-    """Yield a text stream on the real stdout while fd 1 and ``sys.stdout`` go to stderr."""
-    sys.stdout.flush()
-    saved = os.dup(1)
-    os.dup2(2, 1)
-    real = os.fdopen(saved, "w", buffering=1, encoding="utf-8")
-    old = sys.stdout
-    sys.stdout = sys.stderr
-    try:
-        yield real
-    finally:
-        sys.stdout = old
-        real.flush()
-        os.dup2(real.fileno(), 1)
-        real.close()
 
 
 @contextlib.contextmanager
@@ -125,7 +108,6 @@ def _stderr_captured(enabled=True):
 def _read_image(path, *, quiet=True):
     """:func:`textloc.read_image`, with a decoder's own complaint (if any) added to the error message."""
     from ._image import read_image
-    from .errors import ImageFileError
 
     with _stderr_captured(quiet) as captured:
         try:
@@ -200,9 +182,11 @@ def _write_inside(path_out, data: bytes) -> None:
 
 
 def _cmd_detect(args) -> int:
+    from ._image import IMAGE_EXTENSIONS
     from .localizer import TextLocalizer
+    from .presets import config_for
 
-    loc = TextLocalizer(preset_config(args.preset, args.max_side), model=args.model, preset=args.preset)
+    loc = TextLocalizer(config_for(args.preset, args.max_side), model=args.model, preset=args.preset)
     items = expand_paths(args.paths)
     # compile (or load from the offline cache) before the first image, so that "ms" is the
     # detection time of every image, the first included
@@ -216,7 +200,7 @@ def _cmd_detect(args) -> int:
     used_names = set()
     with contextlib.ExitStack() as stack:
         if args.json == "-":
-            json_file = stack.enter_context(_stdout_reserved())
+            json_file = stack.enter_context(stdout_reserved())
         elif args.json:
             json_file = stack.enter_context(open(args.json, "w", encoding="utf-8"))
         for shown, path in items:
@@ -309,60 +293,14 @@ def _cmd_train(args) -> int:
 def _cmd_eval(args) -> int:
     from .evalrun import run_eval
 
-    return run_eval(args)
+    return run_eval(args.data, detections=args.detections, preset=args.preset, max_side=args.max_side,
+                    model=args.model, report=args.report, json_out=args.json, quiet=args.quiet)
 
 
 def _cmd_demo(args) -> int:
     from .live import main as demo_main  # lazy: the live demo's machinery
 
     return demo_main(args.demo_args)
-
-
-def _fraction(text):
-    try:
-        value = float(text)
-    except ValueError:
-        value = math.nan
-    if not 0.0 <= value <= 1.0:
-        raise argparse.ArgumentTypeError(f"expected a number in [0, 1], got {text!r}")
-    return value
-
-
-def max_side_arg(text):
-    """``--max-side N``: an int >= 16, or 0 for no limit (returned as 0)."""
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 16 or 0, got {text!r}") from None
-    if v != 0 and v < 16:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 16 or 0 (no limit), got {v}")
-    return v
-
-
-def preset_config(preset: str, max_side):
-    """The preset's :class:`~textloc.Config` with ``--max-side`` applied: ``None`` (not given) keeps
-    the preset's own, 0 is no limit."""
-    from .presets import get_preset
-
-    config = get_preset(preset)[0]
-    if max_side is None:
-        return config
-    return dataclasses.replace(config, max_side=max_side or None)
-
-
-def _int_at_least(lo: int):
-    """An argparse type: an int >= ``lo``."""
-
-    def parse(text):
-        try:
-            v = int(text)
-        except ValueError:
-            v = None
-        if v is None or v < lo:
-            raise argparse.ArgumentTypeError(f"expected an integer >= {lo}, got {text!r}")
-        return v
-
-    return parse
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -380,28 +318,28 @@ def build_parser() -> argparse.ArgumentParser:
                         "none for 'paper'; 0 = never)")
     d.add_argument("--model", metavar="MODEL.npz", help="SVM model file (default: the preset's shipped model)")
     d.add_argument("--preset", default="default", choices=PRESET_NAMES,
-                   help="configuration and model: 'default' (best measured) or 'paper' (the paper's method)")
+                   help=PRESET_HELP)
     d.set_defaults(func=_cmd_detect)
 
     t = sub.add_parser("train", help="train the verification SVM on annotated datasets")
     t.add_argument("--data", nargs="+", required=True, metavar="DIR", help="dataset folders (images/ beside gt/)")
     t.add_argument("--out", required=True, metavar="MODEL.npz", help="model file to write")
-    t.add_argument("--seed", type=_int_at_least(0), default=0, help="seed of the class sampling and the CV folds")
-    t.add_argument("--folds", type=_int_at_least(2), default=5, metavar="K",
+    t.add_argument("--seed", type=int_at_least(0), default=0, help="seed of the class sampling and the CV folds")
+    t.add_argument("--folds", type=int_at_least(2), default=5, metavar="K",
                    help="K-fold cross-validation of C and gamma (default 5)")
-    t.add_argument("--max-side", type=_int_at_least(16), default=640, metavar="N",
+    t.add_argument("--max-side", type=int_at_least(16), default=640, metavar="N",
                    help="images are downscaled to this longest side, as for detection (default 640)")
-    t.add_argument("--max-per-class", type=_int_at_least(16), default=None, metavar="N",
+    t.add_argument("--max-per-class", type=int_at_least(16), default=None, metavar="N",
                    help="at most N samples of each class (default: the preset's, 4000 for 'default' and 'fast', "
                         "1000 for 'paper'; more support vectors as N grows)")
-    t.add_argument("--synthetic", type=_int_at_least(0), default=400, metavar="N",
+    t.add_argument("--synthetic", type=int_at_least(0), default=400, metavar="N",
                    help="text-free synthetic images (grilles, stripes...) whose candidates are hard negatives")
     t.add_argument("--preset", default="default", choices=PRESET_NAMES,
                    help="train the SVM for this preset's configuration (default: 'default')")
-    t.add_argument("--min-extent", type=_fraction, default=None, metavar="K",
+    t.add_argument("--min-extent", type=fraction, default=None, metavar="K",
                    help="label as non-text a candidate on text whose short side is < K x that text's height "
                         "(a fragment; default 0.4, 0 for --preset paper: see textloc.training)")
-    t.add_argument("--min-complete", type=_fraction, default=None, metavar="K",
+    t.add_argument("--min-complete", type=fraction, default=None, metavar="K",
                    help="label as non-text a candidate on text that, padded as detect pads it, covers < K of "
                         "every ground-truth box (a piece of a word or line; default 0.2, 0 for --preset paper: "
                         "see textloc.training.label_candidates)")
@@ -418,7 +356,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="score this JSON Lines file (textloc detect --json format) instead of running textloc")
     e.add_argument("--model", metavar="MODEL.npz", help="SVM model file (default: the preset's shipped model)")
     e.add_argument("--preset", default="default", choices=PRESET_NAMES,
-                   help="configuration and model: 'default' (best measured) or 'paper' (the paper's method)")
+                   help=PRESET_HELP)
     e.add_argument("--json", metavar="OUT.json", help="also write the totals and per-image results as JSON")
     e.add_argument("--quiet", action="store_true", help="no progress bar")
     e.set_defaults(func=_cmd_eval)

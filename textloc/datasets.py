@@ -48,6 +48,7 @@ __all__ = [
     "detect_format",
     "load_ground_truth",
     "msra_quad",
+    "natural_key",
     "read_dataset",
     "read_gt",
 ]
@@ -85,7 +86,12 @@ def _check_format(format) -> str:
     return format
 
 
-def _natural_key(name: str):
+def natural_key(name: str):
+    """Sort key of a file name with its digit runs compared as numbers (``img_2`` before ``img_10``).
+
+    >>> sorted(["img_10.jpg", "IMG_2.jpg", "img_1.jpg"], key=natural_key)
+    ['img_1.jpg', 'IMG_2.jpg', 'img_10.jpg']
+    """
     return [int(t) if t.isdigit() else t.lower() for t in re.split(r"(\d+)", name)]
 
 
@@ -439,9 +445,9 @@ def read_dataset(directory: str | Path, *, format: str | None = None) -> list[Sa
             raise FileNotFoundError(f"no image {stem}.* in {str(img_dir)!r} for ground truth {str(p)!r}")
         used.add(stem)
         samples.append(read_gt(p, format=fmt, image=images[stem]))
-    orphans = sorted(set(images) - used, key=_natural_key)
+    orphans = sorted(set(images) - used, key=natural_key)
     if orphans:
         raise FileNotFoundError(f"{len(orphans)} image(s) in {str(img_dir)!r} have no ground truth in "
                                 f"{str(gt_dir)!r}, e.g. {[images[s].name for s in orphans[:3]]}")
-    samples.sort(key=lambda s: _natural_key(s.image.name))
+    samples.sort(key=lambda s: natural_key(s.image.name))
     return samples

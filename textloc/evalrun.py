@@ -10,7 +10,6 @@ from pathlib import Path
 import cv2
 
 from ._progress import progress
-from .config import Config
 from .datasets import read_dataset
 from .evaluate import ImageDetections, evaluate, load_detections_jsonl
 
@@ -60,35 +59,55 @@ def format_summary(result, title: str) -> str:
     return "\n".join(lines)
 
 
-def run_eval(args) -> int:
-    samples = read_dataset(args.data)
-    if args.detections:
-        dets = load_detections_jsonl(args.detections)
-        name = Path(args.detections).stem
-        result = evaluate(samples, dets, missing="empty", rotated=True)
-        limit = args.max_side  # (what the user says the detections were made at)
-    else:
-        from .cli import preset_config
-        from .localizer import TextLocalizer
+def run_eval(data, *, detections=None, preset: str = "default", max_side=None, model=None, report=None,
+             json_out=None, quiet: bool = False) -> int:
+    """``textloc eval``: score textloc (or another detector's JSON Lines) on the dataset ``data``.
 
-        preset = getattr(args, "preset", "default")
-        config = preset_config(preset, args.max_side)
-        loc = TextLocalizer(config, model=args.model, preset=preset)
+    Parameters
+    ----------
+    data : path-like
+        Dataset folder (``images/`` beside ``gt/``, :func:`textloc.datasets.read_dataset`).
+    detections : path-like, optional
+        Score this JSON Lines file (``textloc detect --json`` format) instead of running textloc.
+    preset, max_side, model
+        The localizer (:func:`textloc.presets.config_for`; ``max_side`` 0: no limit); with
+        ``detections``, ``max_side`` only names the side the detections were made at.
+    report : path-like, optional
+        Folder for :func:`textloc.report.write_report`.
+    json_out : path-like, optional
+        Also write the totals and per-image results there as JSON.
+    quiet : bool
+        No progress bar.
+
+    Returns the exit status (0); the summary goes to stdout, the report's file list to stderr.
+    """
+    samples = read_dataset(data)
+    if detections:
+        dets = load_detections_jsonl(detections)
+        name = Path(detections).stem
+        result = evaluate(samples, dets, missing="empty", rotated=True)
+        limit = max_side  # (what the user says the detections were made at)
+    else:
+        from .localizer import TextLocalizer
+        from .presets import config_for
+
+        config = config_for(preset, max_side)
+        loc = TextLocalizer(config, model=model, preset=preset)
         loc.warmup()
-        dets = detect_dataset(samples, loc, show_progress=not args.quiet)
+        dets = detect_dataset(samples, loc, show_progress=not quiet)
         name = "textloc"
         result = evaluate(samples, dets, rotated=True)
         limit = config.max_side
     side = f"longest side {limit}" if limit else "native resolution"
-    title = f"{name} on {args.data} ({side}; axis-aligned boxes, rotated IoU on the polygons)"
+    title = f"{name} on {data} ({side}; axis-aligned boxes, rotated IoU on the polygons)"
     print(format_summary(result, title))
-    if args.json:
-        with open(args.json, "w") as f:
+    if json_out:
+        with open(json_out, "w") as f:
             json.dump(result.to_dict(images=True), f, indent=1)
-    if args.report:
+    if report:
         from .report import write_report
 
-        files = write_report(result, args.report, samples=samples, detections=dets, title=title, name=name)
+        files = write_report(result, report, samples=samples, detections=dets, title=title, name=name)
         print(f"report: {files.markdown}, {files.html}, {len(files.gallery)} gallery images"
               + "".join(f"\n  note: {n}" for n in files.notes), file=sys.stderr)
     return 0

@@ -65,6 +65,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .boxes import as_xywh as _as_boxes, iou_matrix, overlaps as _overlaps, safe_div as _safe_div
+
 __all__ = [
     "DetEvalMatch", "DetEvalTotals", "EvalConfig", "EvaluationResult", "ImageDetections",
     "ImageResult", "IoUMatch", "IoUTotals", "PRCurve", "PRPoint", "deteval", "duplicate_mask",
@@ -86,20 +88,6 @@ def _f(p, r):
     return 0.0 if p + r == 0 else 2.0 * p * r / (p + r)
 
 
-def _as_boxes(a, name) -> np.ndarray:
-    try:
-        b = np.asarray(a, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise TypeError(f"{name} must be an (n, 4) array of x, y, w, h, got {type(a).__name__}") from None
-    if b.size == 0:
-        b = b.reshape(0, 4)
-    if b.ndim != 2 or b.shape[1] != 4:
-        raise ValueError(f"{name} must have shape (n, 4) as x, y, w, h, got shape {b.shape}")
-    if not np.isfinite(b).all() or (b[:, 2:] < 0).any():
-        raise ValueError(f"{name} must be finite with w >= 0 and h >= 0")
-    return b
-
-
 def _as_mask(a, n, name) -> np.ndarray:
     if a is None:
         return np.zeros(n, bool)
@@ -109,40 +97,9 @@ def _as_mask(a, n, name) -> np.ndarray:
     return m.astype(bool)
 
 
-def _overlaps(a, b):
-    """Intersection areas (n, m) and the areas of a and b."""
-    ax2, ay2 = a[:, 0] + a[:, 2], a[:, 1] + a[:, 3]
-    bx2, by2 = b[:, 0] + b[:, 2], b[:, 1] + b[:, 3]
-    iw = np.minimum(ax2[:, None], bx2[None]) - np.maximum(a[:, None, 0], b[None, :, 0])
-    ih = np.minimum(ay2[:, None], by2[None]) - np.maximum(a[:, None, 1], b[None, :, 1])
-    inter = np.clip(iw, 0, None) * np.clip(ih, 0, None)
-    return inter, a[:, 2] * a[:, 3], b[:, 2] * b[:, 3]
-
-
 def _frozen(a: np.ndarray) -> np.ndarray:
     a.setflags(write=False)
     return a
-
-
-def _safe_div(num, den):
-    out = np.zeros(np.broadcast_shapes(num.shape, den.shape))
-    np.divide(num, den, out=out, where=np.broadcast_to(den > 0, out.shape))
-    return out
-
-
-def iou_matrix(a, b) -> np.ndarray:
-    """Intersection over union of every box in ``a`` with every box in ``b``.
-
-    Boxes are ``(x, y, w, h)``; a pair whose union is empty has IoU 0.
-
-    Examples
-    --------
-    >>> iou_matrix([[0, 0, 10, 10]], [[0, 0, 10, 5], [20, 0, 5, 5]]).tolist()
-    [[0.5, 0.0]]
-    """
-    a, b = _as_boxes(a, "a"), _as_boxes(b, "b")
-    inter, aa, ab = _overlaps(a, b)
-    return _safe_div(inter, aa[:, None] + ab[None] - inter)
 
 
 def duplicate_mask(boxes, *, iou_threshold: float = 0.8) -> np.ndarray:

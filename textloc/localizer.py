@@ -5,12 +5,12 @@ from __future__ import annotations
 import dataclasses
 import math
 
-import cv2
 import numpy as np
 
 from ._image import fit_max_side, to_gray
 from ._ops import get_ops
-from .candidates import _oriented_corners, clockwise_corners, extract_candidates, oriented_box
+from .boxes import enclosing_rect, group_lines, nms, pad_corners, pad_quad
+from .candidates import extract_candidates, oriented_box, oriented_corners
 from .config import Config
 from .model import ModelError, SVMModel
 
@@ -58,125 +58,6 @@ class TextRegion:
             "score": float(self.score),
             "polygon": [[float(px), float(py)] for px, py in self.polygon],
         }
-
-
-def nms(boxes: np.ndarray, scores: np.ndarray, iou: float, *, inside: float = 0.8,
-        contain: str = "larger") -> np.ndarray:
-    """Indices kept (best score first) after removing duplicates found at several scales.
-
-    1. Greedy non-maximum suppression: a box whose IoU with a better-scoring
-       kept box is >= ``iou`` is dropped.
-    2. Containment (``contain="larger"``): a kept box lying for >= ``inside``
-       of its area inside a larger kept box is dropped (a word found alone at
-       a fine scale and within its whole line at a coarser one: the line is
-       kept).  ``contain="score"``: dropped only when that larger box scores
-       higher; ``"off"``: no containment rule.
-
-    Examples
-    --------
-    >>> b = np.array([[0, 0, 10, 10], [1, 1, 10, 10], [20, 20, 60, 30], [30, 21, 40, 29]], float)
-    >>> nms(b, np.array([0.9, 0.8, 0.6, 0.7]), 0.5).tolist()
-    [0, 2]
-    """
-    if len(boxes) < 2:
-        return np.arange(len(boxes), dtype=np.int64)
-    order = np.argsort(-scores, kind="stable")
-    area = (boxes[:, 2] - boxes[:, 0]) * (boxes[:, 3] - boxes[:, 1])
-    iw = np.clip(np.minimum(boxes[:, None, 2], boxes[None, :, 2]) - np.maximum(boxes[:, None, 0], boxes[None, :, 0]), 0, None)
-    ih = np.clip(np.minimum(boxes[:, None, 3], boxes[None, :, 3]) - np.maximum(boxes[:, None, 1], boxes[None, :, 1]), 0, None)
-    inter = iw * ih
-    overlap = (inter >= iou * (area[:, None] + area[None, :] - inter)).tolist()
-    keep = []
-    for i in order.tolist():
-        if not any(overlap[i][k] for k in keep):
-            keep.append(i)
-    if contain == "off":
-        return np.asarray(keep, np.int64).reshape(-1)
-    # contained[i][k]: box i lies for >= `inside` of its area in the larger box k
-    contained = ((inter >= inside * area[:, None]) & (area[None, :] > area[:, None])).tolist()
-    if contain == "score":
-        final = [i for i in keep if not any(contained[i][k] for k in keep if scores[k] > scores[i])]
-    else:
-        final = [i for i in keep if not any(contained[i][k] for k in keep if k != i)]
-    return np.asarray(final, np.int64).reshape(-1)
-
-
-def group_lines(boxes: np.ndarray, *, gap: float = 1.0, min_overlap: float = 0.5,
-                max_height_ratio: float = 2.0) -> "list[np.ndarray]":
-    """Group boxes ``x0, y0, x1, y1`` into text lines; a list of index arrays (input order within each).
-
-    Two boxes are linked when their vertical overlap is at least
-    ``min_overlap`` of the lower one's height, their heights differ by at
-    most ``max_height_ratio`` and the horizontal gap between them is at most
-    ``gap`` times the taller one's height; a line is a connected set of links.
-
-    Examples
-    --------
-    >>> b = np.array([[0, 0, 20, 10], [25, 1, 45, 11], [0, 30, 20, 40], [200, 0, 220, 10]], float)
-    >>> [g.tolist() for g in group_lines(b)]
-    [[0, 1], [2], [3]]
-    """
-    n = len(boxes)
-    h = boxes[:, 3] - boxes[:, 1]
-    ov = np.minimum(boxes[:, None, 3], boxes[None, :, 3]) - np.maximum(boxes[:, None, 1], boxes[None, :, 1])
-    hmin = np.minimum(h[:, None], h[None, :])
-    hmax = np.maximum(h[:, None], h[None, :])
-    dx = np.maximum(boxes[:, None, 0], boxes[None, :, 0]) - np.minimum(boxes[:, None, 2], boxes[None, :, 2])
-    link = (ov >= min_overlap * hmin) & (hmax <= max_height_ratio * hmin) & (dx <= gap * hmax)
-    parent = list(range(n))
-
-    def find(i):
-        while parent[i] != i:
-            parent[i] = parent[parent[i]]
-            i = parent[i]
-        return i
-
-    for i, j in zip(*np.nonzero(np.triu(link, 1))):
-        ri, rj = find(int(i)), find(int(j))
-        if ri != rj:
-            parent[max(ri, rj)] = min(ri, rj)
-    roots = [find(i) for i in range(n)]
-    order = {}
-    for i, r in enumerate(roots):
-        order.setdefault(r, []).append(i)
-    return [np.asarray(v, np.int64) for v in order.values()]
-
-
-def _enclosing_rect(points: np.ndarray) -> np.ndarray:
-    """Minimum-area rectangle of ``points`` as 4 corners clockwise from the top-left one."""
-    return clockwise_corners(cv2.boxPoints(cv2.minAreaRect(points.astype(np.float32))).tolist())
-
-
-def pad_quad(corners: np.ndarray, along: float, across: float, width: float, height: float) -> np.ndarray:
-    """A rectangle's 4 corners (clockwise from the top-left one) grown by ``along`` times its short
-    side at both ends of its long axis and by ``across`` times it on both sides of the long axis,
-    then clipped to ``[0, width] x [0, height]`` (``Config.box_pad``).
-
-    Examples
-    --------
-    >>> q = np.array([[10.0, 10.0], [50.0, 10.0], [50.0, 20.0], [10.0, 20.0]])
-    >>> pad_quad(q, 0.25, 0.1, 100, 100).tolist()
-    [[7.5, 9.0], [52.5, 9.0], [52.5, 21.0], [7.5, 21.0]]
-    >>> pad_quad(q, 0.25, 0.1, 51, 100)[1].tolist()
-    [51.0, 9.0]
-    """
-    return np.array(_pad_corners(np.asarray(corners, np.float64).tolist(), along, across, width, height), np.float64)
-
-
-def _pad_corners(corners: list, along: float, across: float, width: float, height: float) -> list:
-    """:func:`pad_quad` on 4 ``(x, y)`` pairs of Python floats, as a list of 4 pairs."""
-    (x0, y0), (x1, y1), (x2, y2), (x3, y3) = corners
-    e1x, e1y, e2x, e2y = x1 - x0, y1 - y0, x3 - x0, y3 - y0
-    l1, l2 = math.hypot(e1x, e1y), math.hypot(e2x, e2y)
-    short = min(l1, l2)
-    if short <= 0:
-        return [(x0, y0), (x1, y1), (x2, y2), (x3, y3)]
-    a1, a2 = ((along, across) if l1 >= l2 else (across, along))
-    dux, duy = a1 * short * (e1x / l1), a1 * short * (e1y / l1)
-    dvx, dvy = a2 * short * (e2x / l2), a2 * short * (e2y / l2)
-    pts = ((x0 - dux - dvx, y0 - duy - dvy), (x1 + dux - dvx, y1 + duy - dvy),
-           (x2 + dux + dvx, y2 + duy + dvy), (x3 - dux + dvx, y3 - duy + dvy))
-    return [(min(max(px, 0.0), width), min(max(py, 0.0), height)) for px, py in pts]
 
 
 class TextLocalizer:
@@ -279,12 +160,12 @@ class TextLocalizer:
             y = max(0, math.floor(y0 * fy + 1e-9))
             boxes.append((x, y, min(W0, math.ceil(x1 * fx - 1e-9)) - x, min(H0, math.ceil(y1 * fy - 1e-9)) - y))
             if len(members) == 1:
-                corners = _oriented_corners(cands, int(members[0]))
+                corners = oriented_corners(cands, int(members[0]))
                 best.append(members[0])
             else:
-                corners = _enclosing_rect(np.concatenate([oriented_box(cands, int(i)) for i in members])).tolist()
+                corners = enclosing_rect(np.concatenate([oriented_box(cands, int(i)) for i in members])).tolist()
                 best.append(members[int(np.argmax(scores[members]))])
-            polys.append(_pad_corners(corners, along, across, Ww, Hw) if along or across else corners)
+            polys.append(pad_corners(corners, along, across, Ww, Hw) if along or across else corners)
         polys = np.round(np.asarray(polys, np.float64) * (fx, fy), 2).tolist()  # (all regions at once)
         out = []
         for (x, y, w, h), poly, b in zip(boxes, polys, best):

@@ -61,6 +61,7 @@ textloc.errors.ConfigError: unsupported preset, got 'x' (accepted: 'default', 'p
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 from importlib import resources
 from pathlib import Path
@@ -68,7 +69,8 @@ from pathlib import Path
 from .config import Config
 from .errors import ConfigError
 
-__all__ = ["PRESETS", "TRAINING_OPTIONS", "get_preset", "load_preset_model", "training_options"]
+__all__ = ["PRESETS", "PRESET_NAMES", "TRAINING_OPTIONS", "POSITIVE_COVER", "NEGATIVE_COVER", "MIN_EXTENT",
+           "config_for", "get_preset", "load_preset_model", "training_options"]
 
 #: name -> (Config, model file name inside ``textloc/models``)
 PRESETS = {
@@ -76,6 +78,16 @@ PRESETS = {
     "paper": (Config.paper(), "textloc_paper_svm.npz"),
     "fast": (Config(features="extended"), "textloc_fast_svm.npz"),
 }
+
+#: The preset names, in the order the command line lists them.
+PRESET_NAMES = tuple(PRESETS)
+
+#: Labelling rule of ``textloc.training.label_candidates``: a candidate is text when at least
+#: POSITIVE_COVER of its box lies on annotated text, non-text when less than NEGATIVE_COVER does.
+POSITIVE_COVER = 0.5
+NEGATIVE_COVER = 0.25
+#: A candidate on text whose short side is < MIN_EXTENT x that text's height is a fragment: non-text.
+MIN_EXTENT = 0.4
 
 #: name -> options of ``textloc.training.collect`` and ``train`` its shipped model was trained with
 #: (``textloc train --preset``), where they differ from their defaults: the paper model keeps the
@@ -108,9 +120,29 @@ def training_options(name: str) -> dict:
     >>> training_options("paper")
     {'min_extent': 0.0, 'min_complete': 0.0, 'max_per_class': 1000}
     """
-    from .training import MIN_EXTENT
-
     return {"min_extent": MIN_EXTENT, "min_complete": 0.0, "max_per_class": 1000, **TRAINING_OPTIONS[_check(name)]}
+
+
+def config_for(name: str, max_side=None, *, score_threshold=None) -> Config:
+    """The :class:`~textloc.Config` of preset ``name``, with the command line's overrides applied.
+
+    ``max_side``: ``None`` keeps the preset's own, ``0`` means no limit, else the longest side
+    detection works at; ``score_threshold``: ``None`` keeps the preset's.
+
+    Examples
+    --------
+    >>> config_for("default").max_side, config_for("default", 0).max_side, config_for("paper", 640).max_side
+    (800, None, 640)
+    >>> config_for("fast", score_threshold=0.5).score_threshold
+    0.5
+    """
+    config = get_preset(name)[0]
+    changes = {}
+    if max_side is not None:
+        changes["max_side"] = max_side or None
+    if score_threshold is not None:
+        changes["score_threshold"] = score_threshold
+    return dataclasses.replace(config, **changes) if changes else config
 
 
 def load_preset_model(name: str):

@@ -42,7 +42,7 @@ import numbers
 
 import numpy as np
 
-from .evaluate import iou_matrix
+from .boxes import iou_matrix
 
 __all__ = ["Track", "Tracker", "linear_assignment", "box_iou"]
 

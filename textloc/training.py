@@ -101,18 +101,16 @@ from ._ops import get_ops
 from ._progress import progress
 from .candidates import extract_candidates
 from .config import Config
+from .datasets import natural_key
 from .features import FEATURE_SETS, FEATURE_VERSION, feature_names
 from .classifier import TextClassifier
 from .model import logistic
+from .presets import MIN_EXTENT, NEGATIVE_COVER, POSITIVE_COVER  # (the labelling rule's defaults)
 
 __all__ = ["gt_cover", "POSITIVE_COVER", "NEGATIVE_COVER", "MIN_EXTENT", "VALIDATION_EVERY", "TrainingSet", "TrainingSummary",
            "label_candidates", "validation_split", "collect", "collect_images", "synthetic_negatives",
            "collect_synthetic", "platt_scaling", "train"]
 
-POSITIVE_COVER = 0.5
-NEGATIVE_COVER = 0.25
-#: A candidate on text whose short side is < MIN_EXTENT x that text's height is a fragment: non-text.
-MIN_EXTENT = 0.4
 
 #: Every ``VALIDATION_EVERY``-th image of a training split is held out by :func:`validation_split`.
 VALIDATION_EVERY = 5
@@ -177,9 +175,7 @@ def validation_split(samples, *, every: int = VALIDATION_EVERY):
     """
     if isinstance(every, bool) or not isinstance(every, int) or every < 2:
         raise ValueError(f"every must be an int >= 2, got {every!r}")
-    from .datasets import _natural_key
-
-    ordered = sorted(samples, key=lambda s: _natural_key(s.name))
+    ordered = sorted(samples, key=lambda s: natural_key(s.name))
     val = [s for i, s in enumerate(ordered) if i % every == 0]
     train = [s for i, s in enumerate(ordered) if i % every != 0]
     return train, val

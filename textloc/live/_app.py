@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import dataclasses
 import signal
 import sys
 import threading
 
-from ..cli import PRESET_NAMES, max_side_arg, preset_config
+from .._cmdline import max_side_arg, stdout_reserved
+from ..presets import PRESET_NAMES
 
 __all__ = ["build_parser", "main", "make_localizer"]
 
@@ -18,7 +18,7 @@ Live text localization on a camera, a video file, a folder of images or a synthe
 
 Usage:
     textloc demo [--input 0 | video.mp4 | folder/ | synth:[WxH][@FPS]]
-                 [--preset default|paper] [--max-side 640] [--score-threshold X]
+                 [--preset default|paper|fast] [--max-side 640] [--score-threshold X]
                  [--output annotated.mp4] [--jsonl FILE|-] [--serve [HOST:]PORT]
                  [--frames N] [--no-tracking] [--quiet]
 
@@ -37,8 +37,7 @@ def make_localizer(preset: str = "default", *, max_side=None, score_threshold=No
     """The ``TextLocalizer`` of ``--preset`` with ``--max-side`` / ``--score-threshold`` applied
     (``None``: the preset's; ``max_side=0``: no downscaling).
 
-    Uses :mod:`textloc.presets` (configuration and its trained model) and
-    :func:`textloc.cli.preset_config` (the ``--max-side`` rule).
+    The configuration is :func:`textloc.presets.config_for`, the model the preset's shipped one.
 
     Examples
     --------
@@ -48,13 +47,10 @@ def make_localizer(preset: str = "default", *, max_side=None, score_threshold=No
     (800, True)
     """
     from ..localizer import TextLocalizer
-    from ..presets import load_preset_model
+    from ..presets import config_for, load_preset_model
 
-    config = preset_config(preset, max_side)  # (refuses an unknown preset, naming the accepted ones)
-    if score_threshold is not None:
-        config = dataclasses.replace(config, score_threshold=score_threshold)
-    model = load_preset_model(preset)
-    return TextLocalizer(config, model=model)
+    config = config_for(preset, max_side, score_threshold=score_threshold)  # (refuses an unknown preset)
+    return TextLocalizer(config, model=load_preset_model(preset))
 
 
 def _nonneg_float(text):
@@ -122,7 +118,6 @@ def main(argv=None) -> int:
 def _main(args) -> int:
     if args.frames < 0:
         raise ValueError(f"--frames must be >= 0, got {args.frames}")
-    from ..cli import _stdout_reserved
     from ..tracking import Tracker
     from ._loop import VideoOutput, run
     from ._server import LiveServer, parse_serve
@@ -144,7 +139,7 @@ def _main(args) -> int:
                 stack.callback(signal.signal, sig, signal.signal(sig, on_signal))
         jsonl = None
         if args.jsonl == "-":
-            jsonl = stack.enter_context(_stdout_reserved())
+            jsonl = stack.enter_context(stdout_reserved())
         elif args.jsonl:
             jsonl = stack.enter_context(open(args.jsonl, "w", encoding="utf-8"))
         source = open_source(args.input)

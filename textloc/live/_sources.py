@@ -12,7 +12,7 @@ import time
 import cv2
 import numpy as np
 
-from .._image import to_gray
+from .._image import list_images, to_gray
 from ..errors import ImageError
 
 __all__ = ["Frame", "SynthSource", "VideoSource", "FolderSource", "open_source", "FrameGrabber"]
@@ -170,12 +170,8 @@ class FolderSource:
     fps = None
 
     def __init__(self, path):
-        from pathlib import Path
-
-        from ..cli import IMAGE_EXTENSIONS
-
         self.name = str(path)
-        self._files = sorted(str(f) for f in Path(path).rglob("*") if f.is_file() and f.suffix.lower() in IMAGE_EXTENSIONS)
+        self._files = list_images(path)
         if not self._files:
             raise OSError(f"no images in folder {str(path)!r}")
         self._i = 0
