@@ -4,9 +4,11 @@
 into files a person can read: both protocols' precision / recall / F, the
 paper's recall and false-alarm rate (eqs. 13-14), images per second (eq. 15),
 milliseconds per image (median, 95th percentile), optional rows for other
-systems side by side, ``pr_curve.csv`` (always) and ``pr_curve.png`` (when
-matplotlib, the optional ``plot`` extra, is installed), and ``gallery/`` with
-the images that have the most misses and the most false alarms drawn in.
+systems side by side, the precision-recall curve over the score threshold as
+``pr_curve.svg`` (always; also inline in ``summary.html``; drawn without
+matplotlib), ``pr_curve.csv`` (always) and ``pr_curve.png`` (when matplotlib,
+the optional ``plot`` extra, is installed), and ``gallery/`` with the images
+that have the most misses and the most false alarms drawn in.
 
 Gallery colours (IoU protocol): green = detection that hit a box, red = false
 alarm, blue = missed box, grey = don't-care box or ignored detection.  Each
@@ -104,12 +106,14 @@ class ReportFiles:
     markdown: Path
     html: Path
     pr_csv: Path
+    pr_svg: Path
     pr_png: Path | None
     gallery: tuple
     notes: tuple
 
     def to_dict(self) -> dict:
         return {"markdown": str(self.markdown), "html": str(self.html), "pr_csv": str(self.pr_csv),
+                "pr_svg": str(self.pr_svg),
                 "pr_png": None if self.pr_png is None else str(self.pr_png),
                 "gallery": [str(p) for p in self.gallery], "notes": list(self.notes)}
 
@@ -127,20 +131,129 @@ def _write_pr(curve, out_dir: Path, title: str, notes: list):
         from matplotlib.figure import Figure  # optional extra: textloc[plot]
     except ImportError:
         notes.append("pr_curve.png skipped: matplotlib is not installed (pip install 'textloc[plot]'); "
-                     "the curve is in pr_curve.csv")
+                     "the curve is in pr_curve.svg and pr_curve.csv")
         return csv_path, None
     fig = Figure(figsize=(5.5, 4.5), dpi=100)
     ax = fig.subplots()
-    for proto, style in (("iou", "-"), ("deteval", "--")):
+    for proto, label, _, dash in _PROTOCOLS:
         pts = curve.as_tuples(proto)
-        ax.plot([r for _, _, r in pts], [p for _, p, _ in pts], style,
-                label="IoU >= 0.5 one-to-one" if proto == "iou" else "ICDAR 2013 DetEval")
+        ax.plot([r for _, _, r in pts], [p for _, p, _ in pts], "-" if dash is None else "--", label=label)
     ax.set(xlabel="recall", ylabel="precision", xlim=(0, 1.01), ylim=(0, 1.01), title=title[:60])
     ax.grid(alpha=0.3)
     ax.legend(loc="lower left")
     png = out_dir / "pr_curve.png"
     fig.savefig(png)
     return csv_path, png
+
+
+# Fixed layout of the SVG plot (pixels): the same frame, ticks and legend for any data.
+SVG_SIZE = (640, 420)
+PLOT_AREA = (64.0, 44.0, 320.0, 320.0)  # x, y, width, height of the unit square recall x precision
+_TICKS = (0.0, 0.2, 0.4, 0.6, 0.8, 1.0)
+# protocol, legend label, colour, dash pattern (colour and dash differ, for grey-scale prints)
+_PROTOCOLS = (("iou", "IoU >= 0.5 one-to-one", "#1f77b4", None),
+              ("deteval", "ICDAR 2013 DetEval", "#d62728", "6 4"))
+
+
+def _xy(recall, precision) -> tuple[float, float]:
+    """Pixel position of (recall, precision), rounded to 0.1 px (0.0003 of an axis)."""
+    x0, y0, w, h = PLOT_AREA
+    return round(x0 + w * float(recall), 1), round(y0 + h * (1.0 - float(precision)), 1)
+
+
+def _pr_svg(curve, *, title: str, operating, threshold_text: str) -> str:
+    """The PR curve as a standalone SVG document (no XML declaration, so it also inlines in HTML).
+
+    Parameters
+    ----------
+    curve : PRCurve
+        One polyline per protocol (IoU, DetEval) when it has points; none when empty.
+    title : str
+        Shown on top (cut to 70 characters) and in full as the SVG's ``<title>``.
+    operating : mapping of str to (precision, recall)
+        Marked with a circle per protocol ('iou', 'deteval'): the scored result.
+    threshold_text : str
+        What was scored, for the legend ("all detections", "score >= 0.5").
+
+    Examples
+    --------
+    >>> from xml.etree import ElementTree
+    >>> from textloc.evaluate import PRCurve, PRPoint
+    >>> c = PRCurve(points=(PRPoint(0.9, 1, 1.0, 0.5, 1.0, 0.5), PRPoint(0.3, 2, 0.5, 0.5, 0.5, 1.0)))
+    >>> svg = _pr_svg(c, title="a <b>", operating={"iou": (0.5, 0.5), "deteval": (0.5, 1.0)},
+    ...               threshold_text="all detections")
+    >>> root = ElementTree.fromstring(svg)
+    >>> [el.get("points") for el in root.iter("{http://www.w3.org/2000/svg}polyline")]
+    ['224.0,44.0 224.0,204.0', '224.0,44.0 384.0,204.0']
+    """
+    e = html.escape
+    width, height = SVG_SIZE
+    x0, y0, w, h = PLOT_AREA
+    x1, y1 = x0 + w, y0 + h
+    shown = title if len(title) <= 70 else title[:69] + "\u2026"
+    out = [f'<svg xmlns="http://www.w3.org/2000/svg" width="{width}" height="{height}" '
+           f'viewBox="0 0 {width} {height}" font-family="sans-serif" font-size="12" role="img" '
+           f'aria-label="{e("Precision-recall curve: " + title)}">',
+           f"<title>{e('Precision-recall curve: ' + title)}</title>",
+           f'<rect x="0" y="0" width="{width}" height="{height}" fill="white"/>',
+           f'<text x="{width / 2:g}" y="24" text-anchor="middle" font-size="14">{e(shown)}</text>']
+    # grid, ticks and tick labels
+    for t in _TICKS:
+        gx, gy = _xy(t, t)
+        out.append(f'<line x1="{gx}" y1="{y0}" x2="{gx}" y2="{y1}" stroke="#ddd" stroke-width="1"/>')
+        out.append(f'<line x1="{x0}" y1="{gy}" x2="{x1}" y2="{gy}" stroke="#ddd" stroke-width="1"/>')
+        out.append(f'<line x1="{gx}" y1="{y1}" x2="{gx}" y2="{y1 + 5}" stroke="black" stroke-width="1"/>')
+        out.append(f'<line x1="{x0 - 5}" y1="{gy}" x2="{x0}" y2="{gy}" stroke="black" stroke-width="1"/>')
+        out.append(f'<text x="{gx}" y="{y1 + 19}" text-anchor="middle" data-tick="x">{t:.1f}</text>')
+        out.append(f'<text x="{x0 - 8}" y="{gy + 4}" text-anchor="end" data-tick="y">{t:.1f}</text>')
+    out.append(f'<rect x="{x0}" y="{y0}" width="{w}" height="{h}" fill="none" stroke="black" '
+               f'stroke-width="1" data-role="plot-area"/>')
+    out.append(f'<text x="{x0 + w / 2:g}" y="{y1 + 40}" text-anchor="middle">recall</text>')
+    out.append(f'<text x="18" y="{y0 + h / 2:g}" text-anchor="middle" '
+               f'transform="rotate(-90 18 {y0 + h / 2:g})">precision</text>')
+    # the curves: consecutive points that round to the same pixel are drawn once; a curve of one
+    # distinct point also gets a dot (a one-point polyline draws nothing)
+    for proto, label, colour, dash in _PROTOCOLS if curve.points else ():
+        pts = []
+        for _, p, r in curve.as_tuples(proto):
+            xy = _xy(r, p)
+            if not pts or pts[-1] != xy:
+                pts.append(xy)
+        style = "" if dash is None else f' stroke-dasharray="{dash}"'
+        out.append(f'<polyline points="{" ".join(f"{x},{y}" for x, y in pts)}" fill="none" '
+                   f'stroke="{colour}" stroke-width="2" stroke-linejoin="round" stroke-linecap="round"'
+                   f'{style} data-protocol="{proto}"><title>{e(label)}</title></polyline>')
+        if len(pts) == 1:
+            out.append(f'<circle cx="{pts[0][0]}" cy="{pts[0][1]}" r="3" fill="{colour}" '
+                       f'data-protocol="{proto}" data-role="point"/>')
+    if not curve.points:
+        out.append(f'<text x="{x0 + w / 2:g}" y="{y0 + h / 2:g}" text-anchor="middle" fill="#666">'
+                   "no scored detections: no curve</text>")
+    # operating points (the scored result), on top of the curves; smaller for each protocol, so
+    # that equal points show as concentric discs
+    for k, (proto, label, colour, _) in enumerate(_PROTOCOLS):
+        if proto not in operating:
+            continue
+        p, r = operating[proto]
+        cx, cy = _xy(r, p)
+        tip = e(f"{label}: precision {100 * p:.1f}%, recall {100 * r:.1f}% ({threshold_text})")
+        out.append(f'<circle cx="{cx}" cy="{cy}" r="{6 - 2.5 * k:g}" fill="{colour}" stroke="black" '
+                   f'stroke-width="1.5" data-protocol="{proto}" data-role="operating"><title>{tip}</title>'
+                   "</circle>")
+    # legend, right of the plot
+    lx, ly = x1 + 16, y0 + 12
+    for k, (proto, label, colour, dash) in enumerate(_PROTOCOLS):
+        yy = ly + 20 * k
+        style = "" if dash is None else f' stroke-dasharray="{dash}"'
+        out.append(f'<line x1="{lx}" y1="{yy}" x2="{lx + 28}" y2="{yy}" stroke="{colour}" '
+                   f'stroke-width="2"{style}/>')
+        out.append(f'<text x="{lx + 34}" y="{yy + 4}">{e(label)}</text>')
+    yy = ly + 20 * len(_PROTOCOLS)
+    out.append(f'<circle cx="{lx + 14}" cy="{yy}" r="6" fill="white" stroke="black" stroke-width="1.5"/>')
+    out.append(f'<text x="{lx + 34}" y="{yy + 4}">operating point</text>')
+    out.append(f'<text x="{lx + 34}" y="{yy + 20}" fill="#444">({e(threshold_text)})</text>')
+    out.append("</svg>")
+    return "\n".join(out)
 
 
 # ----------------------------------------------------------------------------- gallery
@@ -240,9 +353,10 @@ def _markdown(title, rows, result, files, notes) -> str:
     out += [f"| {k} | {v} |" for k, v in _counts(result)]
     out += ["", "## Protocol", ""] + [f"- {t}" for t in _protocol_text(result)]
     out += ["", "## Precision-recall over the score threshold", ""]
-    out.append("![PR curve](pr_curve.png)" if files["png"] else "(no plot)")
+    out.append("![Precision-recall curve](pr_curve.svg)")
     out.append("")
-    out.append("Data: [pr_curve.csv](pr_curve.csv)")
+    out.append("Files: [pr_curve.svg](pr_curve.svg)" + (", [pr_curve.png](pr_curve.png)" if files["png"] else "")
+               + "; data: [pr_curve.csv](pr_curve.csv)")
     out += ["", "## Gallery", "",
             "Green: detection that hit a box; red: false alarm; blue: missed box; grey: don't care / ignored.", ""]
     out += [f"- [{p.name}](gallery/{p.name})" for p in files["gallery"]] or ["(no misses or false alarms)"]
@@ -258,7 +372,8 @@ def _html(title, rows, result, files, notes) -> str:
         f"<td>{e(_fmt(row.get(k), kind))}</td>" for k, _, kind in ROW_FIELDS) + "</tr>" for name, row in rows)
     counts = "".join(f"<tr><th>{e(k)}</th><td>{e(v)}</td></tr>" for k, v in _counts(result))
     proto = "".join(f"<li>{e(t)}</li>" for t in _protocol_text(result))
-    plot = '<img src="pr_curve.png" alt="PR curve">' if files["png"] else "<p>(no plot)</p>"
+    links = '<a href="pr_curve.svg">pr_curve.svg</a>' + (
+        ', <a href="pr_curve.png">pr_curve.png</a>' if files["png"] else "")
     gallery = "".join(f'<figure><a href="gallery/{e(p.name)}"><img src="gallery/{e(p.name)}" width="320" '
                       f'alt="{e(p.name)}"></a><figcaption>{e(p.name)}</figcaption></figure>'
                       for p in files["gallery"]) or "<p>(no misses or false alarms)</p>"
@@ -270,8 +385,8 @@ def _html(title, rows, result, files, notes) -> str:
             f"<style>{style}</style></head><body>\n<h1>{e(title)}</h1>\n"
             f"<table><tr><th>system</th>{head}</tr>{body}</table>\n"
             f"<h2>Counts</h2><table>{counts}</table>\n<h2>Protocol</h2><ul>{proto}</ul>\n"
-            f"<h2>Precision-recall over the score threshold</h2>{plot}"
-            f'<p>Data: <a href="pr_curve.csv">pr_curve.csv</a></p>\n'
+            f"<h2>Precision-recall over the score threshold</h2>\n<div>{files['svg']}</div>\n"
+            f'<p>Files: {links}; data: <a href="pr_curve.csv">pr_curve.csv</a></p>\n'
             "<h2>Gallery</h2><p>Green: detection that hit a box; red: false alarm; blue: missed box; "
             f"grey: don't care / ignored.</p>{gallery}\n{note}\n</body></html>\n")
 
@@ -279,7 +394,7 @@ def _html(title, rows, result, files, notes) -> str:
 def write_report(result: EvaluationResult, out_dir, *, samples, detections, title: str,
                  extra_rows=None, gallery_count: int = 6, max_side: int = 1024,
                  pr_thresholds=None, name: str = "textloc") -> ReportFiles:
-    """Write ``summary.md``, ``summary.html``, the PR curve and the gallery.
+    """Write ``summary.md``, ``summary.html``, the PR curve (SVG, CSV, PNG) and the gallery.
 
     Parameters
     ----------
@@ -325,10 +440,16 @@ def write_report(result: EvaluationResult, out_dir, *, samples, detections, titl
     notes: list[str] = []
     curve = pr_curve(used, detections, config=result.config, thresholds=pr_thresholds, missing="empty")
     csv_path, png = _write_pr(curve, out_dir, title, notes)
+    thr = "all detections" if result.score_threshold is None else f"score >= {result.score_threshold:g}"
+    svg = _pr_svg(curve, title=title, threshold_text=thr,
+                  operating={"iou": (result.iou.precision, result.iou.recall),
+                             "deteval": (result.deteval.precision, result.deteval.recall)})
+    svg_path = out_dir / "pr_curve.svg"
+    svg_path.write_text(svg + "\n", encoding="utf-8")
     gallery = _gallery(result, by_name, dets, out_dir, gallery_count, max_side, notes)
-    files = {"png": png, "gallery": gallery}
+    files = {"png": png, "svg": svg, "gallery": gallery}
     md, page = out_dir / "summary.md", out_dir / "summary.html"
     md.write_text(_markdown(title, rows, result, files, notes), encoding="utf-8")
     page.write_text(_html(title, rows, result, files, notes), encoding="utf-8")
-    return ReportFiles(markdown=md, html=page, pr_csv=csv_path, pr_png=png, gallery=tuple(gallery),
-                       notes=tuple(notes))
+    return ReportFiles(markdown=md, html=page, pr_csv=csv_path, pr_svg=svg_path, pr_png=png,
+                       gallery=tuple(gallery), notes=tuple(notes))
