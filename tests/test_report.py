@@ -4,14 +4,17 @@ from __future__ import annotations
 
 import importlib.util
 import sys
+import types
+from html.parser import HTMLParser
+from xml.etree import ElementTree
 
 import cv2
 import numpy as np
 import pytest
 
 from textloc.datasets import Sample
-from textloc.evaluate import ImageDetections, evaluate
-from textloc.report import BLUE, GREEN, RED, ROW_FIELDS, summary_row, write_report
+from textloc.evaluate import ImageDetections, PRCurve, PRPoint, evaluate, pr_curve
+from textloc.report import BLUE, GREEN, RED, ROW_FIELDS, _pr_svg, summary_row, write_report
 
 HAVE_MPL = importlib.util.find_spec("matplotlib") is not None
 
@@ -90,8 +93,234 @@ def test_report_without_matplotlib(tmp_path, case, monkeypatch):
     monkeypatch.setitem(sys.modules, "matplotlib.figure", None)
     out = write_report(evaluate(samples, dets), tmp_path, samples=samples, detections=dets, title="t")
     assert out.pr_png is None and not (tmp_path / "pr_curve.png").exists()
-    assert "pr_curve.png skipped: matplotlib is not installed" in out.markdown.read_text(encoding="utf-8")
+    md, page = out.markdown.read_text(encoding="utf-8"), out.html.read_text(encoding="utf-8")
+    assert "pr_curve.png skipped: matplotlib is not installed" in md
     assert any("matplotlib" in n for n in out.notes)
+    # the picture is there all the same: the SVG file, shown by the markdown and inlined in the page
+    assert out.pr_svg == tmp_path / "pr_curve.svg"
+    svg = out.pr_svg.read_text(encoding="utf-8").strip()
+    assert len(_svg_parts(svg)["curves"]) == 2
+    assert "![Precision-recall curve](pr_curve.svg)" in md and svg in page
+    assert "(pr_curve.png)" not in md and 'href="pr_curve.png"' not in page and "<img src=\"pr_curve" not in page
+
+
+def test_report_links_png_when_matplotlib_draws_it(tmp_path, case, monkeypatch):
+    """A stand-in matplotlib that records the plotted lines and writes a real (tiny) PNG."""
+    samples, dets = case
+    lines = []
+
+    class Axes:
+        def plot(self, x, y, style, label):
+            lines.append((label, list(zip(x, y))))
+
+        def set(self, **kw):
+            pass
+
+        def grid(self, **kw):
+            pass
+
+        def legend(self, **kw):
+            pass
+
+    class Figure:
+        def __init__(self, **kw):
+            pass
+
+        def subplots(self):
+            return Axes()
+
+        def savefig(self, path):
+            cv2.imwrite(str(path), np.zeros((4, 4, 3), np.uint8))
+
+    mpl, fig = types.ModuleType("matplotlib"), types.ModuleType("matplotlib.figure")
+    fig.Figure = Figure
+    monkeypatch.setitem(sys.modules, "matplotlib", mpl)
+    monkeypatch.setitem(sys.modules, "matplotlib.figure", fig)
+    out = write_report(evaluate(samples, dets), tmp_path, samples=samples, detections=dets, title="t")
+    assert out.pr_png == tmp_path / "pr_curve.png" and out.pr_png.read_bytes()[:4] == b"\x89PNG"
+    md, page = out.markdown.read_text(encoding="utf-8"), out.html.read_text(encoding="utf-8")
+    assert "[pr_curve.png](pr_curve.png)" in md and 'href="pr_curve.png"' in page
+    assert "![Precision-recall curve](pr_curve.svg)" in md
+    assert out.pr_svg.read_text(encoding="utf-8").strip() in page
+    assert not out.notes
+    # both plots show the same curves: (recall, precision) of each protocol, in threshold order
+    assert [label for label, _ in lines] == ["IoU >= 0.5 one-to-one", "ICDAR 2013 DetEval"]
+    assert lines[0][1] == lines[1][1] == HAND_CURVE
+
+
+# The case's curve worked out by hand, (recall, precision) by falling threshold, both protocols (the
+# boxes are exact copies, so DetEval agrees with IoU): at 0.9 the three first detections, all hits
+# (3/3, 3 of 4 boxes); at 0.7 b's false alarm joins (3/4); at 0.5 the second one (3/5).
+HAND_CURVE = [(0.75, 1.0), (0.75, 0.75), (0.75, 0.6)]
+SVG = "{http://www.w3.org/2000/svg}"
+LABELS = {"iou": "IoU >= 0.5 one-to-one", "deteval": "ICDAR 2013 DetEval"}
+
+
+def _svg_parts(text):
+    """Parse an SVG made by the report: plot area, curves, dots, operating points, tick labels."""
+    root = ElementTree.fromstring(text)
+    assert root.tag == SVG + "svg"
+    (area,) = [r for r in root.iter(SVG + "rect") if r.get("data-role") == "plot-area"]
+    x0, y0, w, h = (float(area.get(k)) for k in ("x", "y", "width", "height"))
+
+    def pr(x, y):  # pixel -> (recall, precision), checking that it lies in the plot area
+        assert x0 <= x <= x0 + w and y0 <= y <= y0 + h, (x, y)
+        return (x - x0) / w, (y0 + h - y) / h
+
+    # legend: a coloured sample line, then its label; each protocol's curve, dot and operating point
+    # are drawn in the look of its legend entry
+    kids = list(root)
+    legend = {t.text: (ln.get("stroke"), ln.get("stroke-dasharray")) for ln, t in zip(kids, kids[1:])
+              if ln.tag == SVG + "line" and ln.get("stroke") not in ("black", "#ddd") and t.tag == SVG + "text"}
+    assert list(legend) == list(LABELS.values())
+    assert len({legend[k][0] for k in legend}) == len(LABELS)  # colours differ, not only the dashes
+    curves = {}
+    for line in root.iter(SVG + "polyline"):
+        proto = line.get("data-protocol")
+        pts = [tuple(float(v) for v in xy.split(",")) for xy in line.get("points").split()]
+        curves[proto] = [pr(x, y) for x, y in pts]
+        assert line.find(SVG + "title").text == LABELS[proto]
+        assert (line.get("stroke"), line.get("stroke-dasharray")) == legend[LABELS[proto]]
+    circles = {}
+    for c in root.iter(SVG + "circle"):
+        if c.get("data-role"):
+            proto = c.get("data-protocol")
+            circles.setdefault(c.get("data-role"), {})[proto] = pr(float(c.get("cx")), float(c.get("cy")))
+            assert c.get("fill") == legend[LABELS[proto]][0]
+    ticks = [(t.get("data-tick"), float(t.text), float(t.get("x")), float(t.get("y")))
+             for t in root.iter(SVG + "text") if t.get("data-tick")]
+    # tick labels stand where their value is drawn (within 5 px; ticks are 0.2 of an axis apart)
+    for axis, value, x, y in ticks:
+        if axis == "x":
+            assert abs(x - (x0 + w * value)) <= 5 and y > y0 + h
+        else:
+            assert abs(y - (y0 + h * (1 - value))) <= 5 and x < x0
+    return {"root": root, "area": (x0, y0, w, h), "curves": curves, "points": circles.get("point", {}),
+            "operating": circles.get("operating", {}), "ticks": sorted((a, v) for a, v, _, _ in ticks)}
+
+
+def _close(got, want, tol=0.01):
+    """Same length, and each (recall, precision) within tol of the axis."""
+    return len(got) == len(want) and all(abs(a - c) <= tol and abs(b - d) <= tol
+                                         for (a, b), (c, d) in zip(got, want))
+
+
+class _Nesting(HTMLParser):
+    """Checks that every element of an HTML page is closed, in order."""
+
+    VOID = {"meta", "img", "br", "hr", "link", "input"}
+
+    def __init__(self):
+        super().__init__()
+        self.stack, self.tags = [], []
+
+    def handle_starttag(self, tag, attrs):
+        self.tags.append(tag)
+        if tag not in self.VOID:
+            self.stack.append(tag)
+
+    def handle_startendtag(self, tag, attrs):  # <line .../> inside the SVG
+        self.tags.append(tag)
+
+    def handle_endtag(self, tag):
+        assert self.stack and self.stack.pop() == tag, f"</{tag}> closes {self.stack[-1:]}"
+
+
+def _check_page(page):
+    n = _Nesting()
+    n.feed(page)
+    n.close()
+    assert not n.stack, f"unclosed: {n.stack}"
+    assert "script" not in n.tags and "link" not in n.tags and "iframe" not in n.tags
+    # no resource from elsewhere: the only address is the SVG namespace
+    assert page.count("://") == page.count('xmlns="http://www.w3.org/2000/svg"')
+    return n.tags
+
+
+def test_report_svg_pr_curve(tmp_path, case):
+    samples, dets = case
+    res = evaluate(samples, dets)
+    out = write_report(res, tmp_path, samples=samples, detections=dets, title="Synthetic <test> & co")
+    for proto in ("iou", "deteval"):  # the hand-worked curve is the one the report draws
+        assert _close([(r, p) for _, p, r in pr_curve(samples, dets).as_tuples(proto)], HAND_CURVE, 1e-12)
+    svg = out.pr_svg.read_text(encoding="utf-8")
+    parts = _svg_parts(svg)  # parses as XML; every drawn point inside the plot area
+    assert set(parts["curves"]) == {"iou", "deteval"}  # one polyline per protocol
+    assert _close(parts["curves"]["iou"], HAND_CURVE) and _close(parts["curves"]["deteval"], HAND_CURVE)
+    assert parts["points"] == {}  # a real line, no extra dot
+    # operating point: the scored result, all detections: P = 3/5, R = 3/4 in both protocols
+    assert set(parts["operating"]) == {"iou", "deteval"}
+    assert all(_close([v], [(0.75, 0.6)]) for v in parts["operating"].values())
+    assert parts["ticks"] == [(a, v / 5) for a in "xy" for v in range(6)]
+    texts = [t.text for t in parts["root"].iter(SVG + "text")]
+    assert {"recall", "precision", "Synthetic <test> & co", "IoU >= 0.5 one-to-one", "ICDAR 2013 DetEval",
+            "operating point", "(all detections)"} <= set(texts)
+    assert parts["root"].find(SVG + "title").text == "Precision-recall curve: Synthetic <test> & co"
+    assert "Synthetic &lt;test&gt; &amp; co" in svg
+    # the page holds the same <svg> and stays well formed, with nothing from elsewhere
+    page = out.html.read_text(encoding="utf-8")
+    assert svg.startswith("<svg ") and svg.strip() in page and page.count("<svg") == 1
+    assert "svg" in _check_page(page) and _check_page(svg).count("polyline") == 2
+    md = out.markdown.read_text(encoding="utf-8")
+    assert "![Precision-recall curve](pr_curve.svg)" in md and "[pr_curve.svg](pr_curve.svg)" in md
+    assert out.to_dict()["pr_svg"] == str(out.pr_svg)
+
+
+def test_pr_svg_protocols_and_extremes():
+    """Curves that differ per protocol and reach the corners; points that share a pixel drawn once."""
+    pts = [(1.0, (1.0, 0.0), (1.0, 0.25)), (0.8, (0.5, 0.5), (0.9, 0.5)), (0.7, (0.5, 0.5), (0.90004, 0.5)),
+           (0.2, (0.0, 1.0), (0.3, 1.0))]  # threshold, IoU (P, R), DetEval (P, R)
+    curve = PRCurve(points=tuple(PRPoint(t, k, ip, ir, dp, dr) for k, (t, (ip, ir), (dp, dr)) in enumerate(pts)))
+    svg = _pr_svg(curve, title="x" * 200, operating={"iou": (0.0, 1.0), "deteval": (1.0, 0.0)},
+                  threshold_text="score >= 0.2")
+    parts = _svg_parts(svg)
+    assert _close(parts["curves"]["iou"], [(0.0, 1.0), (0.5, 0.5), (1.0, 0.0)])  # 0.8 and 0.7 coincide
+    assert _close(parts["curves"]["deteval"], [(0.25, 1.0), (0.5, 0.9), (1.0, 0.3)])
+    assert _close([parts["operating"]["iou"]], [(1.0, 0.0)])
+    assert _close([parts["operating"]["deteval"]], [(0.0, 1.0)])
+    texts = [t.text for t in parts["root"].iter(SVG + "text")]
+    assert "x" * 69 + "\u2026" in texts and "(score >= 0.2)" in texts  # long titles are cut on the picture
+    assert parts["root"].find(SVG + "title").text == "Precision-recall curve: " + "x" * 200
+
+
+def _frame(svg):
+    """Everything an SVG draws but its data (curves, dots, operating points, the 'no curve' note)."""
+    out = []
+
+    def walk(el):
+        if el.get("data-protocol") or (el.text or "").startswith("no scored"):
+            return
+        out.append((el.tag, sorted(el.items()), el.text))
+        for child in el:
+            walk(child)
+
+    walk(ElementTree.fromstring(svg))
+    return out
+
+
+def test_report_svg_empty_and_single_point(tmp_path, case):
+    samples, dets = case
+    full = write_report(evaluate(samples, dets), tmp_path / "full", samples=samples, detections=dets, title="t")
+    # no detections at all: an empty curve, the same frame, no polyline; P = 1 (nothing detected), R = 0
+    none = [ImageDetections(image=d.image, boxes=np.zeros((0, 4))) for d in dets]
+    out = write_report(evaluate(samples, none), tmp_path / "empty", samples=samples, detections=none, title="t")
+    assert out.pr_csv.read_text().strip().count("\n") == 0  # the header only
+    svg = out.pr_svg.read_text(encoding="utf-8")
+    parts = _svg_parts(svg)
+    assert parts["curves"] == {} and parts["points"] == {}
+    assert all(_close([v], [(0.0, 1.0)]) for v in parts["operating"].values()) and len(parts["operating"]) == 2
+    assert "no scored detections: no curve" in svg
+    assert svg.strip() in out.html.read_text(encoding="utf-8")
+    _check_page(out.html.read_text(encoding="utf-8"))
+    assert _frame(svg) == _frame(full.pr_svg.read_text(encoding="utf-8"))  # the same look
+    # every score 1.0: one threshold, one point per protocol, drawn as a dot as well
+    ones = [ImageDetections(image=d.image, boxes=d.boxes, ms=d.ms) for d in dets]
+    out = write_report(evaluate(samples, ones), tmp_path / "one", samples=samples, detections=ones, title="t")
+    parts = _svg_parts(out.pr_svg.read_text(encoding="utf-8"))
+    assert set(parts["curves"]) == set(parts["points"]) == {"iou", "deteval"}
+    for proto in ("iou", "deteval"):
+        assert _close(parts["curves"][proto], [(0.75, 0.6)]) and _close([parts["points"][proto]], [(0.75, 0.6)])
+    assert _frame(out.pr_svg.read_text(encoding="utf-8")) == _frame(full.pr_svg.read_text(encoding="utf-8"))
 
 
 def test_gallery_downscales_big_images(tmp_path, case):
