@@ -351,7 +351,8 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--max-side", type=max_side_arg, metavar="N",
                    help="downscale so the longest side is <= N (default: the preset's, 800 for 'default', "
                         "none for 'paper'; 0 = never)")
-    e.add_argument("--report", metavar="DIR", help="write summary.md/.html, pr_curve.png and a gallery here")
+    e.add_argument("--report", metavar="DIR",
+                   help="write summary.md/.html, pr_curve.svg (and .png with matplotlib) and a gallery here")
     e.add_argument("--detections", metavar="FILE.jsonl",
                    help="score this JSON Lines file (textloc detect --json format) instead of running textloc")
     e.add_argument("--model", metavar="MODEL.npz", help="SVM model file (default: the preset's shipped model)")
