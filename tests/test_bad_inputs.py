@@ -442,7 +442,7 @@ def test_bad_arrays_raise_the_documented_error(loc, case):
 def test_tiny_and_thin_images_work(loc, shape):
     img = np.random.default_rng(0).integers(0, 256, shape, dtype=np.uint8)
     regions = loc.detect(img)
-    assert isinstance(regions, list)
+    assert regions == TextLocalizer(backend="reference").detect(img)  # the OpenCV / NumPy pipeline agrees
     h, w = shape[:2]
     assert all(0 <= r.x and 0 <= r.y and r.x + r.w <= w and r.y + r.h <= h for r in regions)
     assert loc.contains_text(img) is bool(regions)

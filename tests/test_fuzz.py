@@ -422,8 +422,14 @@ def test_fuzz_config(kw):
         loc = TextLocalizer(dataclasses.replace(cfg, features=model.feature_set), model=model)
     except ConfigError:  # this config's other values do not allow the model's feature set
         return
-    regions = loc.detect(_scene())
-    assert isinstance(regions, list)
+    scene = _scene()
+    regions = loc.detect(scene)
+    # the same regions as the OpenCV / NumPy reference of the same pipeline, inside the image, best first
+    assert regions == TextLocalizer(loc.config, model=model, backend="reference").detect(scene)
+    h, w = scene.shape
+    assert all(0 <= r.x and 0 <= r.y and r.x + r.w <= w and r.y + r.h <= h for r in regions)
+    assert [r.score for r in regions] == sorted((r.score for r in regions), reverse=True) or loc.config.group_lines
+    assert all(r.score > loc.config.score_threshold for r in regions)
 
 
 # ------------------------------------------------------------------ image bytes
@@ -496,8 +502,9 @@ def test_every_tikernels_entry_point_is_fuzzed():
     runtime = {"RuntimeInfo", "init", "is_initialized", "runtime_info", "MAX_SEGMENTS",
                "STROKE_STATS"}  # not functions of arrays
     assert set(tikernels.__all__) - runtime <= fuzzed, set(tikernels.__all__) - runtime - fuzzed
-    assert isinstance(tikernels.is_initialized(), bool)
+    info = tikernels.runtime_info()
     for bad in ({"num_threads": 0}, {"num_threads": "2"}, {"num_threads": True}, {"cache_dir": 5}):
         with pytest.raises((TypeError, ValueError, RuntimeError)):
             tikernels.init(**bad)
-    assert isinstance(tikernels.runtime_info(), tikernels.RuntimeInfo)
+    # a refused init leaves the running runtime as it was (a second ti.init would invalidate its fields)
+    assert tikernels.is_initialized() and tikernels.runtime_info() is info
