@@ -42,7 +42,7 @@ import ablation as A  # noqa: E402  (also puts the repository on sys.path)
 
 from textloc import Config, TextLocalizer, training  # noqa: E402
 from textloc._ops import get_ops  # noqa: E402
-from textloc.datasets import _natural_key, read_dataset  # noqa: E402
+from textloc.datasets import natural_key, read_dataset  # noqa: E402
 from textloc.evaluate import evaluate  # noqa: E402
 
 FOLDS = training.VALIDATION_EVERY
@@ -159,7 +159,7 @@ def load_all():
         samples = read_dataset(A.DATA / rel)
         grays = A._load_grays(name, samples)
         by_name = {s.name: g for s, g in zip(samples, grays)}
-        for i, s in enumerate(sorted(samples, key=lambda s: _natural_key(s.name))):
+        for i, s in enumerate(sorted(samples, key=lambda s: natural_key(s.name))):
             items.append((s, by_name[s.name]))
             fold.append(-1 if name == "icdar" else i % FOLDS)
             source.append(name)
