@@ -5,17 +5,16 @@ average), the fused candidate map of Fig. 6 is computed (smoothing S(3,4),
 opening and closing with S(1,5), D = |A - B| (eq. 5), closing of D,
 threshold), its connected components are labelled, the region rules keep
 components with W/H > 1.5 (eq. 8), density area/(W H) > 0.1 (eq. 9) and a
-minimum size, and the 9 Haar-DWT moment features (eqs. 10-12, step 2) are
-computed inside each kept box on the input grey image (the paper's "original
-image", whatever scale the box was found at).
+minimum size, and the features of ``Config.features`` (the 9 Haar-DWT
+moments of eqs. 10-12, step 2, and the additions of :mod:`textloc.features`)
+are computed inside each kept box on the input grey image (the paper's
+"original image", whatever scale the box was found at).
 
 Both polarities are found by construction: B - A is the sum of the white
-top-hat (light strokes) and the black top-hat (dark strokes) at S(1,5).
-Measured (5-fold, ``bench/proto_candidate_variants.py --folds
-polarity:dark polarity:light polarity:split``, DetEval F / IoU F): the
-shipped sum 0.497 / 0.333 (21 features); either top-hat alone 0.440 / 0.320 (dark) and
-0.435 / 0.321 (light); both maps apart, their candidates together, 0.444 /
-0.313.
+top-hat (light strokes) and the black top-hat (dark strokes) at S(1,5); one
+map of both beats either polarity alone and the two maps apart
+(docs/studies/candidate-variants.md).  The choices of the candidate stage:
+docs/studies/candidates.md.
 """
 
 from __future__ import annotations

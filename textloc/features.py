@@ -7,81 +7,26 @@ sub-band LH, HL and HH.  Computed by ``tikernels.dwt_moments`` (one launch
 for all boxes of an image); the definition is
 ``tikernels.reference.dwt_moments`` (PyWavelets + NumPy).
 
-``"extended"``: the 9, then per detail band the mean, standard deviation and
-cube root of the 3rd central moment of the *magnitudes* ``|c|`` (the
-signed moments of LH/HL/HH are near zero on text and background alike; the
-magnitude is the edge energy), then the component's shape: ``log(W/H)``,
-pixel density area/(W H) and height relative to its level's image height.
-The magnitude moments come from the same ``tikernels.dwt_moments`` launch
-(``magnitudes=True``), the rest from :func:`extra_features`.  The
-measurements that justify them are in ``bench/out/ablation.md``.
+``"extended"`` (21, the ``fast`` preset): the 9, then per detail band the
+mean, standard deviation and cube root of the 3rd central moment of the
+*magnitudes* ``|c|`` (the signed moments of LH/HL/HH are near zero on text
+and background alike; the magnitude is the edge energy), then the
+component's shape: ``log(W/H)``, pixel density area/(W H) and height
+relative to its level's image height.  The magnitude moments come from the
+same ``tikernels.dwt_moments`` launch (``magnitudes=True``), the rest from
+:func:`extra_features`.
 
-Tried and not kept: 3 context features, per band the log ratio of the mean
-magnitude inside the box to that in the box grown by its height (a whole
-line stands out of its surroundings, a piece of one does not).  Validation
-DetEval F / IoU F with the shipped default: 0.487 / 0.333 without, 0.469 /
-0.322 with (grown on all sides), 0.479 / 0.325 (grown along the text only).
-Nor the index of the candidate's pyramid level as a 22nd feature (fragments
-are mostly found at full resolution): 5-fold DetEval F / IoU F over the
-training data (``bench/folds.py``) 0.498 / 0.332 with it, 0.497 / 0.333
-without.  Nor 18 spatial features, per detail band
-``log((1 + mean |c| in a strip) / (1 + mean |c| in the box))`` for the
-top, middle and bottom thirds of the box's rows and the left, centre and
-right thirds of its columns (a line has its edge energy in its middle rows
-and spread over its columns; a piece of a character, a frame or two merged
-lines do not), from the same launch with 6 strip rectangles per box
-(commit 1aae37b): on the validation split 0.509 / 0.331 against 0.493 /
-0.326, but 5-fold 0.484 / 0.329 against 0.497 / 0.333 (DetEval F higher in
-1 fold of 5, IoU F in 2), 3.2 instead of 3.5 detections per image.  Nor 8
-gradient features (a prototype outside the package, on the input grey image:
-the magnitude-weighted histogram of unsigned Sobel orientations in 6 bins
-normalised to sum 1, the Canny edge density and the mean gradient magnitude
-relative to the image's, inside the box, the HOG-like cues the issue
-suggests): validation DetEval F / IoU F 0.480 / 0.321 against 0.493 / 0.326
-(MSRA-TD500 part 0.469 / 0.405 against 0.485 / 0.407, AU-MSTR 0.486 / 0.194
-against 0.496 / 0.211), CV F1 of the SVM 0.886 against 0.883.  Nor the 18
-DWT moments computed on the candidate's own pyramid level instead of the
-input image (texture at the stroke scale the level was searched for;
-prototype): 0.487 / 0.317 in place of the input's (CV F1 0.868), 0.481 /
-0.326 alongside them (39 features), against 0.493 / 0.326.  Nor a second
-Haar scale, the 18 moments also on the half-resolution image for every
-candidate: 0.488 / 0.324, or 3 log ratios of the bands' mean |c| at half and
-full resolution: 0.495 / 0.322.  Nor (prototypes, on the input grey image
-inside the box) the 10-bin rotation-invariant uniform LBP histogram (8
-neighbours, radius 1): 0.495 / 0.316; nor the grey level's distribution,
-|skewness|, kurtosis and bimodality coefficient: 0.484 / 0.323, Otsu's
-between-class share of the variance: 0.487 / 0.328, with the relative
-standard deviation: 0.507 / 0.316 (MSRA-TD500 up, AU-MSTR IoU F 0.211 ->
-0.178).  ``"stroke"`` (the default; ``"extended"`` is the ``fast`` preset): the 21, then 4 stroke statistics
-from ``tikernels.stroke_stats`` (one launch for all boxes) inside each box
-on the input grey image: the box's Otsu binarisation with the minority side
-as strokes, the coefficient of variation and the mean relative to the box
+``"stroke"`` (25, the default): the 21, then 4 stroke statistics from
+``tikernels.stroke_stats`` (one launch for all boxes) inside each box on the
+input grey image: the box's Otsu binarisation with the minority side as
+strokes, the coefficient of variation and the mean relative to the box
 height of the stroke widths (twice the 3x3 chamfer distance transform on its
 ridge, the box's outside counting as background) and of the horizontal
 stroke runs (:func:`stroke_features`).  Text has strokes of one width;
-textures, frames and merged blobs do not.  5-fold DetEval F / IoU F over the
-training data (``bench/folds.py``; the row ``+ stroke features`` of
-``bench/RESULTS.md``): 0.515 / 0.350 against 0.497 / 0.333, higher in 5 of
-5 folds on both (MSRA-TD500 0.487 / 0.436 against 0.471 / 0.411, AU-MSTR
-0.541 / 0.229 against 0.521 / 0.222).  The kernel costs a median 0.43 ms
-per MSRA-TD500 test image at longest side 640 (10 boxes, 77,000 pixels);
-``detect()`` stays within its 3 ms target with it (``bench/RESULTS.md``),
-and ``"extended"`` ships as the ``fast`` preset.  (Prototyped first in NumPy / OpenCV, ``bench/proto_stroke_features.py``.)  Tried on top of the 25
-and not kept (5-fold, ``bench/folds.py``'s scoring, scratch prototypes,
-against 0.515 / 0.350): per detail band the log of the mean and standard
-deviation of ``|c|`` over the box's grey standard deviation (contrast-
-normalised edge energy, for faint and blurred text) 0.500 / 0.343, lower in
-5 folds of 5 on DetEval F; the box's grey standard deviation and mean
-relative to the image's 0.503 / 0.338.  Fewer features do not help either:
-without the 6 signed moments of least permutation importance 0.506 /
-0.342, without all signed moments but the three m2 0.506 / 0.343, without
-the density 0.502 / 0.342.  Of the
-shipped default's unmatched validation detections (its SVM trained on the
-training part) most are not mistaken textures but text at the wrong
-granularity: on MSRA-TD500, 75 of 226 detections are pieces of a ground-truth
-line (43 of them inside another detection that matches the line) and 27 are
-not on text; on AU-MSTR, 37 of 114 contain a ground-truth word (a line of
-words, or a word and its plate) and 32 are not on text.
+textures, frames and merged blobs do not.
+
+Measurements, and the feature sets tried and not kept: docs/studies/features.md,
+docs/studies/stroke-features.md and docs/studies/importance.md.
 
 The order is fixed by :data:`FEATURE_SETS`; :data:`FEATURE_VERSION` is stored
 in model files so a model trained on other features is refused.

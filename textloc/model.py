@@ -56,8 +56,8 @@ def signed_log1p(X):
     """``sign(x) * log(1 + |x|)`` per feature.
 
     The moments span many decades (the 3rd central moment reaches 1e6 on
-    text); compressing them before scaling raised the cross-validated F1 on
-    the training candidates from 0.749 to 0.767 (best C, gamma of each).
+    text); compressing them before scaling raises the SVM's cross-validated
+    F1 on the training candidates (docs/studies/features.md).
 
     Examples
     --------

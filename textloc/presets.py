@@ -7,46 +7,34 @@
     threshold, W/H > 1.5 (eq. 8), density > 0.1 (eq. 9), one scale, the 9
     Haar-DWT moment features (eqs. 10-12) and an RBF SVM.  Where the paper is
     silent the choices of :class:`~textloc.config.Config` apply (documented
-    there with their measurements): the smoothing operator (a 3x4 mean),
+    there, measured in docs/studies/candidates.md): the smoothing operator (a 3x4 mean),
     the threshold T = floor(0.8 * Otsu level of D) of the closed D, the
     closing size.  Model: ``textloc/models/textloc_paper_svm.npz``, trained
     with this configuration (``textloc train --preset paper``).
 ``"default"``
-    The best configuration the validation measurements justify
-    (``bench/ablation.py``, table in ``bench/out/ablation.md``): ``Config()``
-    = the paper's chain at three scales (1, 1/2, 1/4, packed), a 3x15
-    closing of D at full resolution and 5x15 at the coarser scales, the
-    size rule (h >= 7, w >= 14, h <= 0.8 H), 25 features (the 9 + moments
-    of |coefficients| + shape + 4 stroke-width and stroke-run statistics,
-    ``features="stroke"``), NMS at IoU 0.5 without the containment
-    rule, output boxes grown by 0.25 / 0.05 of their height along /
-    across the text (``Config.box_pad``), and photos larger than 800 px
-    downscaled to 800 first (``Config.max_side``); its SVM is trained with
-    fragments of characters and lines labelled non-text
-    (``textloc.training.MIN_EXTENT``), pieces of words and lines too
-    (``min_complete`` 0.2, ``textloc.training.label_candidates``), and on
-    all text candidates (``TRAINING_OPTIONS``).  5-fold DetEval F / IoU F
-    over the training images (``bench/folds.py``) 0.529 / 0.352 (the mean
-    of six training seeds 0.525 / 0.354); trained as before 2026-12-15
-    (fragment labels only, 1000 samples per class) 0.515 / 0.350 (mean of
-    six seeds 0.500 / 0.341); with the 21 features of ``"fast"`` and those
-    older labels 0.497 / 0.333 (lower in every fold, on both training
-    sources).  Validation DetEval F / IoU F of the 21-feature
-    chain 0.487 / 0.333 (0.478 / 0.319 with one 5x15 closing, 0.456 /
-    0.281 with the plain labels too, 0.382 / 0.286 without the padding
-    either) vs 0.146 / 0.147 for ``"paper"`` (duplicate rate 0 for both).
+    The most accurate configuration on the training data: ``Config()`` = the
+    paper's chain at three scales (1, 1/2, 1/4, packed), a 3x15 closing of D
+    at full resolution and 5x15 at the coarser scales, the size rule (h >= 7,
+    w >= 14, h <= 0.8 H), 25 features (the 9 + moments of |coefficients| +
+    shape + 4 stroke-width and stroke-run statistics, ``features="stroke"``),
+    NMS at IoU 0.5 without the containment rule, output boxes grown by 0.25 /
+    0.05 of their height along / across the text (``Config.box_pad``), and
+    photos larger than 800 px downscaled to 800 first (``Config.max_side``);
+    its SVM is trained with fragments of characters and lines labelled
+    non-text (``textloc.training.MIN_EXTENT``), pieces of words and lines too
+    (``min_complete`` 0.2, ``textloc.training.label_candidates``), and on all
+    text candidates (``TRAINING_OPTIONS``).  Chosen by docs/studies/ablation.md
+    and docs/studies/folds.md (the choices: docs/studies/candidates.md,
+    features.md, output-stage.md, training-labels.md, working-side.md).
     Model: ``textloc/models/textloc_svm.npz`` (``textloc train --preset
     default``).
 ``"fast"``
     ``"default"`` without the 4 stroke statistics
     (``Config(features="extended")``, 21 features: the default until
     2026-12-14), its SVM trained as the default's: about 0.5 ms less per
-    640-px image (no ``tikernels.stroke_stats`` launch), for a lower F.
-    5-fold over six training seeds 0.505 / 0.340 on average (the default
-    0.525 / 0.354: lower at every seed on both measures; trained as before
-    2026-12-15, 0.485 / 0.327).  Model:
-    ``textloc/models/textloc_fast_svm.npz`` (``textloc train --preset
-    fast``).
+    640-px image (no ``tikernels.stroke_stats`` launch), for a lower F on the training data (see
+    docs/studies/features.md).  Model: ``textloc/models/textloc_fast_svm.npz``
+    (``textloc train --preset fast``).
 
 Examples
 --------
@@ -80,9 +68,8 @@ PRESETS = {
 #: name -> options of ``textloc.training.collect`` and ``train`` its shipped model was trained with
 #: (``textloc train --preset``), where they differ from their defaults: the paper model keeps the
 #: plain cover labels (no fragment rule); the labels of the default and fast models make pieces of
-#: a word or line non-text too (``min_complete``, measured over six training seeds in
-#: ``textloc.training.label_candidates``), and their SVMs learn from all text candidates (4000 per
-#: class at most; the training data holds 2801).
+#: a word or line non-text too (``min_complete``), and their SVMs learn from all text candidates
+#: (4000 per class at most; the training data holds 2801): docs/studies/training-labels.md.
 TRAINING_OPTIONS = {"default": {"min_complete": 0.2, "max_per_class": 4000}, "paper": {"min_extent": 0.0},
                     "fast": {"min_complete": 0.2, "max_per_class": 4000}}
 

@@ -10,27 +10,18 @@
    Annotations are rasterised as their polygons (MSRA-TD500 lines are
    rotated), so "inside" is counted in pixels.  A box with little text in
    much background is a false alarm under both protocols (DetEval wants
-   40 % of a detection on text), so it must be learnt as non-text: with
-   ``NEGATIVE_COVER`` 0.25 instead of 0.1, DetEval F on held-out training
-   images (MSRA-TD500 train[200:], AU-MSTR train[80:], model trained on the
-   rest) went 0.180 -> 0.180 and 0.352 -> 0.384, IoU F 0.221 -> 0.226 and
-   0.142 -> 0.150.  A text box whose short side is less than ``MIN_EXTENT``
-   (0.4) times the height of the text it covers (a piece of a character or
-   line) is non-text too: validation DetEval F / IoU F 0.456 / 0.281 ->
-   0.478 / 0.319 (``label_candidates``).  For the default and fast presets a
-   text box that, padded as ``detect`` pads it, covers less than 0.2 of every
-   ground-truth box (a piece of a word or line) is non-text as well
-   (``--min-complete``; measured over six training seeds in
-   ``label_candidates``).  ``textloc train --preset paper`` uses the plain
-   cover rule (``--min-extent 0``), as its shipped model was trained
-   (``textloc.presets.TRAINING_OPTIONS``).
+   40 % of a detection on text), so it is learnt as non-text.  A text box
+   whose short side is less than ``MIN_EXTENT`` (0.4) times the height of the
+   text it covers (a piece of a character or line) is non-text too.  For the
+   default and fast presets a text box that, padded as ``detect`` pads it,
+   covers less than 0.2 of every ground-truth box (a piece of a word or line)
+   is non-text as well (``--min-complete``).  ``textloc train --preset
+   paper`` uses the plain cover rule (``--min-extent 0``), as its shipped
+   model was trained (``textloc.presets.TRAINING_OPTIONS``).
 3. Classes are balanced by sampling the larger class down to the smaller one
    (seeded), capped at ``max_per_class`` samples each: the number of support
-   vectors grows with the training set.  The default preset's cap (4000) is
-   above its 2801 text candidates, so all of them are used: 1391 support
-   vectors against 589 at 1000, for no measurable cost in ``detect`` (the
-   ratio of per-image median times 1.00, IQR 0.98-1.03, 60 MSRA-TD500
-   training images at 640).
+   vectors grows with the training set.  The default and fast presets' cap
+   (4000) is above their 2801 text candidates, so all of them are used.
    Synthetic hard negatives (:func:`synthetic_negatives`: grilles, stripes,
    gratings, checkerboards, dot and window grids on textured walls; no text)
    fill up to ``synthetic_share`` of the non-text quota: regular man-made
@@ -44,47 +35,11 @@
    its intercept then moved from their prior (one half) to the text share
    of the real labelled candidates (``(n_text + 1) / (n + 2)``), is stored in the model
    (:meth:`textloc.model.SVMModel.probability`, ``TextRegion.probability``).
-   On the validation split's candidates (``bench/calibration.py``, model
-   trained on the rest) the expected calibration error (10 bins) was 0.030
-   with the prior moved, 0.053 without, 0.117 for a plain sigmoid of the
-   decision value; for the SVM of the piece labels and all text candidates
-   (the default since 2026-12-15) 0.027, 0.024 and 0.095 (Brier 0.061,
-   0.061, 0.071): moving the prior no longer pays there, nor costs.
 
-Measured on the fixed validation split (:func:`validation_split`,
-``bench/ablation.py``, DetEval F / IoU F; paper preset unless said): the
-labelling rule 0.5 / 0.25 gives 0.144 / 0.151, a positive cover of 0.3
-0.112 / 0.120, a negative cover of 0.1 0.130 / 0.143; 2000 samples per class
-instead of 1000 0.146 / 0.152 (and twice the support vectors); fixed C=1,
-gamma=0.1 instead of the CV grid 0.157 / 0.165 (CV picks by candidate F1, not
-by detection F: within noise); hard-negative mining (half the non-text
-samples replaced by the highest-scoring unused ones, default preset) 0.382 /
-0.286 -> 0.342 / 0.263, so ``hard_negative_share`` stays 0.  The born-digital
-ICDAR 2013 images (58 % of the text candidates) pay although they are not
-photographs: default preset without them 0.465 / 0.306, with a random 30 % /
-60 % of their candidates 0.468 / 0.312 and 0.481 / 0.323, with all 0.493 /
-0.326 (``/tmp`` script on ``bench/ablation.py``'s cached training set).
-5-fold with the stroke-feature default (``bench/folds.py``, 0.515 / 0.350):
-without ICDAR 2013 0.477 / 0.328, lower in every fold; with training copies
-of every image blurred (Gaussian, sigma 1 px) 0.497 / 0.333, or at 3/4
-scale 0.509 / 0.347; with C and gamma fixed instead of the CV grid (which
-picks gamma = 0.03 on every fold, C = 10 on two and 3 on three) C = 3,
-gamma = 0.03 0.511 / 0.348;
-C = 10, gamma = 0.01 0.509 / 0.344; C = 30, gamma = 0.03 0.503 / 0.340;
-C = 10, gamma = 0.1 0.477 / 0.324.  Those rows are single draws: the seed
-of :func:`train` (its class balancing's sampling and CV folds) moves the
-5-fold F of one configuration as much as most of them differ
-(``bench/folds.py``, rows "training seed"): the shipped default 0.515 /
-0.350 at seed 0, 0.488-0.504 / 0.336-0.343 at seeds 1-5; the ``fast``
-preset 0.497 / 0.333 and 0.480-0.489 / 0.324-0.329 (the stroke features
-are up at every seed).  More samples per class: 2000 0.500-0.511 /
-0.342-0.344 (seeds 0-2), 4000 0.506-0.513 / 0.347-0.348 (seeds 0-1).  With
-the piece labels (``label_candidates``, ``min_complete`` 0.2) and over six
-seeds each: 1000 per class 0.515 / 0.349 on average, 2000 0.522 / 0.353
-(paired by seed +0.007 / +0.0035, up at 6 and 5 of 6), 4000, i.e. all
-text candidates, 0.525 / 0.354 (+0.010 / +0.0045 over 1000, up at 6 and 4
-of 6; MSRA-TD500 +0.0095 / +0.006, AU-MSTR +0.013 / +0.001): the default
-preset's.
+Measurements: the labels, sampling, training data, C / gamma and
+hard-negative mining (``hard_negative_share`` stays 0) in
+docs/studies/training-labels.md; the training seed in
+docs/studies/seed-spread.md; the calibration in docs/studies/calibration.md.
 """
 
 from __future__ import annotations
@@ -123,7 +78,7 @@ GAMMA_GRID = (0.03, 0.1, 0.3, 1.0)
 
 @dataclasses.dataclass(frozen=True)
 class TrainingSet:
-    """Labelled candidate features: ``X`` (n, 9), ``y`` (n,) 0/1, ``groups`` image index."""
+    """Labelled candidate features: ``X`` (n, k) of the config's feature set, ``y`` (n,) 0/1, ``groups`` image index."""
 
     X: np.ndarray
     y: np.ndarray
@@ -162,7 +117,7 @@ def validation_split(samples, *, every: int = VALIDATION_EVERY):
     The samples are put in natural order of their image names (the order
     :func:`textloc.datasets.read_dataset` returns) and every image whose index
     ``% every == 0`` is held out for validation; the rest is for training.
-    ``bench/ablation.py`` applies it to MSRA-TD500 ``train`` (300 images ->
+    ``bench/studies/ablation.py`` applies it to MSRA-TD500 ``train`` (300 images ->
     240 train / 60 validation) and AU-MSTR latin ``train`` (121 -> 96 / 25);
     ICDAR 2013 born-digital (caption text, not the robot's case) is used for
     training only.  No test split is ever used for tuning.
@@ -226,43 +181,21 @@ def label_candidates(boxes: np.ndarray, text: np.ndarray, dont_care: np.ndarray,
     * ``min_extent`` > 0 and its short side is less than ``min_extent`` times
       the mean ``height[0]`` of the text it covers: a fragment of a character
       or line, a false alarm under both protocols that the plain cover rule
-      taught the SVM to accept.  Validation (``bench/ablation.py`` rows 58
-      and 65-67, DetEval F / IoU F): off 0.456 / 0.281 (MSRA-TD500 0.422 /
-      0.337, AU-MSTR 0.495 / 0.195); 0.4 0.478 / 0.319 (0.453 / 0.398, 0.508
-      / 0.206); 0.6 0.475 / 0.319; 0.8 0.470 / 0.317.  0.4 helps both
-      sources on both measures: :data:`MIN_EXTENT`.
+      taught the SVM to accept (:data:`MIN_EXTENT`, 0.4: chosen by
+      docs/studies/training-labels.md).
     * ``max_extent`` > 0 and its height is more than ``max_extent`` times the
-      mean ``height[1]``: lines merged across.  With ``min_extent`` 0.4 (rows
-      68-70): 1.5 0.443 / 0.309, 2 0.451 / 0.302, 3 0.487 / 0.317 (AU-MSTR
-      0.498 / 0.200): not used.
+      mean ``height[1]``: lines merged across (not used: it did not pay, see
+      docs/studies/training-labels.md).
 
     With ``gt_boxes`` (``x, y, w, h`` of the ground-truth boxes that are not
     don't care), a text box is non-text when ``min_complete`` > 0 and, grown
     as ``detect`` grows it (``pad``: ``Config.box_pad``), it covers less than
     ``min_complete`` of every ground-truth box: a piece of a word or line,
     which matches nothing under the IoU protocol and is a split at best under
-    DetEval.  With a perfect verifier (``bench/oracle.py``, the default's
-    candidates on the validation split, MSRA-TD500 DetEval F / IoU F) the
-    training labels give 0.501 / 0.455, with ``min_complete`` 0.3 0.551 /
-    0.526 and 0.5 0.583 / 0.561 (AU-MSTR 0.624 -> 0.628 DetEval F), against
-    0.485 / 0.407 for the shipped SVM (0.498 / 0.439 for the SVM of the piece
-    labels and all text candidates): the verifier, not the candidates, loses
-    most there.  But an SVM trained on those labels does not learn the
-    difference from the features: validation (``bench/ablation.py``) 0.503 /
-    0.338 (0.3), 0.503 / 0.323 (0.5), 0.487 / 0.321 (0.7) against 0.493 /
-    0.326; 5-fold (``bench/folds.py``) 0.499 / 0.335 (0.2), 0.502 / 0.335 (0.3;
-    DetEval F up in 4 folds of 5, IoU F in 2), 0.500 / 0.323 (0.5) against
-    0.497 / 0.333.  With the stroke-feature default and over six training seeds
-    (``bench/folds.py`` rows "training seed"; one seed is not enough, see the
-    module docstring) 0.2 reads 0.515 / 0.349 on average against 0.500 / 0.341:
-    paired by seed +0.015 / +0.008 (up at 5 and 6 of 6 seeds), MSRA-TD500
-    +0.014 / +0.019 (6 and 6 of 6), AU-MSTR +0.010 / -0.003 (4 and 2 of 6): the
-    0.2 of the default and fast presets (``textloc train --min-complete``,
-    ``textloc.presets.TRAINING_OPTIONS``).  Neither did 3 context features
-    (edge energy beside and above / below the box relative to inside, from the
-    same DWT launch) help with it: 0.486 / 0.326 at 0.3, nor NMS containment
-    (``Config.nms_contain``) with it: "score" 0.468 / 0.296, "larger" 0.457 /
-    0.275 (without it 0.468 / 0.305 and 0.445 / 0.264).
+    DetEval.  The default and fast presets use 0.2
+    (``textloc train --min-complete``, ``textloc.presets.TRAINING_OPTIONS``),
+    chosen over six training seeds by docs/studies/training-labels.md (a
+    perfect verifier with these labels: docs/studies/oracle.md).
 
     Examples
     --------
