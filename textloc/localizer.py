@@ -188,9 +188,9 @@ class TextLocalizer:
         Parameters (default: the configuration of ``preset``).
     model : SVMModel or path-like, optional
         The verification SVM (default: the model shipped for ``preset``).
-    preset : {"default", "paper"}
+    preset : {"default", "paper", "fast"}
         Supplies ``config`` and/or ``model`` when they are not given
-        (:mod:`textloc.presets`).
+        (:mod:`textloc.presets`; default ``"default"``).
     backend : {"taichi", "reference"}
         ``"taichi"`` runs the tikernels kernels; ``"reference"`` the same
         pipeline as OpenCV / NumPy / PyWavelets calls (for comparison).
