@@ -154,9 +154,6 @@ EXTRA_SECTIONS = (
      "bench/ablation.py  (validation = every 5th image of MSRA-TD500 train and AU-MSTR train, "
      "`textloc.training.validation_split`; models trained on the rest)"),
     ("folds.md", "5-fold check over all the training data", "bench/folds.py"),
-    ("candidate_variants.md", "Candidate-stage variants (5-fold, prototypes)",
-     "bench/proto_candidate_variants.py --folds polarity:dark polarity:light polarity:split rethresh:1.0 "
-     "rethresh:0.8 --out bench/out/candidate_variants.md"),
     ("working_side.md", "Working resolution on large photos (`Config.max_side`, training data only)",
      "bench/working_side.py"),
     ("seed_spread.md", "The training seed and the test score (MSRA-TD500 test)", "bench/seed_spread.py"),
