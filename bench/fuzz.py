@@ -10,8 +10,8 @@ reproduction seed and the run exits with status 1.
 
 Run::
 
-    nice -n 10 .venv/bin/python bench/fuzz.py                 # >= 10,000 cases
-    .venv/bin/python bench/fuzz.py --cases 500 --only image_bytes
+    nice -n 10 .venv/bin/python -m bench.fuzz                 # >= 10,000 cases
+    .venv/bin/python -m bench.fuzz --cases 500 --only image_bytes
 """
 
 from __future__ import annotations
@@ -21,11 +21,8 @@ import random
 import sys
 import time
 import traceback
-from pathlib import Path
 
-REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO))
-sys.path.insert(0, str(REPO / "tests"))
+from bench._repo import import_from_tests
 
 #: Share of the cases per target (the image decoder and the kernels are cheap; detect is not).
 WEIGHTS = {
@@ -44,7 +41,7 @@ def main(argv=None) -> int:
 
     from hypothesis import given, seed, settings
 
-    import test_fuzz as tf
+    tf = import_from_tests("test_fuzz")
 
     base_seed = args.seed if args.seed is not None else random.randrange(2**31)
     names = [n for n in tf.TARGETS if args.only is None or any(o in n for o in args.only)]
@@ -66,7 +63,7 @@ def main(argv=None) -> int:
             status = "FAILED"
             failed.append(name)
             traceback.print_exc()
-            print(f"  reproduce: .venv/bin/python bench/fuzz.py --only {name.removeprefix('test_fuzz_')} "
+            print(f"  reproduce: .venv/bin/python -m bench.fuzz --only {name.removeprefix('test_fuzz_')} "
                   f"--seed {base_seed} --cases {args.cases}", flush=True)
         ran = sum(tf.CASES.values()) - before
         print(f"  {name.removeprefix('test_fuzz_'):<16} {ran:6d} cases  {time.perf_counter() - t0:7.1f} s  {status}",

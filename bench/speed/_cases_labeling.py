@@ -22,7 +22,7 @@ import numpy as np
 
 import tikernels
 from tikernels import reference
-from _harness import Case
+from bench.speed._harness import Case
 
 
 def _sorted_rows(stats):

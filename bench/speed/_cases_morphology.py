@@ -17,7 +17,7 @@ import numpy as np
 
 import tikernels
 from tikernels import reference as ref
-from _harness import Case
+from bench.speed._harness import Case
 
 GROUP = "morph"
 

@@ -19,7 +19,7 @@ import numpy as np
 
 import tikernels
 from tikernels import reference
-from _harness import Case
+from bench.speed._harness import Case
 
 MEAN_M2 = [0, 1, 3, 4, 6, 7]
 M2, M3 = [1, 4, 7], [2, 5, 8]

@@ -1,4 +1,4 @@
-"""Timing harness shared by the benchmark scripts in ``bench/``.
+"""Timing harness shared by the benchmark scripts in ``bench/speed/`` (and ``bench/results.py``).
 
 Correctness is checked before anything is timed; each case then runs ``ours``
 and its reference alternately (so drift on this shared, noisy machine hits
@@ -19,6 +19,8 @@ import sys
 from pathlib import Path
 import time
 from typing import Any, Callable
+
+from bench._repo import OUT
 
 __all__ = ["Case", "Timing", "run_case", "machine_info", "print_table", "write_json"]
 
@@ -168,7 +170,6 @@ def write_json(path, rows, extra: "dict | None" = None) -> None:
 def write_markdown(name: str, text: str) -> Path:
     """Print ``text`` and save it as ``bench/out/<name>`` (where ``bench/results.py`` picks it up)."""
     print(text)
-    out = Path(__file__).resolve().parent / "out"
-    out.mkdir(exist_ok=True)
-    (out / name).write_text(text + "\n")
-    return out / name
+    OUT.mkdir(parents=True, exist_ok=True)
+    (OUT / name).write_text(text + "\n")
+    return OUT / name

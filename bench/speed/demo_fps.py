@@ -2,7 +2,7 @@
 
 Usage::
 
-    python bench/demo_fps.py [--runs 5] [--frames 600] [--preset default|paper] [--no-browser] [--json OUT.json]
+    python -m bench.speed.demo_fps [--runs 5] [--frames 600] [--preset default|paper] [--no-browser] [--json OUT.json]
 
 The loop is ``textloc.live.run`` exactly as ``textloc demo`` runs it: capture
 thread (synthetic source + grey conversion), detection (default preset,
@@ -34,16 +34,11 @@ import tempfile
 import time
 from pathlib import Path
 
-HERE = Path(__file__).resolve().parent
-REPO = HERE.parent
-sys.path[:0] = [str(HERE), str(REPO)]
+import cv2
 
-from _harness import machine_info, write_markdown  # noqa: E402
-
-import cv2  # noqa: E402
-
-from textloc.live import LiveServer, SynthSource, VideoOutput, make_localizer, run  # noqa: E402
-from textloc.tracking import Tracker  # noqa: E402
+from bench.speed._harness import machine_info, write_markdown
+from textloc.live import LiveServer, SynthSource, VideoOutput, make_localizer, run
+from textloc.tracking import Tracker
 
 TARGETS = {"--output": 100.0, "--serve": 60.0, "--serve, every frame": 60.0}
 
@@ -142,7 +137,7 @@ def main(argv=None) -> int:
                 browser.quit()
     load1 = os.getloadavg()
     lines = [f"Live demo loop, `synth:` 640x480, preset {args.preset!r}, tracking on; {args.runs} runs x {args.frames} frames "
-             f"per mode, modes alternating (`bench/demo_fps.py`). Load average before/after: "
+             f"per mode, modes alternating (`bench/speed/demo_fps.py`). Load average before/after: "
              f"{load0[0]:.2f} / {load1[0]:.2f} on {os.cpu_count()} cores (shared machine).",
              "",
              "| mode | frames/s median | min - max | detect ms (median) | latency ms (median) | MJPEG frames/s | target | met |",

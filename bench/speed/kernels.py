@@ -2,14 +2,14 @@
 
 Usage::
 
-    python bench/kernels.py [--sizes 640x480,1920x1080] [--runs 30] [--json OUT.json]
-                            [--only GROUP] [--image PATH]
+    python -m bench.speed.kernels [--sizes 640x480,1920x1080] [--runs 30] [--json OUT.json]
+                                  [--only GROUP] [--image PATH]
 
 For each input size, each case first checks that the Taichi kernel and its
 reference (``tikernels.reference``) agree, then times both alternately,
 ``--runs`` times after warm-up, and prints median, inter-quartile range, the
 ratio ours / reference and the first-call (JIT or offline-cache) time.  Losses
-are printed like wins.  The cases live in ``bench/_cases_*.py``; each module
+are printed like wins.  The cases live in ``bench/speed/_cases_*.py``; each module
 has ``cases(gray, size_name) -> list[Case]``.
 
 The input is a real photograph when ``../shared/data`` is present (the first
@@ -26,17 +26,16 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-HERE = Path(__file__).resolve().parent
-REPO = HERE.parent
-sys.path[:0] = [str(HERE), str(REPO)]
+from bench._repo import DATA, REPO
+from bench.speed._harness import machine_info, print_table, run_case, write_json
 
-from _harness import machine_info, print_table, run_case, write_json  # noqa: E402
+HERE = Path(__file__).resolve().parent
 
 GROUPS = sorted(p.stem[len("_cases_"):] for p in HERE.glob("_cases_*.py"))
 
 
 def default_image() -> Path:
-    shared = REPO.parent / "shared" / "data" / "msra-td500" / "train" / "images"
+    shared = DATA / "msra-td500" / "train" / "images"
     if shared.is_dir():
         imgs = sorted(shared.iterdir())
         if imgs:
@@ -69,7 +68,7 @@ def main(argv=None) -> int:
         w, h = (int(v) for v in size.lower().split("x"))
         gray = load_gray(image, w, h)
         for group in args.only or GROUPS:
-            mod = importlib.import_module(f"_cases_{group}")
+            mod = importlib.import_module(f"bench.speed._cases_{group}")
             for case in mod.cases(gray, f"{w}x{h}"):
                 rows.append(run_case(case, runs=args.runs, warmup=args.warmup))
     info = machine_info()

@@ -2,7 +2,7 @@
 
 Usage::
 
-    python bench/pipeline.py [--data DIR] [--max-side 640] [--repeats 5] [--json OUT.json] [--startup-runs 5]
+    python -m bench.speed.pipeline [--data DIR] [--max-side 640] [--repeats 5] [--json OUT.json] [--startup-runs 5]
 
 The reference is the identical driver (same region rules, NMS and SVM) with
 the three kernel calls done by ``tikernels.reference`` (OpenCV morphology and
@@ -33,13 +33,10 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-HERE = Path(__file__).resolve().parent
-REPO = HERE.parent
-sys.path[:0] = [str(HERE), str(REPO)]
+from bench._repo import DATA, REPO, import_from_tests
+from bench.speed._harness import _pinned, machine_info
 
-from _harness import _pinned, machine_info  # noqa: E402
-
-DEFAULT_DATA = REPO.parent / "shared" / "data" / "msra-td500" / "test"
+DEFAULT_DATA = DATA / "msra-td500" / "test"
 
 STARTUP = r"""
 import time, sys
@@ -65,9 +62,7 @@ def load_images(data: Path, max_side: int):
                 img = cv2.resize(img, (round(img.shape[1] * s), round(img.shape[0] * s)), interpolation=cv2.INTER_AREA)
             imgs.append(img)
         return imgs, str(data)
-    sys.path.insert(0, str(REPO / "tests"))
-    from _synth import text_scene
-
+    text_scene = import_from_tests("_synth").text_scene
     return [cv2.cvtColor(text_scene(i, dark_text=bool(i % 2))[0], cv2.COLOR_GRAY2BGR) for i in range(40)], \
         "synthetic scenes (tests/_synth.py), ../shared/data absent"
 

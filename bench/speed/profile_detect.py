@@ -2,14 +2,14 @@
 
 Usage::
 
-    python bench/profile_detect.py [--data DIR] [--max-side 640] [--repeats 3]
+    python -m bench.speed.profile_detect [--data DIR] [--max-side 640] [--repeats 3]
 
 1. Launch overhead: a trivial kernel with two NumPy arrays and two ints,
    launched through Taichi's own ``kernel(*args)`` and through
    ``tikernels._runtime.launch`` (the fast path after the first call);
    median of 3000 launches each, after warm-up.
 2. detect(): the images (default: MSRA-TD500 test at longest side 640, decoding
-   and resizing excluded, as in ``bench/pipeline.py``) are detected
+   and resizing excluded, as in ``bench/speed/pipeline.py``) are detected
    ``--repeats`` times; per image (mean), the time inside each kernel family's
    launches (the compiled C++ launch), the host-side Python around those
    launches (validation, buffers), and everything else (grey conversion,
@@ -34,14 +34,9 @@ from pathlib import Path
 
 import numpy as np
 
-HERE = Path(__file__).resolve().parent
-REPO = HERE.parent
-sys.path[:0] = [str(HERE), str(REPO)]
-
-from pipeline import DEFAULT_DATA, load_images  # noqa: E402
-
-import tikernels  # noqa: E402
-from tikernels import _runtime  # noqa: E402
+from bench.speed.pipeline import DEFAULT_DATA, load_images
+import tikernels
+from tikernels import _runtime
 
 
 def launch_overhead(n=3000):

@@ -20,8 +20,8 @@ the run fails (exit status 1) when the growth is >= ``--limit-mb`` (5 MB).
 
 Run (low priority; the machine is shared)::
 
-    nice -n 10 .venv/bin/python bench/soak.py            # 10,000 frames
-    .venv/bin/python bench/soak.py --frames 500 --warmup 100   # quick check
+    nice -n 10 .venv/bin/python -m bench.speed.soak            # 10,000 frames
+    .venv/bin/python -m bench.speed.soak --frames 500 --warmup 100   # quick check
 """
 
 from __future__ import annotations
@@ -37,11 +37,9 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO))
-sys.path.insert(0, str(REPO / "tests"))
+from bench import _repo
 
-DATA = Path(os.environ.get("TEXTLOC_DATA", REPO.parent / "shared" / "data"))
+DATA = Path(os.environ.get("TEXTLOC_DATA", _repo.DATA))
 SPLITS = ("msra-td500/train/images", "au-mstr-latin/train/images")
 
 
@@ -76,8 +74,8 @@ def real_pool(n: int, rng) -> list:
 
 
 def synthetic_pool(n: int, rng) -> list:
-    from _synth import blank, grille, noise, stripes, text_scene
-
+    synth = _repo.import_from_tests("_synth")
+    blank, grille, noise, stripes, text_scene = synth.blank, synth.grille, synth.noise, synth.stripes, synth.text_scene
     pool = []
     for k in range(n):
         h, w = int(rng.integers(120, 721)), int(rng.integers(160, 961))

@@ -1,0 +1,1 @@
+"""Speed and memory benchmarks: ``python -m bench.speed.<script> --help`` from the repository root."""
