@@ -2,12 +2,13 @@
 
 Usage::
 
-    nice .venv/bin/python bench/ablation.py [--rows NAME ...] [--out bench/out/ablation.md]
+    nice .venv/bin/python -m bench.studies.ablation [--rows NAME ...] [--out bench/out/ablation.md]
 
-Split (``textloc.training.validation_split``): every 5th image (sorted index
-% 5 == 0) of MSRA-TD500 ``train`` (60 of 300) and AU-MSTR latin ``train`` (25
-of 121) is the validation set; the other 240 + 96 images and all 410 ICDAR
-2013 born-digital images train the SVM.  MSRA-TD500 ``test`` is never read.
+Split (``textloc.training.validation_split``, as in :mod:`bench.studies._common`):
+every 5th image (sorted index % 5 == 0) of MSRA-TD500 ``train`` (60 of 300) and
+AU-MSTR latin ``train`` (25 of 121) is the validation set; the other 240 + 96
+images and all 410 ICDAR 2013 born-digital images train the SVM.  MSRA-TD500
+``test`` is never read.
 
 Each row is one change to the row it names as its base (``vs``): candidates
 are extracted with the row's :class:`textloc.Config` on the training part,
@@ -28,34 +29,18 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import hashlib
 import json
 import sys
 import time
 from pathlib import Path
 
-import cv2
 import numpy as np
 
-HERE = Path(__file__).resolve().parent
-REPO = HERE.parent
-sys.path.insert(0, str(REPO))
-
-from textloc import Config, TextLocalizer  # noqa: E402
-from textloc._image import fit_max_side  # noqa: E402
-from textloc._ops import get_ops  # noqa: E402
-from textloc.datasets import read_dataset  # noqa: E402
-from textloc.evaluate import ImageDetections, evaluate  # noqa: E402
-from textloc.features import FEATURE_VERSION, feature_names  # noqa: E402
-from textloc import training  # noqa: E402
-from textloc.presets import training_options  # noqa: E402
-
-#: How the shipped default's SVM is trained (``textloc train --preset default``): labels and samples per class.
-SHIPPED_TRAINING = training_options("default")
-
-DATA = REPO.parent / "shared" / "data"
-CACHE = Path("/tmp/textloc_ablation")
-MAX_SIDE = 640
+from bench.studies._common import (OUT, Row, load_data, synthetic_set, train_options, training_items, training_set,
+                                   validate)
+from textloc import Config, TextLocalizer, training
+from textloc._ops import get_ops
+from textloc.evaluate import evaluate
 
 # Spelled out (not Config() / Config.paper()) so that the rows keep meaning what was measured when the
 # defaults change.  PAPER is the paper preset with NMS on (row "NMS off" is the paper preset itself);
@@ -65,15 +50,6 @@ PAPER = Config(scales=(1.0,), min_height=1, min_width=1, max_height_fraction=1.0
                box_pad=(0.0, 0.0))
 CURRENT = Config(scales=(1.0, 0.5, 0.25), min_height=6, min_width=12, close_size=(3, 9), first_close_size=None,
                  features="paper", nms=True, nms_contain="larger", group_lines=False, box_pad=(0.0, 0.0))
-
-
-@dataclasses.dataclass
-class Row:
-    name: str
-    config: Config
-    vs: str = ""
-    train: dict = dataclasses.field(default_factory=dict)
-    note: str = ""
 
 
 def rows():
@@ -201,7 +177,7 @@ def rows():
         ("coarse-level closing 5x21", {"close_size": (5, 21)}, {}),
         ("hard negatives 50%", {}, {"hard_negative_share": 0.5}),
         ("labels: negative cover 0.1", {}, {"negative": 0.1}))]
-    # chosen by the 5-fold check of bench/folds.py
+    # chosen by the 5-fold check of bench/studies/folds.py
     out += [Row("shipped default + size rule h>=7, w>=14 = new shipped default", r(S, min_height=7, min_width=14), vs, fl)]
     # training.label_candidates(min_complete=): a text box that covers < k of every ground-truth box is non-text
     N = r(S, min_height=7, min_width=14)
@@ -211,121 +187,7 @@ def rows():
     return out
 
 
-# -- data ------------------------------------------------------------------------------------------
-
-def _load_grays(name, samples):
-    CACHE.mkdir(parents=True, exist_ok=True)
-    path = CACHE / f"grays_{name}_{MAX_SIDE}.npz"
-    if path.exists():
-        with np.load(path) as z:
-            return [(z[f"g{i}"], float(z[f"s{i}"][0])) for i in range(len(samples))]
-    out = []
-    for s in samples:
-        img = cv2.imread(str(s.image), cv2.IMREAD_GRAYSCALE | cv2.IMREAD_IGNORE_ORIENTATION)
-        g = fit_max_side(img, MAX_SIDE)
-        out.append((g, g.shape[1] / img.shape[1]))
-    np.savez(path, **{f"g{i}": g for i, (g, _) in enumerate(out)}, **{f"s{i}": np.array([s]) for i, (_, s) in enumerate(out)})
-    return out
-
-
-def load_data():
-    sets = {}
-    for name, rel in (("msra", "msra-td500/train"), ("au", "au-mstr-latin/train"), ("icdar", "icdar2013-born-digital")):
-        samples = read_dataset(DATA / rel)
-        grays = _load_grays(name, samples)
-        by_name = {s.name: g for s, g in zip(samples, grays)}
-        if name == "icdar":
-            tr, va = samples, []
-        else:
-            tr, va = training.validation_split(samples)
-        sets[name] = ([(s, by_name[s.name]) for s in tr], [(s, by_name[s.name]) for s in va])
-    return sets
-
-
-def training_items(sets):
-    """The training part of the split: MSRA-TD500 and AU-MSTR minus validation, and all ICDAR 2013."""
-    return [it for name in ("msra", "au", "icdar") for it in sets[name][0]]
-
-
 # -- one row ---------------------------------------------------------------------------------------
-
-def _key(config, extra):
-    """Cache key of a training set: what training depends on (``Config.training_dict``), the feature
-    columns (a prototype's set may change under the same name) and ``extra``."""
-    blob = json.dumps([config.training_dict(), list(feature_names(config.features)), extra, FEATURE_VERSION],
-                      sort_keys=True).encode()
-    return hashlib.sha1(blob).hexdigest()[:16]
-
-
-def training_set(config, train_items, positive, negative, ops, min_extent=0.0, max_extent=0.0, *, tag="",
-                 min_complete=0.0):
-    """Labelled candidates of ``train_items`` (groups = index into them), cached per configuration; ``tag``
-    names an item list other than the split's training part (``bench/folds.py``: all the images)."""
-    extra = ([tag] if tag else []) + [positive, negative] + ([min_extent] if min_extent else []) + \
-        ([max_extent] if max_extent else []) + ([["complete", min_complete]] if min_complete else [])
-    path = CACHE / f"ts_{_key(config, extra)}.npz"
-    if path.exists():
-        with np.load(path) as z:
-            return training.TrainingSet(z["X"], z["y"], z["groups"], int(z["n"][0]), int(z["n"][1]))
-    samples = [s for s, _ in train_items]
-    ts = training.collect_images(samples, (g for _, g in train_items), config, ops, positive=positive,
-                                 negative=negative, min_extent=min_extent,
-                                 max_extent=max_extent, min_complete=min_complete)
-    np.savez(path, X=ts.X, y=ts.y, groups=ts.groups, n=np.array([ts.n_images, ts.n_ambiguous]))
-    return ts
-
-
-def synthetic_set(config, n, ops):
-    if n == 0:
-        return None
-    path = CACHE / f"syn_{_key(config, n)}.npy"
-    if path.exists():
-        return np.load(path)
-    X = training.collect_synthetic(n, config, seed=1, backend=ops.name)
-    np.save(path, X)
-    return X
-
-
-def emit(lines, out):
-    """Print the report ``lines`` and write them to the file ``out``."""
-    text = "\n".join(lines)
-    print(text)
-    Path(out).parent.mkdir(parents=True, exist_ok=True)
-    Path(out).write_text(text + "\n")
-
-
-def shipped_model(config, sets, ops):
-    """The SVM for ``config`` trained as the shipped default is (its labelling rule, synthetic
-    negatives, CV grid) on the training part of the split."""
-    train_items = training_items(sets)
-    ts = training_set(config, train_items, training.POSITIVE_COVER, training.NEGATIVE_COVER, ops,
-                      SHIPPED_TRAINING["min_extent"], min_complete=SHIPPED_TRAINING["min_complete"])
-    return training.train(ts, synthetic=synthetic_set(config, 400, ops), show_progress=False,
-                          max_per_class=SHIPPED_TRAINING["max_per_class"], metadata={"config": config.to_dict()})[0]
-
-
-def validate(loc, val_items):
-    dets, samples = [], []
-    loc.warmup()
-    for s, (g, scale) in val_items:
-        t0 = time.perf_counter()
-        regions = loc.detect(g)
-        ms = (time.perf_counter() - t0) * 1e3
-        f = 1.0 / scale
-        dets.append(ImageDetections(image=str(s.image), boxes=[[r.x * f, r.y * f, r.w * f, r.h * f] for r in regions],
-                                    scores=[r.score for r in regions], ms=ms))
-        samples.append(s)
-    return samples, dets
-
-
-def train_options(row):
-    """How a row's SVM is trained: ``textloc train``'s defaults (plain cover labels) updated by ``row.train``."""
-    t = dict(positive=training.POSITIVE_COVER, negative=training.NEGATIVE_COVER, max_per_class=1000,
-             synthetic=400, synthetic_share=0.2, hard_negative_share=0.0, min_extent=0.0, max_extent=0.0, min_complete=0.0,
-             c_grid=training.C_GRID, gamma_grid=training.GAMMA_GRID)
-    t.update(row.train)
-    return t
-
 
 def run_row(row, sets, ops):
     t = train_options(row)
@@ -429,7 +291,7 @@ def timing(names, sets, ops, repeats=5):
 
 
 PREAMBLE = [
-    "# Ablation on the validation split of the training data (`bench/ablation.py`)",
+    "# Ablation on the validation split of the training data (`bench/studies/ablation.py`)",
     "",
     "Validation: every 5th image (sorted index % 5 == 0) of MSRA-TD500 train (60) and AU-MSTR latin train (25),",
     "`textloc.training.validation_split`; the SVM of each row is trained as `textloc train` does on the other",
@@ -439,7 +301,7 @@ PREAMBLE = [
     "(`paper` = row 0; `current default` = the default before this study; `B` = pyramid + extended + close 5x15;",
     "`default` = row 43, the shipped default before box padding; row 58 the padded default, shipped before",
     "fragment labels; row 65 adds those; row 80 the default of stop 12; row 101 the shipped default, chosen by",
-    "the 5-fold check of `bench/folds.py`). ms/img: median time",
+    "the 5-fold check of `bench/studies/folds.py`). ms/img: median time",
     "of `detect` on the 640-px grey image, one run per image",
     "on a shared 2-core machine while other jobs ran: rough (see timing.md for a careful measurement).",
     "With 85 images, F differences below ~0.02 are noise.",
@@ -461,8 +323,8 @@ def fmt(i, r):
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--rows", nargs="*", help="substrings of row names to run (default: all)")
-    ap.add_argument("--out", default=str(HERE / "out" / "ablation.md"))
-    ap.add_argument("--json", default=str(HERE / "out" / "ablation.json"))
+    ap.add_argument("--out", default=str(OUT / "ablation.md"))
+    ap.add_argument("--json", default=str(OUT / "ablation.json"))
     ap.add_argument("--backend", default="taichi", choices=("taichi", "reference"))
     ap.add_argument("--importance", metavar="ROW", help="permutation importance study for the row named ROW")
     ap.add_argument("--timing", nargs="+", metavar="ROW", help="careful ms/image of the rows named ROW")
@@ -474,13 +336,13 @@ def main(argv=None) -> int:
     if args.timing:
         text = timing(args.timing, sets, ops)
         print(text)
-        (HERE / "out" / "timing.md").write_text(text + "\n")
+        (OUT / "timing.md").write_text(text + "\n")
         return 0
     if args.importance:
         row = next(r for r in rows() if r.name == args.importance)
         text = importance(row, sets, ops)
         print(text)
-        (HERE / "out" / "importance.md").write_text(text + "\n")
+        (OUT / "importance.md").write_text(text + "\n")
         return 0
     chosen = [r for r in rows() if not args.rows or any(k in r.name for k in args.rows)]
     prev = {}

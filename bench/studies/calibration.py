@@ -2,9 +2,9 @@
 
 Usage::
 
-    nice .venv/bin/python bench/calibration.py [--out bench/out/calibration.md]
+    nice .venv/bin/python -m bench.studies.calibration [--out bench/out/calibration.md]
 
-The default preset's SVM is trained as in ``bench/ablation.py`` (the shipped
+The default preset's SVM is trained as in ``bench/studies/ablation.py`` (the shipped
 default's labelling rule) on the training part of the fixed validation split
 (``textloc.training.validation_split``) and all ICDAR 2013 born-digital
 images; its calibration is what ``textloc train`` stores.  On the 85
@@ -30,19 +30,14 @@ from __future__ import annotations
 import argparse
 import math
 import sys
-from pathlib import Path
 
 import numpy as np
 
-HERE = Path(__file__).resolve().parent
-sys.path.insert(0, str(HERE))
-
-import ablation as A  # noqa: E402  (also puts the repository on sys.path)
-
-from textloc import Config, TextLocalizer, training  # noqa: E402
-from textloc._ops import get_ops  # noqa: E402
-from textloc.evaluate import deteval, match_iou  # noqa: E402
-from textloc.model import logistic  # noqa: E402
+from bench.studies._common import OUT, emit, load_data, shipped_model
+from textloc import Config, TextLocalizer, training
+from textloc._ops import get_ops
+from textloc.evaluate import deteval, match_iou
+from textloc.model import logistic
 
 BINS = np.linspace(0.0, 1.0, 11)
 
@@ -59,12 +54,12 @@ def ece(p, y):
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--out", default=str(HERE / "out" / "calibration.md"))
+    ap.add_argument("--out", default=str(OUT / "calibration.md"))
     args = ap.parse_args(argv)
     ops = get_ops("taichi")
-    sets = A.load_data()
+    sets = load_data()
     config = Config()
-    model = A.shipped_model(config, sets, ops)
+    model = shipped_model(config, sets, ops)
     cal = model.metadata["calibration"]
     val = sets["msra"][1] + sets["au"][1]
 
@@ -75,7 +70,7 @@ def main(argv=None) -> int:
     maps = {"stored (Platt, prior moved)": model.probability(s),
             "Platt, prior not moved": logistic(cal["a"] * s + cal["b"] - shift),
             "plain 1 / (1 + exp(-score))": logistic(s)}
-    lines = [f"Calibration of the default preset's score on the validation split (`bench/calibration.py`): "
+    lines = [f"Calibration of the default preset's score on the validation split (`bench/studies/calibration.py`): "
              f"SVM trained on the rest of the training data, calibration a = {cal['a']:.4f}, b = {cal['b']:.4f}, "
              f"text prior {cal['prior']:.3f}.", "",
              f"Candidates of the {len(val)} validation images labelled as for training: {len(y)} "
@@ -109,7 +104,7 @@ def main(argv=None) -> int:
               "credit |", "|---|---|---|---|---|"]
     lines += [f"| {BINS[k]:.1f}-{BINS[k + 1]:.1f} | {int(np.sum(b == k))} | {probs[b == k].mean():.3f} | "
               f"{iou_hit[b == k].mean():.3f} | {det_hit[b == k].mean():.3f} |" for k in range(10) if np.any(b == k)]
-    A.emit(lines, args.out)
+    emit(lines, args.out)
     return 0
 
 

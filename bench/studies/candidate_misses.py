@@ -2,7 +2,7 @@
 
 Usage::
 
-    .venv/bin/python bench/candidate_misses.py [--config-json '{"split_close": [1, 9]}']
+    .venv/bin/python -m bench.studies.candidate_misses [--config-json '{"split_close": [1, 9]}']
 
 For every non-don't-care ground-truth box of the validation images
 (``textloc.training.validation_split`` of MSRA-TD500 ``train`` and AU-MSTR
@@ -26,23 +26,18 @@ import collections
 import dataclasses
 import json
 import sys
-from pathlib import Path
 
 import cv2
 import numpy as np
 
-REPO = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(REPO))
-
-from textloc import Config  # noqa: E402
-from textloc._image import fit_max_side, to_gray  # noqa: E402
-from textloc._ops import get_ops  # noqa: E402
-from textloc.candidates import extract_candidates  # noqa: E402
-from textloc.datasets import read_dataset  # noqa: E402
-from textloc.evaluate import iou_matrix  # noqa: E402
-from textloc.training import validation_split  # noqa: E402
-
-DATA = REPO.parent / "shared" / "data"
+from bench.studies._common import DATA
+from textloc import Config
+from textloc._image import fit_max_side, to_gray
+from textloc._ops import get_ops
+from textloc.candidates import extract_candidates
+from textloc.datasets import read_dataset
+from textloc.evaluate import iou_matrix
+from textloc.training import validation_split
 
 
 def no_rules(config):

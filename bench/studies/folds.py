@@ -2,14 +2,14 @@
 
 Usage::
 
-    nice .venv/bin/python bench/folds.py [--rows NAME ...] [--out bench/out/folds.md]
+    nice .venv/bin/python -m bench.studies.folds [--rows NAME ...] [--out bench/out/folds.md]
 
-``bench/ablation.py`` scores each row on one fixed validation split (85
+``bench/studies/ablation.py`` scores each row on one fixed validation split (85
 images), so its F differences below ~0.02 are noise.  Here a row is
 cross-validated over the 421 images of MSRA-TD500 ``train`` and AU-MSTR
 latin ``train``: fold k holds out the images whose sorted index % 5 == k in
 each (fold 0 is ``textloc.training.validation_split``), the SVM is trained
-exactly as in ``bench/ablation.py`` on the other four folds and all ICDAR
+exactly as in ``bench/studies/ablation.py`` on the other four folds and all ICDAR
 2013 born-digital images, and the held-out detections of the five folds are
 pooled and scored with :func:`textloc.evaluate.evaluate`.  The spread is
 the standard deviation of the five folds' own F.  MSRA-TD500 ``test`` is
@@ -35,15 +35,12 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-HERE = Path(__file__).resolve().parent
-sys.path.insert(0, str(HERE))
-
-import ablation as A  # noqa: E402  (also puts the repository on sys.path)
-
-from textloc import Config, TextLocalizer, training  # noqa: E402
-from textloc._ops import get_ops  # noqa: E402
-from textloc.datasets import _natural_key, read_dataset  # noqa: E402
-from textloc.evaluate import evaluate  # noqa: E402
+from bench.studies._common import (DATA, OUT, Row, load_grays, synthetic_set, train_options, training_set,
+                                   validate)
+from textloc import Config, TextLocalizer, training
+from textloc._ops import get_ops
+from textloc.datasets import natural_key, read_dataset
+from textloc.evaluate import evaluate
 
 FOLDS = training.VALIDATION_EVERY
 FL = {"min_extent": training.MIN_EXTENT}  # the labelling rule of the defaults until 2026-12-15 (fragments)
@@ -53,11 +50,11 @@ def rows():
     S = Config(min_height=6, min_width=12, features="extended")  # the shipped default of stop 12 (spelled out: defaults change)
     r = dataclasses.replace
     base = "stop-12 default (h>=6, w>=12)"
-    out = [A.Row(base, S, "", FL)]
+    out = [Row(base, S, "", FL)]
     fast_note = " = fast (the default until 2026-12-14, the fast preset until 2026-12-15)"
-    out += [A.Row(f"size rule h>={h}, w>={w}" + (fast_note if (h, w) == (7, 14) else ""),
+    out += [Row(f"size rule h>={h}, w>={w}" + (fast_note if (h, w) == (7, 14) else ""),
                   r(S, min_height=h, min_width=w), base, FL) for h, w in ((8, 16), (8, 12), (7, 14), (8, 20), (10, 20))]
-    out += [A.Row(name, r(S, **kw), base, {**FL, **tr}) for name, kw, tr in (
+    out += [Row(name, r(S, **kw), base, {**FL, **tr}) for name, kw, tr in (
         ("box padding 0.3 along, 0.05 across", {"box_pad": (0.3, 0.05)}, {}),
         ("box padding 0.2 along, 0.1 across", {"box_pad": (0.2, 0.1)}, {}),
         ("no synthetic negatives", {}, {"synthetic": 0}),
@@ -65,13 +62,13 @@ def rows():
         ("NMS IoU 0.4", {"nms_iou": 0.4}, {}))]
     D = r(S, min_height=7, min_width=14)
     shipped = "size rule h>=7, w>=14 = fast (the default until 2026-12-14, the fast preset until 2026-12-15)"
-    out += [A.Row(f"fast + max height fraction {f:g}", r(D, max_height_fraction=f), shipped, FL)
+    out += [Row(f"fast + max height fraction {f:g}", r(D, max_height_fraction=f), shipped, FL)
             for f in (0.5, 0.3)]
-    out += [A.Row(f"fast, labels: pieces (cover < {k:g} of every GT box) non-text", D, shipped,
+    out += [Row(f"fast, labels: pieces (cover < {k:g} of every GT box) non-text", D, shipped,
                   {**FL, "min_complete": k}) for k in (0.2, 0.3, 0.5)]
     DS, ds = r(D, features="stroke"), "fast + stroke features = stroke default (shipped until 2026-12-15)"
-    out += [A.Row(ds, DS, shipped, FL)]
-    out += [A.Row(f"stroke default, {name}", r(DS, **kw), ds, FL) for name, kw in (
+    out += [Row(ds, DS, shipped, FL)]
+    out += [Row(f"stroke default, {name}", r(DS, **kw), ds, FL) for name, kw in (
         ("score > -0.3", {"score_threshold": -0.3}),
         ("score > -0.15", {"score_threshold": -0.15}),
         ("score > 0.15", {"score_threshold": 0.15}),
@@ -80,14 +77,14 @@ def rows():
         ("box padding 0.3 along, 0.05 across", {"box_pad": (0.3, 0.05)}),
         ("box padding 0.2 along, 0.05 across", {"box_pad": (0.2, 0.05)}),
         ("box padding 0.25 along, 0.1 across", {"box_pad": (0.25, 0.1)}))]
-    out += [A.Row(name, r(D, **kw), shipped, FL) for name, kw in (
+    out += [Row(name, r(D, **kw), shipped, FL) for name, kw in (
         ("fast, opening / closing element S(1,3)", {"se_size": (1, 3)}),
         ("fast, opening / closing element S(1,7)", {"se_size": (1, 7)}),
         ("fast, smoothing S(3,3)", {"smooth_size": (3, 3)}),
         ("fast, smoothing S(2,3)", {"smooth_size": (2, 3)}),
         ("fast, 4-connected labelling", {"connectivity": 4}))]
     # 2026-12-14, second session: candidate-stage and training variants on the stroke-feature default
-    out += [A.Row(f"stroke default, {name}", r(DS, **kw), ds, {**FL, **tr}) for name, kw, tr in (
+    out += [Row(f"stroke default, {name}", r(DS, **kw), ds, {**FL, **tr}) for name, kw, tr in (
         ("W/H > 1.2 (eq. 8 relaxed)", {"min_aspect": 1.2}, {}),
         ("W/H > 1.0", {"min_aspect": 1.0}, {}),
         ("T = 0.7 Otsu(D)", {"threshold_factor": 0.7}, {}),
@@ -105,31 +102,31 @@ def rows():
         ("trained on the images and their blurred copies (Gaussian, sigma 1)", {}, {"augment": ("blur",)}),
         ("trained on the images and their 3/4-scale copies", {}, {"augment": ("scale0.75",)}))]
     # the noise of training: the same rows with other seeds of textloc.training.train (seed 0 above)
-    out += [A.Row(f"stroke default, training seed {k}", DS, ds, {**FL, "seed": k}) for k in range(1, 6)]
-    out += [A.Row(f"fast, training seed {k}", D, shipped, {**FL, "seed": k}) for k in range(1, 6)]
-    out += [A.Row(f"stroke default, {n} samples per class, training seed {k}", DS, ds,
+    out += [Row(f"stroke default, training seed {k}", DS, ds, {**FL, "seed": k}) for k in range(1, 6)]
+    out += [Row(f"fast, training seed {k}", D, shipped, {**FL, "seed": k}) for k in range(1, 6)]
+    out += [Row(f"stroke default, {n} samples per class, training seed {k}", DS, ds,
                   {**FL, "max_per_class": n, "seed": k}) for n, seeds in ((2000, 3), (4000, 2)) for k in range(seeds)]
-    out += [A.Row(f"stroke default, labels: pieces (cover < 0.2 of every GT box) non-text, training seed {k}", DS, ds,
+    out += [Row(f"stroke default, labels: pieces (cover < 0.2 of every GT box) non-text, training seed {k}", DS, ds,
                   {**FL, "min_complete": 0.2, "seed": k}) for k in range(1, 6)]
     # 2026-12-15: on the piece labels (1000 samples per class): output settings (the same fold models),
     # more samples per class; the shipped default and fast preset are the rows "... 4000 ..., training seed 0"
     pl = "stroke default, labels: pieces (cover < 0.2 of every GT box) non-text"
     PL = {**FL, "min_complete": 0.2}
     seeded = lambda base, k: f"{base}, training seed {k}" if k else base  # noqa: E731
-    out += [A.Row(f"piece labels, {name}", r(DS, **kw), pl, PL) for name, kw in (
+    out += [Row(f"piece labels, {name}", r(DS, **kw), pl, PL) for name, kw in (
         ("score > -0.15", {"score_threshold": -0.15}),
         ("score > 0.15", {"score_threshold": 0.15}),
         ("NMS IoU 0.4", {"nms_iou": 0.4}),
         ("NMS IoU 0.6", {"nms_iou": 0.6}),
         ("box padding 0.3 along, 0.05 across", {"box_pad": (0.3, 0.05)}))]
-    out += [A.Row(f"piece labels, NMS IoU 0.4, training seed {k}", r(DS, nms_iou=0.4), seeded(pl, k),
+    out += [Row(f"piece labels, NMS IoU 0.4, training seed {k}", r(DS, nms_iou=0.4), seeded(pl, k),
                   {**PL, "seed": k}) for k in range(1, 6)]
     fp = "fast, labels: pieces (cover < 0.2 of every GT box) non-text"
-    out += [A.Row(f"{fp}, training seed {k}", D, f"fast, training seed {k}", {**PL, "seed": k}) for k in range(1, 6)]
+    out += [Row(f"{fp}, training seed {k}", D, f"fast, training seed {k}", {**PL, "seed": k}) for k in range(1, 6)]
     for name, cfg, base in (("piece labels", DS, pl), (fp, D, fp)):
-        out += [A.Row(f"{name}, 2000 samples per class, training seed {k}", cfg, seeded(base, k),
+        out += [Row(f"{name}, 2000 samples per class, training seed {k}", cfg, seeded(base, k),
                       {**PL, "max_per_class": 2000, "seed": k}) for k in range(6)]
-        out += [A.Row(f"{name}, 4000 samples per class (all text candidates), training seed {k}"
+        out += [Row(f"{name}, 4000 samples per class (all text candidates), training seed {k}"
                       + (" = " + ("shipped default" if cfg is DS else "fast preset") if k == 0 else ""), cfg,
                       seeded(base, k), {**PL, "max_per_class": 4000, "seed": k}) for k in range(6)]
     return out
@@ -156,10 +153,10 @@ def load_all():
     items, fold, source = [], [], []
     for name, rel in (("msra", "msra-td500/train"), ("au", "au-mstr-latin/train"),
                       ("icdar", "icdar2013-born-digital")):
-        samples = read_dataset(A.DATA / rel)
-        grays = A._load_grays(name, samples)
+        samples = read_dataset(DATA / rel)
+        grays = load_grays(name, samples)
         by_name = {s.name: g for s, g in zip(samples, grays)}
-        for i, s in enumerate(sorted(samples, key=lambda s: _natural_key(s.name))):
+        for i, s in enumerate(sorted(samples, key=lambda s: natural_key(s.name))):
             items.append((s, by_name[s.name]))
             fold.append(-1 if name == "icdar" else i % FOLDS)
             source.append(name)
@@ -171,16 +168,16 @@ _MODELS = {}
 
 def fold_models(row, items, fold, ops):
     """The row's five SVMs (fold k's trained without fold k), cached per training configuration."""
-    t = A.train_options(row)
+    t = train_options(row)
     key = json.dumps([row.config.training_dict(), {k: list(v) if isinstance(v, tuple) else v for k, v in t.items()}],
                      sort_keys=True)
     if key not in _MODELS:
         kinds = tuple(t.get("augment", ()))  # (training-only copies of every image, in its image's fold)
         all_items = list(items) + [it for kind in kinds for it in augmented(items, kind)]
         all_fold = np.tile(fold, 1 + len(kinds))
-        ts = A.training_set(row.config, all_items, t["positive"], t["negative"], ops, t["min_extent"],
+        ts = training_set(row.config, all_items, t["positive"], t["negative"], ops, t["min_extent"],
                             t["max_extent"], tag=" + ".join(("all folds",) + kinds), min_complete=t["min_complete"])
-        syn = A.synthetic_set(row.config, t["synthetic"], ops)
+        syn = synthetic_set(row.config, t["synthetic"], ops)
         models, meta = [], {"config": row.config.to_dict()}
         for k in range(FOLDS):
             keep = (all_fold[ts.groups] != k) & (t.get("icdar", True) | (all_fold[ts.groups] >= 0))
@@ -204,7 +201,7 @@ def run_row(row, items, fold, source, ops):
         ks, kd = [], []
         for name in per:
             held = [items[i] for i in np.flatnonzero((fold == k) & (source == name))]
-            s, d = A.validate(loc, held)
+            s, d = validate(loc, held)
             per[name][0].extend(s)
             per[name][1].extend(d)
             ks += s
@@ -243,8 +240,8 @@ def fmt(r, base=None):
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--rows", nargs="*", help="substrings of row names to run (default: all)")
-    ap.add_argument("--out", default=str(HERE / "out" / "folds.md"))
-    ap.add_argument("--json", default=str(HERE / "out" / "folds.json"))
+    ap.add_argument("--out", default=str(OUT / "folds.md"))
+    ap.add_argument("--json", default=str(OUT / "folds.json"))
     args = ap.parse_args(argv)
     ops = get_ops("taichi")
     items, fold, source = load_all()
@@ -262,7 +259,7 @@ def main(argv=None) -> int:
     jp.write_text(json.dumps(results, indent=1))
     n = int(np.sum(fold >= 0))
     lines = [f"{FOLDS}-fold cross-validation over the {n} MSRA-TD500 + AU-MSTR training images "
-             f"(`bench/folds.py`; fold k = sorted index % {FOLDS} == k of each, fold 0 = the fixed validation "
+             f"(`bench/studies/folds.py`; fold k = sorted index % {FOLDS} == k of each, fold 0 = the fixed validation "
              "split; each fold's SVM trained on the other folds + ICDAR 2013 born-digital; held-out detections "
              "pooled; fold std = standard deviation of the folds' own F). MSRA-TD500 test is never used.", "",
              HEADER, "|" + "---|" * (HEADER.count("|") - 1)] + [fmt(r, prev.get(r["vs"])) for r in results]

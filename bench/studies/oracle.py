@@ -2,7 +2,7 @@
 
 Usage::
 
-    nice .venv/bin/python bench/oracle.py [--out bench/out/oracle.md]
+    nice .venv/bin/python -m bench.studies.oracle [--out bench/out/oracle.md]
 
 On the training images only (MSRA-TD500 ``train``, AU-MSTR latin ``train``,
 longest side 640), ``TextLocalizer.detect`` of the default preset runs with
@@ -20,7 +20,7 @@ the SVM (score threshold, NMS, box padding) is unchanged.  The oracles:
   ground-truth box (the IoU protocol's own test).
 
 The shipped SVM's row is the fixed validation split (the SVM trained on the
-rest, as ``bench/ablation.py`` does) next to the oracles on the same images,
+rest, as ``bench/studies/ablation.py`` does) next to the oracles on the same images,
 and the oracles on all the training images.  If the oracles score little
 more than the SVM, the loss is in the candidates, not the verifier.
 """
@@ -29,19 +29,14 @@ from __future__ import annotations
 
 import argparse
 import sys
-from pathlib import Path
 
 import numpy as np
 
-HERE = Path(__file__).resolve().parent
-sys.path.insert(0, str(HERE))
-
-import ablation as A  # noqa: E402  (also puts the repository on sys.path)
-
-from textloc import Config, TextLocalizer, training  # noqa: E402
-from textloc._ops import get_ops  # noqa: E402
-from textloc.candidates import extract_candidates  # noqa: E402
-from textloc.evaluate import ImageDetections, evaluate, iou_matrix  # noqa: E402
+from bench.studies._common import OUT, emit, load_data, shipped_model
+from textloc import Config, TextLocalizer, training
+from textloc._ops import get_ops
+from textloc.candidates import extract_candidates
+from textloc.evaluate import ImageDetections, evaluate, iou_matrix
 
 
 class _Oracle:
@@ -103,12 +98,12 @@ def run(loc, items, kind, config, ops):
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--out", default=str(HERE / "out" / "oracle.md"))
+    ap.add_argument("--out", default=str(OUT / "oracle.md"))
     args = ap.parse_args(argv)
     ops = get_ops("taichi")
-    sets = A.load_data()
+    sets = load_data()
     config = Config()
-    loc = TextLocalizer(config, A.shipped_model(config, sets, ops), backend=ops.name)
+    loc = TextLocalizer(config, shipped_model(config, sets, ops), backend=ops.name)
     lines = ["| images | verifier | MSRA-TD500 DetEval P / R / F | IoU P / R / F | AU-MSTR DetEval P / R / F | "
              "IoU P / R / F |", "|---|---|---|---|---|---|"]
     for part, pick in (("validation split", lambda tr, va: va), ("all training images", lambda tr, va: tr + va)):
@@ -122,9 +117,9 @@ def main(argv=None) -> int:
             who = "shipped SVM (trained on the rest)" if kind is None else f"oracle: {kind}"
             lines.append(f"| {part} | {who} | " + " | ".join(cells) + " |")
             print(lines[-1], flush=True)
-    text = "\n".join(["`.venv/bin/python bench/oracle.py` (default preset, longest side 640; the validation split "
-                      "is `textloc.training.validation_split`, 60 + 25 images; all: 300 + 121)", ""] + lines)
-    A.emit([text], args.out)
+    text = "\n".join(["`.venv/bin/python -m bench.studies.oracle` (default preset, longest side 640; the validation "
+                      "split is `textloc.training.validation_split`, 60 + 25 images; all: 300 + 121)", ""] + lines)
+    emit([text], args.out)
     return 0
 
 

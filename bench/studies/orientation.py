@@ -2,7 +2,7 @@
 
 Usage::
 
-    nice .venv/bin/python bench/orientation.py [--out bench/out/orientation.md]
+    nice .venv/bin/python -m bench.studies.orientation [--out bench/out/orientation.md]
 
 MSRA-TD500 is multi-oriented: its lines are rotated rectangles.  Each
 non-don't-care line of the fixed validation split (60 MSRA-TD500 training
@@ -11,7 +11,7 @@ angle of its long side to the horizontal: flat (<= 10 degrees), tilted
 (10-60) or vertical (> 60).  Per class: candidate recall (some candidate of
 the default preset, after the region rules, at IoU >= 0.5 with the line's
 axis-aligned box) and detection recall (a region of ``detect`` with the
-default SVM trained as in ``bench/ablation.py`` on the rest of the training
+default SVM trained as in ``bench/studies/ablation.py`` on the rest of the training
 data, IoU >= 0.5).  If tilted lines are found about as often as flat ones,
 structuring elements at other angles have little to add for them;
 vertical lines are the case of ``Config.scales``' transposed-level study.
@@ -22,19 +22,14 @@ from __future__ import annotations
 import argparse
 import math
 import sys
-from pathlib import Path
 
 import numpy as np
 
-HERE = Path(__file__).resolve().parent
-sys.path.insert(0, str(HERE))
-
-import ablation as A  # noqa: E402  (also puts the repository on sys.path)
-
-from textloc import Config, TextLocalizer  # noqa: E402
-from textloc._ops import get_ops  # noqa: E402
-from textloc.candidates import extract_candidates  # noqa: E402
-from textloc.evaluate import iou_matrix  # noqa: E402
+from bench.studies._common import OUT, emit, load_data, shipped_model
+from textloc import Config, TextLocalizer
+from textloc._ops import get_ops
+from textloc.candidates import extract_candidates
+from textloc.evaluate import iou_matrix
 
 CLASSES = (("flat (<= 10 deg)", 0, 10), ("tilted (10-60 deg)", 10, 60), ("vertical (> 60 deg)", 60, 91))
 
@@ -50,12 +45,12 @@ def line_angle(quad) -> float:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--out", default=str(HERE / "out" / "orientation.md"))
+    ap.add_argument("--out", default=str(OUT / "orientation.md"))
     args = ap.parse_args(argv)
     ops = get_ops("taichi")
-    sets = A.load_data()
+    sets = load_data()
     config = Config()
-    model = A.shipped_model(config, sets, ops)
+    model = shipped_model(config, sets, ops)
     loc = TextLocalizer(config, model, backend=ops.name)
     count = {c[0]: [0, 0, 0] for c in CLASSES}  # lines, candidate hits, detection hits
     for s, (g, scale) in sets["msra"][1]:
@@ -75,11 +70,11 @@ def main(argv=None) -> int:
             count[name][1] += int(hit_c[j])
             count[name][2] += int(hit_d[j])
     lines = [f"Recall by line angle, MSRA-TD500 validation split ({len(sets['msra'][1])} training images, "
-             "default preset, SVM trained on the rest; `bench/orientation.py`)", "",
+             "default preset, SVM trained on the rest; `bench/studies/orientation.py`)", "",
              "| lines | n | candidate recall (IoU >= 0.5) | detection recall (IoU >= 0.5) |", "|---|---|---|---|"]
     for name, (n, c, d) in count.items():
         lines.append(f"| {name} | {n} | {c / max(n, 1):.3f} | {d / max(n, 1):.3f} |")
-    A.emit(lines, args.out)
+    emit(lines, args.out)
     return 0
 
 

@@ -2,7 +2,7 @@
 
 Usage::
 
-    .venv/bin/python bench/seed_spread.py [--seeds 1 2 3 4 5] [--out bench/out/seed_spread.md]
+    .venv/bin/python -m bench.studies.seed_spread [--seeds 1 2 3 4 5] [--out bench/out/seed_spread.md]
 
 Each seed's model is trained exactly as the shipped one (``textloc train
 --preset default --seed K`` on MSRA-TD500 ``train``, AU-MSTR latin ``train``
@@ -10,7 +10,7 @@ and ICDAR 2013 born-digital) and scored on MSRA-TD500 ``test`` at longest
 side 640 (``textloc eval --max-side 640 --model``), beside the shipped
 model (seed 0).  This is a report, not a choice: the shipped model keeps
 seed 0 whatever the others read (the 5-fold check on the training data,
-``bench/folds.py``, rows "training seed", is where configurations are
+``bench/studies/folds.py``, rows "training seed", is where configurations are
 compared).
 """
 
@@ -24,12 +24,8 @@ import sys
 import tempfile
 from pathlib import Path
 
-HERE = Path(__file__).resolve().parent
-REPO = HERE.parent
-sys.path.insert(0, str(HERE))
+from bench.studies._common import DATA, OUT, REPO, emit
 
-import ablation as A  # noqa: E402
-DATA = REPO.parent / "shared" / "data"
 TRAIN = [DATA / "msra-td500" / "train", DATA / "au-mstr-latin" / "train", DATA / "icdar2013-born-digital"]
 TEST = DATA / "msra-td500" / "test"
 
@@ -48,7 +44,7 @@ def score(model: Path, out: Path) -> dict:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 3, 4, 5])
-    ap.add_argument("--out", default=str(HERE / "out" / "seed_spread.md"))
+    ap.add_argument("--out", default=str(OUT / "seed_spread.md"))
     args = ap.parse_args(argv)
     shipped = REPO / "textloc" / "models" / "textloc_svm.npz"
     rows = []
@@ -62,7 +58,7 @@ def main(argv=None) -> int:
             r = score(model, tmp / f"seed{seed}.json")
             rows.append((seed, r))
     fmt = lambda v: f"{v:.3f}"  # noqa: E731
-    lines = [f"The default preset retrained with other seeds of `textloc train` (`bench/seed_spread.py`, "
+    lines = [f"The default preset retrained with other seeds of `textloc train` (`bench/studies/seed_spread.py`, "
              f"{datetime.datetime.now(datetime.timezone.utc):%Y-%m-%dT%H:%M}+00:00), each scored on MSRA-TD500 "
              "test at longest side 640 (`textloc eval --max-side 640 --model`); seed 0 is the shipped model. "
              "A report, not a choice: the shipped model keeps seed 0.", "",
@@ -76,7 +72,7 @@ def main(argv=None) -> int:
     fs = [[r["deteval"]["f"], r["iou"]["f"]] for _, r in rows]
     lines += ["", f"DetEval F {min(f[0] for f in fs):.3f}-{max(f[0] for f in fs):.3f}, "
               f"IoU F {min(f[1] for f in fs):.3f}-{max(f[1] for f in fs):.3f} over {len(fs)} seeds."]
-    A.emit(lines, args.out)
+    emit(lines, args.out)
     return 0
 
 

@@ -2,7 +2,7 @@
 
 Usage::
 
-    python bench/tracking.py [--data DIR ...] [--images 8] [--frames 90] [--json OUT.json]
+    python -m bench.studies.tracking [--data DIR ...] [--images 8] [--frames 90] [--json OUT.json]
 
 Videos are made from real annotated *training* photographs (default:
 MSRA-TD500 train and AU-MSTR Latin train in ``../shared/data``; never a test
@@ -38,19 +38,14 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-HERE = Path(__file__).resolve().parent
-REPO = HERE.parent
-sys.path[:0] = [str(HERE), str(REPO)]
+from bench.speed._harness import machine_info
+from bench.studies._common import DATA, OUT, emit
+from textloc.datasets import read_dataset
+from textloc.evaluate import match_iou
+from textloc.live import make_localizer
+from textloc.tracking import Tracker
 
-from _harness import machine_info, write_markdown  # noqa: E402
-
-from textloc.datasets import read_dataset  # noqa: E402
-from textloc.evaluate import match_iou  # noqa: E402
-from textloc.live import make_localizer  # noqa: E402
-from textloc.tracking import Tracker  # noqa: E402
-
-DEFAULT_DATA = [REPO.parent / "shared" / "data" / "msra-td500" / "train",
-                REPO.parent / "shared" / "data" / "au-mstr-latin" / "train"]
+DEFAULT_DATA = [DATA / "msra-td500" / "train", DATA / "au-mstr-latin" / "train"]
 W, H = 640, 480
 SETTINGS = [  # (label, Tracker kwargs)
     ("tracking k/n = 2/3, EMA 0.5", dict(confirm_hits=2, confirm_window=3, max_missed=3, alpha=0.5)),
@@ -161,7 +156,7 @@ def main(argv=None) -> int:
     lines = [
         f"Tracking on {len(videos)} videos ({n_frames} frames of {W}x{H}, {args.frames} per video): a slow pan + zoom "
         f"across MSRA-TD500 / AU-MSTR *training* photos, ground truth moved with the frames "
-        f"(`bench/tracking.py`, IoU >= 0.5 per frame, default preset at longest side 640).",
+        f"(`bench/studies/tracking.py`, IoU >= 0.5 per frame, default preset at longest side 640).",
         "",
         "| boxes scored | recall | false alarms / frame | precision | boxes / frame |",
         "|---|---:|---:|---:|---:|",
@@ -173,7 +168,7 @@ def main(argv=None) -> int:
     lines += ["", f"Care boxes (frame x box): {base['care_boxes']}; images: "
               + ", ".join(Path(str(s.image)).name for s, _ in videos)
               + f"; detection {seconds / max(1, n_frames) * 1e3:.1f} ms/frame incl. making the frame."]
-    write_markdown("tracking.md", "\n".join(lines))
+    emit(lines, OUT / "tracking.md")
     if args.json:
         args.json.write_text(json.dumps({"machine": machine_info(), "results": dict(results),
                                          "images": [str(s.image) for s, _ in videos]}, indent=1))

@@ -2,7 +2,7 @@
 
 Usage::
 
-    .venv/bin/python bench/tune_candidates.py [--max-side 640] [--backend reference|taichi] [--json OUT.json]
+    .venv/bin/python -m bench.studies.tune_candidates [--max-side 640] [--backend reference|taichi] [--json OUT.json]
 
 For each variant of the candidate stage (smoothing operator, threshold
 definition and factor, closing size, scales) every candidate that passes the
@@ -22,18 +22,14 @@ from pathlib import Path
 
 import cv2
 
-HERE = Path(__file__).resolve().parent
-REPO = HERE.parent
-sys.path.insert(0, str(REPO))
+from bench.studies._common import DATA
+from textloc import Config
+from textloc._image import fit_max_side
+from textloc._ops import get_ops
+from textloc.candidates import extract_candidates
+from textloc.datasets import read_dataset
+from textloc.evaluate import ImageDetections, evaluate
 
-from textloc import Config  # noqa: E402
-from textloc._image import fit_max_side  # noqa: E402
-from textloc._ops import get_ops  # noqa: E402
-from textloc.candidates import extract_candidates  # noqa: E402
-from textloc.datasets import read_dataset  # noqa: E402
-from textloc.evaluate import ImageDetections, evaluate  # noqa: E402
-
-DATA = REPO.parent / "shared" / "data"
 # spelled out: the variants below are relative to the defaults these measurements were made with
 BASE = Config(scales=(1.0,), close_size=(3, 9), features="paper")
 VARIANTS = [
