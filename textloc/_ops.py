@@ -2,7 +2,7 @@
 
 ``TAICHI`` (the default) runs :mod:`tikernels`; ``REFERENCE`` runs the same
 steps as OpenCV / NumPy / PyWavelets calls (:mod:`tikernels.reference`) and
-exists for comparison: ``bench/pipeline.py`` times the two on the same images
+exists for comparison: ``bench/speed/pipeline.py`` times the two on the same images
 and the tests check that they give the same regions.
 """
 
