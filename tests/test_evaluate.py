@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 
 from textloc.datasets import Sample
 from textloc.evaluate import (EvalConfig, ImageDetections, deteval, duplicate_mask, evaluate,
-                              iou_matrix, load_detections_jsonl, match_iou, pr_curve,
+                              iou_matrix, level_for, load_detections_jsonl, match_iou, nesting_mask, pr_curve,
                               save_detections_jsonl)
 
 
@@ -118,6 +118,69 @@ def test_duplicate_rate():
     s = [Sample(image="a.png", boxes=[[0, 0, 10, 10]])]
     res = evaluate(s, [ImageDetections(image="a.png", boxes=boxes)])
     assert res.n_duplicates == 2 and res.duplicate_rate == 0.5
+
+
+def test_nesting_rate_by_hand():
+    # line [0,0,100,20] (area 2000); word [10,2,30,16] (480, all inside: nested); [90,0,20,20] (400, half
+    # inside: not); [0,0,100,20] again (same area: a duplicate, not nested); [0,0,0,0] (no area: never nested)
+    boxes = [[0, 0, 100, 20], [10, 2, 30, 16], [90, 0, 20, 20], [0, 0, 100, 20], [5, 5, 0, 0]]
+    assert nesting_mask(boxes).tolist() == [False, True, False, False, False]
+    # [90,0,20,20] lies 10*20 / 400 = 0.5 inside the line
+    assert nesting_mask(boxes, inside=0.5).tolist() == [False, True, True, False, False]
+    s = [Sample(image="a.png", boxes=[[0, 0, 100, 20]])]
+    res = evaluate(s, [ImageDetections(image="a.png", boxes=boxes)])
+    assert res.n_nested == 2 - 1 and res.nesting_rate == 1 / 5
+    assert res.to_dict()["nesting_rate"] == 0.2 and res.images[0].to_dict()["nested"] == 1
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.tuples(st.integers(0, 40), st.integers(0, 40), st.integers(0, 30), st.integers(0, 30)),
+                max_size=8))
+def test_nesting_mask_matches_a_loop(boxes):
+    want = []
+    for i, (x, y, w, h) in enumerate(boxes):
+        hit = False
+        for j, (x2, y2, w2, h2) in enumerate(boxes):
+            iw = max(0, min(x + w, x2 + w2) - max(x, x2))
+            ih = max(0, min(y + h, y2 + h2) - max(y, y2))
+            hit |= j != i and w * h > 0 and w2 * h2 > w * h and iw * ih >= 0.8 * w * h
+        want.append(hit)
+    assert nesting_mask(np.array(boxes, float).reshape(-1, 4)).tolist() == want
+
+
+def test_levels():
+    line = ImageDetections(image="img_1.png", boxes=[[0, 0, 50, 10], [0, 20, 30, 10]], scores=[0.9, 0.5],
+                           words=[[[0, 0, 20, 10], [25, 0, 25, 10]], []])
+    words = line.at_level("word")
+    assert words.boxes.tolist() == [[0, 0, 20, 10], [25, 0, 25, 10], [0, 20, 30, 10]]  # a line without words: itself
+    assert words.scores.tolist() == [0.9, 0.9, 0.5] and words.words is None
+    assert line.at_level("line").words is None and line.at_level("line").boxes.tolist() == line.boxes.tolist()
+    assert line.above(0.6).words[0].tolist() == [[0, 0, 20, 10], [25, 0, 25, 10]] and len(line.above(0.6).words) == 1
+    assert level_for("msra-td500") == "line" and level_for("au-mstr") == level_for("icdar2013") == "word"
+    with pytest.raises(ValueError, match="unsupported level, got 'page'"):
+        line.at_level("page")
+    with pytest.raises(ValueError, match=r"words must hold one list of word boxes per region \(2\), got 1"):
+        ImageDetections(image="a.png", boxes=[[0, 0, 5, 5], [9, 9, 1, 1]], words=[[]])
+    # scored at the ground truth's level: two word boxes -> both words hit; one line box -> the line hits
+    w_gt = Sample(image="img_1.png", boxes=[[0, 0, 20, 10], [25, 0, 25, 10]], format="au-mstr")
+    l_gt = Sample(image="img_1.png", boxes=[[0, 0, 60, 10]], format="msra-td500")
+    one = ImageDetections(image="img_1.png", boxes=[[0, 0, 60, 10]], words=[[[0, 0, 20, 10], [25, 0, 25, 10]]])
+    assert evaluate([w_gt], [one], level="auto").iou.hits == 2 == evaluate([w_gt], [one], level="word").iou.hits
+    assert evaluate([w_gt], [one]).iou.hits == 0  # (the region itself: IoU 250 / 600 with the larger word)
+    assert evaluate([l_gt], [one], level="auto").iou.hits == 1
+    with pytest.raises(ValueError, match="unsupported level"):
+        evaluate([l_gt], [one], level="lines")
+
+
+def test_jsonl_words_round_trip(tmp_path):
+    p = tmp_path / "det.jsonl"
+    p.write_text('{"image": "img_1.png", "regions": [{"x": 0, "y": 0, "w": 50, "h": 10, "text": "EXIT NOW", '
+                 '"words": [{"x": 0, "y": 0, "w": 20, "h": 10}, {"x": 25, "y": 0, "w": 25, "h": 10}]}]}\n')
+    d = load_detections_jsonl(p)
+    assert d[0].words[0].tolist() == [[0, 0, 20, 10], [25, 0, 25, 10]]
+    save_detections_jsonl(tmp_path / "again.jsonl", d)
+    again = load_detections_jsonl(tmp_path / "again.jsonl")
+    assert again[0].to_dict() == d[0].to_dict() and again[0].to_dict()["regions"][0]["words"][1]["w"] == 25
 
 
 # ============================================================================ DetEval
@@ -522,6 +585,11 @@ def test_jsonl_round_trip(tmp_path):
     ('{"image": "a.png", "regions": [{"x": 1, "y": 2, "w": 3, "h": 1, "score": "hi"}]}', "line 1, region 0: score must be a finite number"),
     ('{"image": "a.png", "regions": [{"x": 1, "y": 2, "w": 3, "h": 1, "polygon": [[1, 2]]}]}', "line 1, region 0: polygon must be 4"),
     ('{"image": "a.png", "width": 0, "regions": []}', "line 1: width must be a positive integer, got 0"),
+    ('{"image": "a.png", "regions": [{"x": 1, "y": 2, "w": 3, "h": 1, "words": 5}]}', "line 1, region 0: words must be a list"),
+    ('{"image": "a.png", "regions": [{"x": 1, "y": 2, "w": 3, "h": 1, "words": [{"x": 1}]}]}',
+     "line 1, region 0, word 0: y must be a finite number"),
+    ('{"image": "a.png", "regions": [{"x": 1, "y": 2, "w": 3, "h": 1, "words": []}, {"x": 1, "y": 2, "w": 3, "h": 1}]}',
+     "line 1: either every region has words or none does"),
 ])
 def test_jsonl_errors(tmp_path, line, message):
     p = tmp_path / "bad.jsonl"

@@ -47,7 +47,20 @@ a box.)  Totals pool counts and credits over all images (not a mean of
 per-image rates), as the script does.
 
 The duplicate rate is the fraction of detections whose IoU with an earlier
-detection (list order) of the same image is ``>= duplicate_iou`` (0.8).
+detection (list order) of the same image is ``>= duplicate_iou`` (0.8).  The
+nesting rate is the fraction of detections that lie for ``>= nesting_inside``
+(0.8) of their area inside a larger detection of the same image: a word
+reported beside its own line, a line beside the plate around it.  Both
+protocols forgive nesting (IoU matching lets one of the nested boxes match,
+DetEval credits the pieces of a split), a reader does not: it reads the same
+text twice.
+
+**Levels.**  A record's regions may carry word boxes (``"words"``, the
+``textloc detect`` contract): :meth:`ImageDetections.at_level` gives its
+lines (the regions) or its words (each region's words; a region without
+words counts as one word), to be scored against line-level ground truth
+(MSRA-TD500) or word-level ground truth (AU-MSTR, ICDAR 2013):
+:func:`level_for`.
 
 Boxes are ``(x, y, w, h)`` in continuous pixel coordinates (area ``w*h``);
 for integer boxes this equals the script's inclusive ``+1`` pixel areas
@@ -70,13 +83,28 @@ from .boxes import as_xywh as _as_boxes, iou_matrix, overlaps as _overlaps, safe
 __all__ = [
     "DetEvalMatch", "DetEvalTotals", "EvalConfig", "EvaluationResult", "ImageDetections",
     "ImageResult", "IoUMatch", "IoUTotals", "PRCurve", "PRPoint", "deteval", "duplicate_mask",
-    "evaluate", "iou_matrix", "load_detections_jsonl", "match_iou", "match_rotated_iou", "polygon_overlaps",
-    "pr_curve",
+    "evaluate", "iou_matrix", "level_for", "LEVELS", "load_detections_jsonl", "match_iou", "match_rotated_iou",
+    "nesting_mask", "polygon_overlaps", "pr_curve",
     "save_detections_jsonl",
 ]
 
 _SPLIT_RULES = ("union", "sum")
 _MISSING = ("error", "empty", "skip")
+#: Levels a detection can be scored at: its regions (text lines) or their words.
+LEVELS = ("line", "word")
+#: The level of each dataset format's ground truth (``textloc.datasets.FORMATS``).
+_FORMAT_LEVEL = {"msra-td500": "line", "au-mstr": "word", "icdar2013": "word"}
+
+
+def level_for(format) -> str:
+    """The level of a ground-truth format: ``"line"`` for MSRA-TD500, ``"word"`` for AU-MSTR and ICDAR 2013.
+
+    >>> level_for("msra-td500"), level_for("icdar2013")
+    ('line', 'word')
+    """
+    if format not in _FORMAT_LEVEL:
+        raise ValueError(f"unsupported format, got {format!r} (accepted: {', '.join(map(repr, _FORMAT_LEVEL))})")
+    return _FORMAT_LEVEL[format]
 
 
 # --------------------------------------------------------------------------- helpers
@@ -112,6 +140,20 @@ def duplicate_mask(boxes, *, iou_threshold: float = 0.8) -> np.ndarray:
     """
     iou = iou_matrix(boxes, boxes)
     return np.triu(iou >= iou_threshold, k=1).any(axis=0)
+
+
+def nesting_mask(boxes, *, inside: float = 0.8) -> np.ndarray:
+    """True for each ``x, y, w, h`` box that lies for >= ``inside`` of its area inside a larger box.
+
+    Examples
+    --------
+    >>> nesting_mask([[0, 0, 100, 20], [10, 2, 30, 16], [90, 0, 20, 20], [200, 0, 5, 5]]).tolist()
+    [False, True, False, False]
+    """
+    b = _as_boxes(boxes, "boxes")
+    inter, area, _ = _overlaps(b, b)
+    nested = (inter >= inside * area[:, None]) & (area[None, :] > area[:, None]) & (area[:, None] > 0)
+    return nested.any(axis=1)
 
 
 def _order(scores, m):
@@ -478,6 +520,7 @@ class EvalConfig:
     merge_credit: float = 1.0
     split_rule: str = "union"
     duplicate_iou: float = 0.8
+    nesting_inside: float = 0.8
 
     def __post_init__(self):
         if self.split_rule not in _SPLIT_RULES:
@@ -509,9 +552,17 @@ class ImageDetections:
 
     Examples
     --------
+    ``words``, when given, holds per region an (k, 4) array of its word boxes ``x, y, w, h``
+    (:meth:`at_level`).
+
+    Examples
+    --------
     >>> d = ImageDetections(image="a/img_1.png", boxes=[[1, 2, 30, 10]], scores=[0.9], ms=12.5)
     >>> d.name, d.to_dict()["regions"][0]["w"]
     ('img_1.png', 30.0)
+    >>> w = ImageDetections(image="b.png", boxes=[[0, 0, 50, 10]], words=[[[0, 0, 20, 10], [25, 0, 25, 10]]])
+    >>> w.at_level("word").boxes.tolist()
+    [[0.0, 0.0, 20.0, 10.0], [25.0, 0.0, 25.0, 10.0]]
     """
 
     image: str
@@ -522,6 +573,7 @@ class ImageDetections:
     height: int | None = None
     ms: float | None = None
     error: str | None = None
+    words: tuple | None = None  # per region, (k, 4) word boxes x, y, w, h
 
     def __post_init__(self):
         boxes = _as_boxes(self.boxes, "boxes").copy()  # copies: the record is immutable
@@ -539,6 +591,13 @@ class ImageDetections:
             polys.setflags(write=False)
         for a in (boxes, scores):
             a.setflags(write=False)
+        if self.words is not None:
+            if len(self.words) != m:
+                raise ValueError(f"words must hold one list of word boxes per region ({m}), got {len(self.words)}")
+            words = tuple(_as_boxes(w, f"words[{k}]").copy() for k, w in enumerate(self.words))
+            for w in words:
+                w.setflags(write=False)
+            object.__setattr__(self, "words", words)
         object.__setattr__(self, "boxes", boxes)
         object.__setattr__(self, "scores", scores)
         object.__setattr__(self, "polygons", polys)
@@ -559,7 +618,27 @@ class ImageDetections:
         keep = self.scores >= threshold
         return ImageDetections(image=self.image, boxes=self.boxes[keep], scores=self.scores[keep],
                                polygons=None if self.polygons is None else self.polygons[keep],
-                               width=self.width, height=self.height, ms=self.ms, error=self.error)
+                               width=self.width, height=self.height, ms=self.ms, error=self.error,
+                               words=None if self.words is None else [w for w, k in zip(self.words, keep) if k])
+
+    def at_level(self, level: str) -> ImageDetections:
+        """The record at ``level``: ``"line"``, its regions (words dropped); ``"word"``, each region's
+        words (a region without words is one word), with the region's score, in region order."""
+        if level not in LEVELS:
+            raise ValueError(f"unsupported level, got {level!r} (accepted: {', '.join(map(repr, LEVELS))})")
+        if self.words is None:
+            return self
+        if level == "line":
+            return ImageDetections(image=self.image, boxes=self.boxes, scores=self.scores, polygons=self.polygons,
+                                   width=self.width, height=self.height, ms=self.ms, error=self.error)
+        boxes, scores = [], []
+        for b, s, w in zip(self.boxes, self.scores, self.words):
+            w = w if len(w) else b[None]
+            boxes.append(w)
+            scores.append(np.full(len(w), s))
+        return ImageDetections(image=self.image, boxes=np.concatenate(boxes) if boxes else np.zeros((0, 4)),
+                               scores=np.concatenate(scores) if scores else None, width=self.width,
+                               height=self.height, ms=self.ms, error=self.error)
 
     def to_dict(self) -> dict:
         """The JSON Lines record."""
@@ -571,6 +650,8 @@ class ImageDetections:
             r = dict(zip("xywh", b), score=s)
             if self.polygons is not None:
                 r["polygon"] = self.polygons[k].tolist()
+            if self.words is not None:
+                r["words"] = [dict(zip("xywh", wb)) for wb in self.words[k].tolist()]
             regions.append(r)
         out["regions"] = regions
         return out
@@ -586,10 +667,11 @@ def load_detections_jsonl(path: str | Path) -> list[ImageDetections]:
     """Read a detector's output: JSON Lines, one object per image.
 
     Each line is ``{"image": str, "width": W, "height": H, "ms": float,
-    "regions": [{"x", "y", "w", "h", "score", "polygon": [[x, y] x 4]}]}``
-    or ``{"image": str, "error": str}``.  ``score`` defaults to 1,
-    ``polygon``, ``width``, ``height`` and ``ms`` are optional; blank lines
-    are skipped.  Errors name the file, line and field.
+    "regions": [{"x", "y", "w", "h", "score", "polygon": [[x, y] x 4],
+    "words": [{"x", "y", "w", "h"}]}]}`` or ``{"image": str, "error": str}``.
+    ``score`` defaults to 1, ``polygon``, ``words``, ``width``, ``height`` and
+    ``ms`` are optional (other keys, such as ``text``, are ignored); blank
+    lines are skipped.  Errors name the file, line and field.
     """
     path = Path(path)
     out = []
@@ -610,7 +692,7 @@ def load_detections_jsonl(path: str | Path) -> list[ImageDetections]:
             regions = rec.get("regions")
             if not isinstance(regions, list):
                 raise ValueError(f"{where}: expected 'regions' to be a list (or an 'error'), got {regions!r:.80}")
-            boxes, scores, polys = [], [], []
+            boxes, scores, polys, words = [], [], [], []
             for k, r in enumerate(regions):
                 rw = f"{where}, region {k}"
                 if not isinstance(r, dict):
@@ -627,9 +709,20 @@ def load_detections_jsonl(path: str | Path) -> list[ImageDetections]:
                         raise ValueError(f"{rw}: polygon must be 4 [x, y] pairs, got {p!r:.80}")
                     p = [[_num(v, rw, "polygon") for v in xy] for xy in p]
                 polys.append(p)
+                ws = r.get("words")
+                if ws is not None:
+                    if not isinstance(ws, list) or not all(isinstance(w, dict) for w in ws):
+                        raise ValueError(f"{rw}: words must be a list of objects with x, y, w, h, got {ws!r:.80}")
+                    ws = [[_num(w.get(c), f"{rw}, word {j}", c) for c in "xywh"] for j, w in enumerate(ws)]
+                    if any(w[2] < 0 or w[3] < 0 for w in ws):
+                        raise ValueError(f"{rw}: word w and h must be >= 0")
+                words.append(ws)
             have = [p is not None for p in polys]
             if any(have) and not all(have):
                 raise ValueError(f"{where}: either every region has a polygon or none does")
+            have_words = [w is not None for w in words]
+            if any(have_words) and not all(have_words):
+                raise ValueError(f"{where}: either every region has words or none does")
             ms = rec.get("ms")
             for key in ("width", "height"):
                 v = rec.get(key)
@@ -639,7 +732,8 @@ def load_detections_jsonl(path: str | Path) -> list[ImageDetections]:
                 image=rec["image"], boxes=np.array(boxes, float).reshape(-1, 4), scores=scores,
                 polygons=np.array(polys, float).reshape(-1, 4, 2) if polys and all(have) else None,
                 width=rec.get("width"), height=rec.get("height"),
-                ms=None if ms is None else _num(ms, where, "ms")))
+                ms=None if ms is None else _num(ms, where, "ms"),
+                words=[np.array(w, float).reshape(-1, 4) for w in words] if words and all(have_words) else None))
     return out
 
 
@@ -669,12 +763,13 @@ class ImageResult:
     ms: float | None
     error: str | None
     rotated: IoUMatch | None = None  # IoU matching of the oriented polygons
+    nested: int = 0  # detections >= nesting_inside inside a larger one
 
     def to_dict(self) -> dict:
         return {"image": self.image, "n_dont_care": self.n_dont_care, "n_det": self.n_det,
                 "iou": self.iou.to_dict(), "deteval": self.deteval.to_dict(),
                 "rotated": None if self.rotated is None else self.rotated.to_dict(),
-                "duplicates": self.duplicates, "ms": self.ms, "error": self.error}
+                "duplicates": self.duplicates, "nested": self.nested, "ms": self.ms, "error": self.error}
 
 
 class _PooledPRF:
@@ -743,6 +838,7 @@ class EvaluationResult:
     config: EvalConfig
     images: tuple = ()
     rotated: "IoUTotals | None" = None  # the IoU protocol on oriented polygons
+    n_nested: int = 0
 
     @property
     def recall(self) -> float:
@@ -772,6 +868,11 @@ class EvaluationResult:
     def duplicate_rate(self) -> float:
         return _ratio(self.n_duplicates, self.n_det, 0.0)
 
+    @property
+    def nesting_rate(self) -> float:
+        """Share of detections lying >= ``config.nesting_inside`` inside a larger one of their image."""
+        return _ratio(self.n_nested, self.n_det, 0.0)
+
     def to_dict(self, *, images: bool = False) -> dict:
         out = {"iou": self.iou.to_dict(), "deteval": self.deteval.to_dict(),
                "rotated": None if self.rotated is None else self.rotated.to_dict(),
@@ -780,6 +881,7 @@ class EvaluationResult:
                "ms_median": self.ms_median, "ms_p95": self.ms_p95, "n_timed": len(self.ms),
                "n_images": self.n_images, "n_dont_care": self.n_dont_care, "n_det": self.n_det,
                "n_duplicates": self.n_duplicates, "duplicate_rate": self.duplicate_rate,
+               "n_nested": self.n_nested, "nesting_rate": self.nesting_rate,
                "n_errors": self.n_errors, "score_threshold": self.score_threshold,
                "config": self.config.to_dict()}
         if images:
@@ -818,7 +920,7 @@ def _pair(samples, detections, missing):
 
 def evaluate(samples, detections, *, config: EvalConfig | None = None,
              score_threshold: float | None = None, missing: str = "error",
-             rotated: bool = False) -> EvaluationResult:
+             rotated: bool = False, level: str | None = None) -> EvaluationResult:
     """Score detections against ground truth with both protocols.
 
     Parameters
@@ -837,6 +939,11 @@ def evaluate(samples, detections, *, config: EvalConfig | None = None,
         Also run the IoU protocol on the oriented shapes (ground-truth quads,
         detection polygons; a detection without one counts as its box):
         ``result.rotated``.
+    level : {None, "line", "word", "auto"}
+        Score each record :meth:`~ImageDetections.at_level` this level;
+        ``"auto"``: the level of each sample's ground truth (:func:`level_for`
+        of its format; a sample without one is scored at ``"line"``);
+        ``None``: the records as they are.
 
     Examples
     --------
@@ -848,22 +955,27 @@ def evaluate(samples, detections, *, config: EvalConfig | None = None,
     (0.5, 0.0, 0.5, 20.0)
     """
     cfg = EvalConfig() if config is None else config
+    if level is not None and level != "auto" and level not in LEVELS:
+        raise ValueError(f"unsupported level, got {level!r} (accepted: None, 'auto', 'line', 'word')")
     results = []
     for s, d in _pair(samples, detections, missing):
         d = d.above(score_threshold)
+        if level is not None:
+            d = d.at_level(level if level != "auto" else level_for(s.format) if s.format else "line")
         gt, dc = s.boxes, s.dont_care
         order = _order(d.scores, len(d))
         iou, _ = _iou_core(gt, d.boxes, dc, order, cfg.iou_threshold,
                            cfg.ignore_overlap)
         de = _deteval_core(_DetEvalPre(gt, d.boxes, dc), np.ones(len(d), bool), cfg)
         dup = int(duplicate_mask(d.boxes, iou_threshold=cfg.duplicate_iou).sum())
+        nested = int(nesting_mask(d.boxes, inside=cfg.nesting_inside).sum())
         rot = None
         if rotated:
             dq = _det_quads(d)
             rot, _ = _iou_core(s.quads, dq, dc, order, cfg.iou_threshold, cfg.ignore_overlap,
                                overlaps=polygon_overlaps(s.quads, dq))
         results.append(ImageResult(image=s.name, n_dont_care=int(dc.sum()), n_det=len(d), iou=iou,
-                                   deteval=de, duplicates=dup,
+                                   deteval=de, duplicates=dup, nested=nested,
                                    ms=None if d.error is not None else d.ms, error=d.error, rotated=rot))
     return _totals(results, cfg, score_threshold)
 
@@ -886,7 +998,7 @@ def _totals(results, cfg, score_threshold):
     return EvaluationResult(
         rotated=rot, iou=iou, deteval=de, n_images=len(results), n_dont_care=sum(r.n_dont_care for r in results),
         n_det=sum(r.n_det for r in results), n_duplicates=sum(r.duplicates for r in results),
-        n_errors=sum(r.error is not None for r in results),
+        n_nested=sum(r.nested for r in results), n_errors=sum(r.error is not None for r in results),
         ms=tuple(float(r.ms) for r in results if r.ms is not None),
         score_threshold=None if score_threshold is None else float(score_threshold),
         config=cfg, images=tuple(results))
