@@ -294,7 +294,7 @@ def _cmd_eval(args) -> int:
     from .evalrun import run_eval
 
     return run_eval(args.data, detections=args.detections, preset=args.preset, max_side=args.max_side,
-                    model=args.model, report=args.report, json_out=args.json, quiet=args.quiet)
+                    model=args.model, level=args.level, report=args.report, json_out=args.json, quiet=args.quiet)
 
 
 def _cmd_demo(args) -> int:
@@ -358,6 +358,9 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--model", metavar="MODEL.npz", help="SVM model file (default: the preset's shipped model)")
     e.add_argument("--preset", default="default", choices=PRESET_NAMES,
                    help=PRESET_HELP)
+    e.add_argument("--level", default="auto", choices=("auto", "line", "word"),
+                   help="score the text lines or their words (default auto: the ground truth's level, lines for "
+                        "MSRA-TD500, words for AU-MSTR and ICDAR 2013)")
     e.add_argument("--json", metavar="OUT.json", help="also write the totals and per-image results as JSON")
     e.add_argument("--quiet", action="store_true", help="no progress bar")
     e.set_defaults(func=_cmd_eval)

@@ -11,7 +11,7 @@ import cv2
 
 from ._progress import progress
 from .datasets import read_dataset
-from .evaluate import ImageDetections, evaluate, load_detections_jsonl
+from .evaluate import ImageDetections, evaluate, level_for, load_detections_jsonl
 
 __all__ = ["detect_dataset", "run_eval", "format_summary"]
 
@@ -51,7 +51,8 @@ def format_summary(result, title: str) -> str:
         lines.append(f"  rotated IoU >= 0.5 (polygons)           P {o.precision:.3f}  R {o.recall:.3f}  F {o.f:.3f}")
     lines += [
         f"  paper criteria: recall (eq. 13) {result.recall:.3f}, false alarm rate (eq. 14) "
-        f"{result.false_alarm_rate:.3f}, duplicate rate {result.duplicate_rate:.3f}",
+        f"{result.false_alarm_rate:.3f}, duplicate rate {result.duplicate_rate:.3f}, nesting rate "
+        f"{result.nesting_rate:.3f}",
     ]
     if ms is not None:
         lines.append(f"  speed (eq. 15) {result.images_per_second:.1f} images/s; ms per image median {ms:.2f}, "
@@ -59,8 +60,8 @@ def format_summary(result, title: str) -> str:
     return "\n".join(lines)
 
 
-def run_eval(data, *, detections=None, preset: str = "default", max_side=None, model=None, report=None,
-             json_out=None, quiet: bool = False) -> int:
+def run_eval(data, *, detections=None, preset: str = "default", max_side=None, model=None, level: str = "auto",
+             report=None, json_out=None, quiet: bool = False) -> int:
     """``textloc eval``: score textloc (or another detector's JSON Lines) on the dataset ``data``.
 
     Parameters
@@ -76,6 +77,9 @@ def run_eval(data, *, detections=None, preset: str = "default", max_side=None, m
         Folder for :func:`textloc.report.write_report`.
     json_out : path-like, optional
         Also write the totals and per-image results there as JSON.
+    level : {"auto", "line", "word"}
+        Score the regions (text lines) or their words; ``"auto"``: the level of the dataset's
+        ground truth (:func:`textloc.evaluate.level_for`).
     quiet : bool
         No progress bar.
 
@@ -85,7 +89,7 @@ def run_eval(data, *, detections=None, preset: str = "default", max_side=None, m
     if detections:
         dets = load_detections_jsonl(detections)
         name = Path(detections).stem
-        result = evaluate(samples, dets, missing="empty", rotated=True)
+        result = evaluate(samples, dets, missing="empty", rotated=True, level=level)
         limit = max_side  # (what the user says the detections were made at)
     else:
         from .localizer import TextLocalizer
@@ -96,10 +100,12 @@ def run_eval(data, *, detections=None, preset: str = "default", max_side=None, m
         loc.warmup()
         dets = detect_dataset(samples, loc, show_progress=not quiet)
         name = "textloc"
-        result = evaluate(samples, dets, rotated=True)
+        result = evaluate(samples, dets, rotated=True, level=level)
         limit = config.max_side
     side = f"longest side {limit}" if limit else "native resolution"
-    title = f"{name} on {data} ({side}; axis-aligned boxes, rotated IoU on the polygons)"
+    levels = sorted({level_for(s.format) if s.format else "line" for s in samples}) if level == "auto" else [level]
+    title = (f"{name} on {data} ({side}; {' and '.join(levels)} level; axis-aligned boxes, rotated IoU on "
+             "the polygons)")
     print(format_summary(result, title))
     if json_out:
         with open(json_out, "w") as f:

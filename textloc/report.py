@@ -47,6 +47,7 @@ ROW_FIELDS = (
     ("ms_median", "ms/image median", "num"),
     ("ms_p95", "ms/image p95", "num"),
     ("duplicate_rate", "duplicates", "pct"),
+    ("nesting_rate", "nested", "pct"),
 )
 _KEYS = tuple(k for k, _, _ in ROW_FIELDS)
 GREEN, RED, BLUE, GREY = (0, 200, 0), (0, 0, 255), (255, 64, 0), (160, 160, 160)
@@ -71,7 +72,8 @@ def summary_row(result: EvaluationResult) -> dict:
             "deteval_precision": result.deteval.precision, "deteval_recall": result.deteval.recall,
             "deteval_f": result.deteval.f, "recall": result.recall,
             "false_alarm_rate": result.false_alarm_rate, "images_per_second": result.images_per_second,
-            "ms_median": result.ms_median, "ms_p95": result.ms_p95, "duplicate_rate": result.duplicate_rate}
+            "ms_median": result.ms_median, "ms_p95": result.ms_p95, "duplicate_rate": result.duplicate_rate,
+            "nesting_rate": result.nesting_rate}
 
 
 def _row_of(name, value) -> dict:
@@ -340,6 +342,7 @@ def _counts(result) -> list[tuple[str, str]]:
             ("ignored detections (IoU / DetEval)", f"{i.n_ignored} / {result.deteval.n_ignored}"),
             ("hits", str(i.hits)), ("misses", str(i.misses)), ("false alarms", str(i.false_alarms)),
             ("duplicate detections (IoU >= %g)" % result.config.duplicate_iou, str(result.n_duplicates)),
+            ("nested detections (>= %g inside a larger one)" % result.config.nesting_inside, str(result.n_nested)),
             ("images with a detector error", str(result.n_errors)), ("timed images", str(len(result.ms)))]
 
 
