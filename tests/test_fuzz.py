@@ -424,11 +424,10 @@ def test_fuzz_config(kw):
         return
     scene = _scene()
     regions = loc.detect(scene)
-    # the same regions as the OpenCV / NumPy reference of the same pipeline, inside the image, best first
+    # the same regions as the OpenCV / NumPy reference of the same pipeline, inside the image
     assert regions == TextLocalizer(loc.config, model=model, backend="reference").detect(scene)
     h, w = scene.shape
     assert all(0 <= r.x and 0 <= r.y and r.x + r.w <= w and r.y + r.h <= h for r in regions)
-    assert [r.score for r in regions] == sorted((r.score for r in regions), reverse=True) or loc.config.group_lines
     assert all(r.score > loc.config.score_threshold for r in regions)
 
 

@@ -91,11 +91,10 @@ def test_regions_are_json_ready(taichi_loc):
     img, _ = text_scene(3, dark_text=True)
     regions = taichi_loc.detect(img)
     assert regions and all(isinstance(r, TextRegion) for r in regions)
-    scores = [r.score for r in regions]
-    assert scores == sorted(scores, reverse=True)
     for r in regions:
         d = r.to_dict()
-        assert set(d) == {"x", "y", "w", "h", "score", "polygon"}
+        assert set(d) == {"x", "y", "w", "h", "score", "polygon", "words"}
+        assert d["words"] and all(set(w) == set("xywh") and all(type(v) is int for v in w.values()) for w in d["words"])
         assert all(type(d[k]) is int for k in "xywh") and type(d["score"]) is float
         assert len(d["polygon"]) == 4 and all(type(v) is float for p in d["polygon"] for v in p)
         json.dumps(d)
@@ -114,7 +113,8 @@ def test_regions_carry_the_calibrated_probability_of_their_score(taichi_loc):
     assert regions
     probs = [r.probability for r in regions]
     np.testing.assert_allclose(probs, taichi_loc.model.probability([r.score for r in regions]), rtol=0, atol=0)
-    assert all(0.0 < p < 1.0 for p in probs) and probs == sorted(probs, reverse=True)
+    assert all(0.0 < p < 1.0 for p in probs)
+    assert [p for _, p in sorted(zip([r.score for r in regions], probs))] == sorted(probs)  # monotone in the score
     uncal = SVMModel(**{k: getattr(taichi_loc.model, k) for k in ("scaler_mean", "scaler_scale", "support_vectors",
                                                                  "dual_coef", "intercept", "gamma")},
                      metadata={k: v for k, v in taichi_loc.model.metadata.items() if k != "calibration"})

@@ -14,7 +14,7 @@ import math
 import cv2
 import numpy as np
 
-__all__ = ["as_xywh", "overlaps", "safe_div", "iou_matrix", "nms", "group_lines", "pad_quad", "pad_corners",
+__all__ = ["as_xywh", "overlaps", "safe_div", "iou_matrix", "nesting_mask", "nms", "group_lines", "pad_quad", "pad_corners",
            "clockwise_corners", "cyclic_clockwise", "enclosing_rect"]
 
 
@@ -64,6 +64,20 @@ def iou_matrix(a, b) -> np.ndarray:
     a, b = as_xywh(a, "a"), as_xywh(b, "b")
     inter, aa, ab = overlaps(a, b)
     return safe_div(inter, aa[:, None] + ab[None] - inter)
+
+
+def nesting_mask(boxes, *, inside: float = 0.8) -> np.ndarray:
+    """True for each ``x, y, w, h`` box that lies for >= ``inside`` of its area inside a larger box.
+
+    Examples
+    --------
+    >>> nesting_mask([[0, 0, 100, 20], [10, 2, 30, 16], [90, 0, 20, 20], [200, 0, 5, 5]]).tolist()
+    [False, True, False, False]
+    """
+    b = as_xywh(boxes, "boxes")
+    inter, area, _ = overlaps(b, b)
+    nested = (inter >= inside * area[:, None]) & (area[None, :] > area[:, None]) & (area[:, None] > 0)
+    return nested.any(axis=1)
 
 
 # --------------------------------------------------------------------------- (x0, y0, x1, y1) boxes

@@ -19,10 +19,11 @@ from .errors import ConfigError
 
 __all__ = ["Config", "OUTPUT_FIELDS"]
 
-#: Fields that act only after verification (score threshold, NMS, line grouping, box padding)
-#: or before the whole pipeline (``max_side``): they do not change what the SVM is trained on,
-#: so a model trained under one value serves any other.
+#: Fields that act only after verification (score threshold, NMS, line grouping, box padding,
+#: lines and words) or before the whole pipeline (``max_side``): they do not change what the SVM
+#: is trained on, so a model trained under one value serves any other.
 OUTPUT_FIELDS = ("score_threshold", "nms", "nms_iou", "nms_contain", "group_lines", "group_gap", "box_pad",
+                 "lines", "line_plate_ratio", "line_plate_cover", "line_block_cover", "word_gap", "word_min_gap", "word_pad",
                  "max_side")
 
 _SMOOTH = ("box", "morph", "none")
@@ -164,6 +165,31 @@ class Config:
         hugs the strokes while annotators box text with a margin.  Acts after
         verification, so it does not change the SVM.  Default (0.25, 0.05);
         the paper preset: (0, 0).  Chosen by docs/studies/output-stage.md.
+    lines : bool
+        Resolve nested verified regions into text lines
+        (:func:`textloc.layout.resolve_lines`: a word inside its line, a plate
+        around a line, a block of full lines), so that no region lies inside
+        another and a reader sees each text once.  Default True; the paper
+        preset: False (its one scale gives disjoint components).  Chosen by
+        docs/studies/lines-and-words.md.
+    line_plate_ratio, line_plate_cover, line_block_cover : float
+        The rules of ``lines`` (:func:`textloc.layout.resolve_lines`'s
+        ``blob_ratio``, ``cover`` and ``block_cover``): a region more than
+        ``line_plate_ratio`` times as tall as the one row of regions inside
+        it, which spans ``line_plate_cover`` of its width, is a plate around
+        that line; a region holding two or more rows that each span
+        ``line_block_cover`` of its width is a block of lines.  Default 1.5,
+        0.6, 0.5.  Chosen by docs/studies/lines-and-words.md.
+    word_gap, word_min_gap : float
+        A line's words (:func:`textloc.layout.split_words`) are cut at gaps
+        of its binarised column profile wider than ``word_gap`` times the
+        line's median gap and ``word_min_gap`` times its height.  Default
+        2.0, 0.1.  Chosen by docs/studies/lines-and-words.md.
+    word_pad : (float, float)
+        Each word box grows by ``word_pad[0]`` times the line's height at both
+        ends and ``word_pad[1]`` times it above and below, as ``box_pad`` does
+        for lines.  Default (0.1, 0.05).  Chosen by
+        docs/studies/lines-and-words.md.
     max_side : int or None
         Images whose longest side exceeds it are downscaled before detection
         (boxes are returned in input pixels; ``None``: never).  Default 800:
@@ -208,6 +234,13 @@ class Config:
     group_lines: bool = False
     group_gap: float = 1.0
     box_pad: tuple = (0.25, 0.05)
+    lines: bool = True
+    line_plate_ratio: float = 1.5
+    line_plate_cover: float = 0.6
+    line_block_cover: float = 0.5
+    word_gap: float = 2.0
+    word_min_gap: float = 0.1
+    word_pad: tuple = (0.1, 0.05)
     max_side: "int | None" = 800
 
     def __post_init__(self):
@@ -268,6 +301,17 @@ class Config:
             raise ConfigError(f"box_pad must be a tuple (along, across) of numbers in [0, 2], got {self.box_pad!r}")
         for v in self.box_pad:
             _number(v, "box_pad", 0.0, 2.0)
+        if not isinstance(self.lines, bool):
+            raise ConfigError(f"lines must be a bool, got {self.lines!r}")
+        _number(self.line_plate_ratio, "line_plate_ratio", 1.0, 100.0)
+        _number(self.line_plate_cover, "line_plate_cover", 0.0, 1.0)
+        _number(self.line_block_cover, "line_block_cover", 0.0, 2.0)
+        _number(self.word_gap, "word_gap", 0.0, 100.0)
+        _number(self.word_min_gap, "word_min_gap", 0.0, 100.0)
+        if not isinstance(self.word_pad, tuple) or len(self.word_pad) != 2:
+            raise ConfigError(f"word_pad must be a tuple (along, across) of numbers in [0, 2], got {self.word_pad!r}")
+        for v in self.word_pad:
+            _number(v, "word_pad", 0.0, 2.0)
         if self.max_side is not None:
             if isinstance(self.max_side, bool) or not isinstance(self.max_side, numbers.Integral) or self.max_side < 16:
                 raise ConfigError(f"max_side must be None or an int >= 16, got {self.max_side!r}")
@@ -285,7 +329,8 @@ class Config:
         0.8 and 1.2" (see ``smooth`` and ``threshold_mode``).
         """
         base = dict(scales=(1.0,), min_height=1, min_width=1, max_height_fraction=1.0, close_size=(3, 9),
-                    first_close_size=None, features="paper", nms=False, box_pad=(0.0, 0.0), max_side=None)
+                    first_close_size=None, features="paper", nms=False, box_pad=(0.0, 0.0), lines=False,
+                    max_side=None)
         base.update(overrides)
         return cls(**base)
 

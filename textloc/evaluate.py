@@ -78,7 +78,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .boxes import as_xywh as _as_boxes, iou_matrix, overlaps as _overlaps, safe_div as _safe_div
+from .boxes import as_xywh as _as_boxes, iou_matrix, nesting_mask, overlaps as _overlaps, safe_div as _safe_div
 
 __all__ = [
     "DetEvalMatch", "DetEvalTotals", "EvalConfig", "EvaluationResult", "ImageDetections",
@@ -140,20 +140,6 @@ def duplicate_mask(boxes, *, iou_threshold: float = 0.8) -> np.ndarray:
     """
     iou = iou_matrix(boxes, boxes)
     return np.triu(iou >= iou_threshold, k=1).any(axis=0)
-
-
-def nesting_mask(boxes, *, inside: float = 0.8) -> np.ndarray:
-    """True for each ``x, y, w, h`` box that lies for >= ``inside`` of its area inside a larger box.
-
-    Examples
-    --------
-    >>> nesting_mask([[0, 0, 100, 20], [10, 2, 30, 16], [90, 0, 20, 20], [200, 0, 5, 5]]).tolist()
-    [False, True, False, False]
-    """
-    b = _as_boxes(boxes, "boxes")
-    inter, area, _ = _overlaps(b, b)
-    nested = (inter >= inside * area[:, None]) & (area[None, :] > area[:, None]) & (area[:, None] > 0)
-    return nested.any(axis=1)
 
 
 def _order(scores, m):

@@ -9,9 +9,10 @@ import numpy as np
 
 from ._image import fit_max_side, to_gray
 from ._ops import get_ops
-from .boxes import enclosing_rect, group_lines, nms, pad_corners, pad_quad
+from .boxes import enclosing_rect, group_lines, nesting_mask, nms, pad_corners, pad_quad
 from .candidates import extract_candidates, oriented_box, oriented_corners
 from .config import Config
+from .layout import reading_order, resolve_lines, split_words
 from .model import ModelError, SVMModel
 
 __all__ = ["TextRegion", "TextLocalizer", "contains_text", "nms", "group_lines", "pad_quad"]
@@ -35,6 +36,12 @@ class TextRegion:
         (:meth:`textloc.model.SVMModel.probability` of ``score``; NaN with a
         model that has no calibration).  Not in :meth:`to_dict`, whose keys
         are the CLI's JSON schema.
+    words : tuple of (x, y, w, h) int tuples
+        The word boxes of the line, left to right, in the same pixels
+        (:func:`textloc.layout.split_words`, padded by ``Config.word_pad``).
+    text, text_score : str or None, float or None
+        What a recognizer read in the line and its confidence in [0, 1]
+        (:class:`textloc.reader.TextReader`); None when not read.
     """
 
     x: int
@@ -44,20 +51,29 @@ class TextRegion:
     score: float
     polygon: tuple
     probability: float = math.nan
+    words: tuple = ()
+    text: "str | None" = None
+    text_score: "float | None" = None
 
     def to_dict(self) -> dict:
         """JSON-ready built-in types.
 
         Examples
         --------
-        >>> TextRegion(1, 2, 3, 4, 0.5, ((1.0, 2.0), (4.0, 2.0), (4.0, 6.0), (1.0, 6.0))).to_dict()["polygon"][1]
-        [4.0, 2.0]
+        >>> r = TextRegion(1, 2, 3, 4, 0.5, ((1.0, 2.0), (4.0, 2.0), (4.0, 6.0), (1.0, 6.0)), words=((1, 2, 3, 4),))
+        >>> r.to_dict()["polygon"][1], r.to_dict()["words"]
+        ([4.0, 2.0], [{'x': 1, 'y': 2, 'w': 3, 'h': 4}])
         """
-        return {
+        out = {
             "x": int(self.x), "y": int(self.y), "w": int(self.w), "h": int(self.h),
             "score": float(self.score),
             "polygon": [[float(px), float(py)] for px, py in self.polygon],
+            "words": [{"x": int(x), "y": int(y), "w": int(w), "h": int(h)} for x, y, w, h in self.words],
         }
+        if self.text is not None:
+            out["text"] = str(self.text)
+            out["text_score"] = None if self.text_score is None else float(self.text_score)
+        return out
 
 
 class TextLocalizer:
@@ -134,7 +150,8 @@ class TextLocalizer:
         return extract_candidates(gray, self.config, self._ops), gray.shape
 
     def detect(self, image) -> "list[TextRegion]":
-        """Text regions of ``image`` (uint8 grey HxW, BGR HxWx3 or BGRA HxWx4), best first."""
+        """Text lines of ``image`` (uint8 grey HxW, BGR HxWx3 or BGRA HxWx4) with their words, in
+        reading order (:func:`textloc.layout.reading_order`: top to bottom, then left to right)."""
         gray0 = to_gray(image)
         H0, W0 = gray0.shape
         gray = fit_max_side(gray0, self.config.max_side)
@@ -145,7 +162,7 @@ class TextLocalizer:
         fx, fy = W0 / Ww, H0 / Hw
         along, across = self.config.box_pad
         prob = self.model.probability(scores) if self.model.calibrated else None
-        boxes, polys, best = [], [], []
+        boxes, polys, best, words = [], [], [], []
         for members in groups:
             if len(members) == 1:
                 x0, y0, x1, y1 = cands.boxes[members[0]].tolist()
@@ -166,12 +183,35 @@ class TextLocalizer:
                 corners = enclosing_rect(np.concatenate([oriented_box(cands, int(i)) for i in members])).tolist()
                 best.append(members[int(np.argmax(scores[members]))])
             polys.append(pad_corners(corners, along, across, Ww, Hw) if along or across else corners)
+            words.append(self._words(gray, corners, (fx, fy), boxes[-1]))
         polys = np.round(np.asarray(polys, np.float64) * (fx, fy), 2).tolist()  # (all regions at once)
+        if self.config.lines:
+            keep, words = _not_nested(boxes, words)
+        else:
+            keep = range(len(boxes))
+        order = [keep[k] for k in reading_order(np.array([boxes[i] for i in keep], np.float64).reshape(-1, 4)
+                                                 @ _XYWH_TO_XYXY).tolist()]
         out = []
-        for (x, y, w, h), poly, b in zip(boxes, polys, best):
+        for k in order:
+            (x, y, w, h), poly, b = boxes[k], polys[k], best[k]
             p = math.nan if prob is None else float(prob[b])
-            out.append(TextRegion(x, y, w, h, float(scores[b]), tuple(map(tuple, poly)), p))
+            out.append(TextRegion(x, y, w, h, float(scores[b]), tuple(map(tuple, poly)), p, words=words[k]))
         return out
+
+    def _words(self, gray, corners, f, line) -> tuple:
+        """The word boxes of the line ``corners`` (working pixels) in input pixels, padded by
+        ``Config.word_pad`` and clipped to the ``line``'s box ``x, y, w, h`` (input pixels)."""
+        cfg = self.config
+        quads = split_words(gray, corners, gap=cfg.word_gap, min_gap=cfg.word_min_gap)
+        (fx, fy), (a, c), (lx, ly, lw, lh) = f, cfg.word_pad, line
+        Hw, Ww = gray.shape
+        out = []
+        for q in quads:
+            q = np.asarray(pad_corners(q, a, c, Ww, Hw) if a or c else q, np.float64) * (fx, fy)
+            x, y = max(lx, math.floor(q[:, 0].min() + 1e-9)), max(ly, math.floor(q[:, 1].min() + 1e-9))
+            x1, y1 = min(lx + lw, math.ceil(q[:, 0].max() - 1e-9)), min(ly + lh, math.ceil(q[:, 1].max() - 1e-9))
+            out.append((x, y, max(0, x1 - x), max(0, y1 - y)))
+        return tuple(out)
 
     def verified(self, gray: np.ndarray):
         """Steps 1 and 2 on a grey image already at its working size: ``(candidates, scores, groups)``.
@@ -179,7 +219,7 @@ class TextLocalizer:
         ``scores`` holds the SVM decision value of every candidate; ``groups``
         the candidate indices (an int array) of each region ``detect``
         returns, best first: one candidate each, or a text line's candidates
-        with ``Config.group_lines``.
+        with ``Config.group_lines``, then the text lines of ``Config.lines``.
         """
         cands = extract_candidates(gray, self.config, self._ops)
         if len(cands) == 0:
@@ -193,9 +233,18 @@ class TextLocalizer:
         else:
             keep = ok[np.argsort(-scores[ok], kind="stable")]
         if not self.config.group_lines or keep.size < 2:
-            return cands, scores, [keep[i : i + 1] for i in range(keep.size)]
-        groups = [keep[g] for g in group_lines(cands.boxes[keep], gap=self.config.group_gap)]
-        groups.sort(key=lambda g: -scores[g].max())
+            groups = [keep[i : i + 1] for i in range(keep.size)]
+        else:
+            groups = [keep[g] for g in group_lines(cands.boxes[keep], gap=self.config.group_gap)]
+            groups.sort(key=lambda g: -scores[g].max())
+        if self.config.lines and len(groups) > 1:  # nested regions -> text lines (textloc.layout)
+            union = np.array([np.concatenate([cands.boxes[g, :2].min(axis=0), cands.boxes[g, 2:].max(axis=0)])
+                              for g in groups])
+            cfg = self.config
+            lines = resolve_lines(union, blob_ratio=cfg.line_plate_ratio, cover=cfg.line_plate_cover,
+                                  block_cover=cfg.line_block_cover)
+            groups = [np.concatenate([groups[k] for k in line]) for line in lines]
+            groups.sort(key=lambda g: -scores[g].max())
         return cands, scores, groups
 
     def contains_text(self, image) -> bool:
@@ -214,6 +263,26 @@ class TextLocalizer:
         # a random image may give no candidate: run the feature kernel anyway
         self._ops.dwt_moments(img, np.array([[0, 0, 8, 4]], np.int32))
         return self
+
+
+#: ``(x, y, w, h) @ _XYWH_TO_XYXY`` = ``(x0, y0, x1, y1)``
+_XYWH_TO_XYXY = np.array([[1, 0, 1, 0], [0, 1, 0, 1], [0, 0, 1, 0], [0, 0, 0, 1]], np.float64)
+
+
+def _not_nested(boxes: list, words: list):
+    """``(indices of the lines kept, words)`` once nesting made by the padding is undone.
+
+    The lines of :func:`textloc.layout.resolve_lines` do not nest, but their padded boxes may: a
+    short line beside a taller one falls inside the other's margin.  Such a line is dropped (its
+    text lies in the other), and so is a word lying inside a larger word of another line."""
+    keep = np.flatnonzero(~nesting_mask(np.asarray(boxes, np.float64).reshape(-1, 4))).tolist()
+    flat = [(k, w) for k in keep for w in words[k]]
+    if len(flat) > 1:
+        nested = nesting_mask(np.array([w for _, w in flat], np.float64))
+        words = list(words)
+        for k in keep:
+            words[k] = tuple(w for (j, w), n in zip(flat, nested.tolist()) if j == k and not n)
+    return keep, words
 
 
 _DEFAULT_LOCALIZER = None

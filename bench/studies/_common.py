@@ -151,8 +151,8 @@ def shipped_model(config, sets, ops):
 # -- scoring and reports ---------------------------------------------------------------------------
 
 def validate(loc, val_items):
-    """``(samples, detections)`` of ``loc.detect`` on ``val_items``, boxes in the original image's pixels
-    and ``ms`` the time of each call."""
+    """``(samples, detections)`` of ``loc.detect`` on ``val_items``, boxes and words in the original image's
+    pixels and ``ms`` the time of each call."""
     dets, samples = [], []
     loc.warmup()
     for s, (g, scale) in val_items:
@@ -161,7 +161,8 @@ def validate(loc, val_items):
         ms = (time.perf_counter() - t0) * 1e3
         f = 1.0 / scale
         dets.append(ImageDetections(image=str(s.image), boxes=[[r.x * f, r.y * f, r.w * f, r.h * f] for r in regions],
-                                    scores=[r.score for r in regions], ms=ms))
+                                    scores=[r.score for r in regions], ms=ms,
+                                    words=[[[x * f, y * f, w * f, h * f] for x, y, w, h in r.words] for r in regions]))
         samples.append(s)
     return samples, dets
 

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import hashlib
 import json
 import sys
 import time
@@ -35,9 +36,9 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from bench.studies._common import (DATA, OUT, Row, load_grays, synthetic_set, train_options, training_set,
+from bench.studies._common import (CACHE, DATA, OUT, Row, load_grays, synthetic_set, train_options, training_set,
                                    validate)
-from textloc import Config, TextLocalizer, training
+from textloc import Config, SVMModel, TextLocalizer, training
 from textloc._ops import get_ops
 from textloc.datasets import natural_key, read_dataset
 from textloc.evaluate import evaluate
@@ -171,6 +172,9 @@ def fold_models(row, items, fold, ops):
     t = train_options(row)
     key = json.dumps([row.config.training_dict(), {k: list(v) if isinstance(v, tuple) else v for k, v in t.items()}],
                      sort_keys=True)
+    disk = [CACHE / f"fold_{hashlib.sha1(key.encode()).hexdigest()[:16]}_{k}.npz" for k in range(FOLDS)]
+    if key not in _MODELS and all(p.exists() for p in disk):  # (trained by an earlier run: minutes saved)
+        _MODELS[key] = [SVMModel.load(p) for p in disk]
     if key not in _MODELS:
         kinds = tuple(t.get("augment", ()))  # (training-only copies of every image, in its image's fold)
         all_items = list(items) + [it for kind in kinds for it in augmented(items, kind)]
@@ -187,6 +191,7 @@ def fold_models(row, items, fold, ops):
                                       gamma_grid=t["gamma_grid"], show_progress=False, seed=t.get("seed", 0),
                                       hard_negative_share=t["hard_negative_share"])
             models.append(model)
+            model.save(disk[k])
         _MODELS[key] = models
     return _MODELS[key]
 

@@ -1,0 +1,218 @@
+"""From verified regions to text lines with their words, in reading order (the reader's side).
+
+Verification keeps regions found at several scales; a word found at full resolution and its whole
+line found at a coarser scale are both text, and both are kept.  A reader wants each piece of
+text once: :func:`resolve_lines` turns the nested regions into non-nested lines, :func:`split_words`
+cuts a line into words at the wide gaps of its binarised column profile, and
+:func:`reading_order` sorts lines top to bottom, then left to right.  The rules and their
+thresholds were chosen on the training data (docs/studies/lines-and-words.md).
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from .boxes import cyclic_clockwise
+
+__all__ = ["resolve_lines", "reading_order", "split_words", "rows"]
+
+
+def _inside_matrix(boxes: np.ndarray, inside: float) -> np.ndarray:
+    """``m[i, j]``: box ``i`` lies for >= ``inside`` of its area inside the larger box ``j``."""
+    area = (boxes[:, 2] - boxes[:, 0]) * (boxes[:, 3] - boxes[:, 1])
+    iw = np.clip(np.minimum(boxes[:, None, 2], boxes[None, :, 2]) - np.maximum(boxes[:, None, 0], boxes[None, :, 0]), 0, None)
+    ih = np.clip(np.minimum(boxes[:, None, 3], boxes[None, :, 3]) - np.maximum(boxes[:, None, 1], boxes[None, :, 1]), 0, None)
+    return (iw * ih >= inside * area[:, None]) & (area[None, :] > area[:, None]) & (area[:, None] > 0)
+
+
+def rows(boxes, *, overlap: float = 0.5) -> "list[list[int]]":
+    """Indices of ``x0, y0, x1, y1`` boxes grouped into rows: boxes whose vertical overlap is at least
+    ``overlap`` of the smaller height are in one row (and so are chains of them); rows in order of
+    their first box, indices in input order.
+
+    Examples
+    --------
+    >>> rows(np.array([[0, 0, 10, 10], [20, 2, 30, 12], [0, 20, 10, 30]], float))
+    [[0, 1], [2]]
+    """
+    b = np.asarray(boxes, np.float64).reshape(-1, 4)
+    n = len(b)
+    h = b[:, 3] - b[:, 1]
+    ov = np.minimum(b[:, None, 3], b[None, :, 3]) - np.maximum(b[:, None, 1], b[None, :, 1])
+    link = ov >= overlap * np.minimum(h[:, None], h[None, :])
+    parent = list(range(n))
+
+    def find(i):
+        while parent[i] != i:
+            parent[i] = parent[parent[i]]
+            i = parent[i]
+        return i
+
+    for i, j in zip(*np.nonzero(np.triu(link, 1))):
+        ri, rj = find(int(i)), find(int(j))
+        if ri != rj:
+            parent[max(ri, rj)] = min(ri, rj)
+    out = {}
+    for i in range(n):
+        out.setdefault(find(i), []).append(i)
+    return list(out.values())
+
+
+def _union(boxes: np.ndarray) -> np.ndarray:
+    return np.concatenate([boxes[:, :2].min(axis=0), boxes[:, 2:].max(axis=0)])
+
+
+def resolve_lines(boxes, *, inside: float = 0.8, blob_ratio: float = 1.5, cover: float = 0.6,
+                  block_cover: float = 0.5) -> "list[list[int]]":
+    """Text lines of nested regions ``x0, y0, x1, y1``: per line, the indices of the regions it is
+    made of (one region, or several whose union box is the line); no line lies inside another.
+
+    Each outermost region is resolved with the regions inside it (>= ``inside`` of their area):
+
+    * nothing inside: the region is a line;
+    * the outermost regions inside it lie in two or more rows: a block of lines when every row
+      spans >= ``block_cover`` of its width (each inner region is then resolved in turn), else
+      one region (the rows are pieces: the block is kept whole);
+    * they lie in one row that spans >= ``cover`` of its width while the region is more than
+      ``blob_ratio`` times as tall as the row: the region is a plate, frame or blob around a
+      line, and the row is the line (one inner region: resolved in turn; several: their union);
+    * otherwise the region is the line and what lies inside it are its pieces (dropped).
+
+    Examples
+    --------
+    >>> line, word = [0, 0, 100, 20], [5, 2, 40, 18]           # a word inside its line: the line
+    >>> resolve_lines(np.array([line, word], float))
+    [[0]]
+    >>> plate = [0, 0, 100, 60]                                 # a plate around the line: the line
+    >>> resolve_lines(np.array([plate, [5, 20, 95, 36]], float))
+    [[1]]
+    >>> block = [0, 0, 100, 50]                                 # two full rows: two lines
+    >>> resolve_lines(np.array([block, [0, 0, 90, 20], [5, 28, 100, 48]], float))
+    [[1], [2]]
+    """
+    b = np.asarray(boxes, np.float64).reshape(-1, 4)
+    ins = _inside_matrix(b, inside)
+    lines = []
+
+    def maximal(pool):
+        return [i for i in pool if not ins[i, pool].any()]
+
+    def within(node, pool):
+        return [i for i in pool if ins[i, node]]
+
+    def resolve(node, pool):
+        kids = maximal(pool)
+        if not kids:
+            lines.append([node])
+            return
+        width = b[node, 2] - b[node, 0]
+        groups = rows(b[kids])
+        if len(groups) >= 2:
+            spans = [np.ptp(b[[kids[k] for k in g]][:, [0, 2]]) for g in groups]
+            if min(spans) >= block_cover * width:
+                for k in kids:
+                    resolve(k, within(k, pool))
+            else:
+                lines.append([node])
+            return
+        u = _union(b[kids])
+        if b[node, 3] - b[node, 1] > blob_ratio * (u[3] - u[1]) and u[2] - u[0] >= cover * width:
+            if len(kids) == 1:
+                resolve(kids[0], within(kids[0], pool))
+            else:
+                lines.append(sorted(kids))
+            return
+        lines.append([node])
+
+    every = list(range(len(b)))
+    for root in maximal(every):
+        resolve(root, within(root, every))
+    # a region inside two overlapping outer ones is resolved twice: keep each line once, and no
+    # line inside another
+    lines = [list(t) for t in dict.fromkeys(tuple(line) for line in lines)]
+    if len(lines) > 1:
+        ub = np.array([_union(b[line]) for line in lines])
+        lines = [line for line, nested in zip(lines, _inside_matrix(ub, inside).any(axis=1)) if not nested]
+    return lines
+
+
+def reading_order(boxes) -> np.ndarray:
+    """Indices of ``x0, y0, x1, y1`` boxes in reading order: rows (:func:`rows`) top to bottom, each
+    left to right.
+
+    Examples
+    --------
+    >>> reading_order(np.array([[50, 0, 90, 10], [0, 30, 40, 40], [0, 1, 40, 11]], float)).tolist()
+    [2, 0, 1]
+    """
+    b = np.asarray(boxes, np.float64).reshape(-1, 4)
+    if len(b) == 0:
+        return np.zeros(0, np.int64)
+    groups = rows(b)
+    groups.sort(key=lambda g: (b[g, 1].min(), b[g, 0].min()))
+    return np.asarray([i for g in groups for i in sorted(g, key=lambda i: (b[i, 0], b[i, 1]))], np.int64)
+
+
+def _frame(corners: np.ndarray):
+    """Origin, along / across unit vectors and lengths of a rectangle read along its long side, left
+    to right (the along vector within 90 degrees of +x)."""
+    e1, e2 = corners[1] - corners[0], corners[3] - corners[0]
+    l1, l2 = float(np.hypot(*e1)), float(np.hypot(*e2))
+    along = e1 if l1 >= l2 else e2
+    length, thick = max(l1, l2), min(l1, l2)
+    if along[0] < 0 or (along[0] == 0 and along[1] > 0):
+        along = -along
+    u = along / length if length > 0 else np.array([1.0, 0.0])
+    v = np.array([-u[1], u[0]])
+    start = corners.mean(axis=0) - u * length / 2 - v * thick / 2
+    return start, u, v, length, thick
+
+
+def split_words(gray: np.ndarray, corners, *, gap: float = 2.0, min_gap: float = 0.1) -> "list[list]":
+    """A text line cut into words: 4 corners per word (clockwise from the top-left one), left to right.
+
+    The line (the rectangle ``corners`` of ``gray``, input pixels) is warped upright at its own
+    scale and binarised by Otsu's threshold, the minority class being the ink; its columns with
+    ink form runs, and a gap between runs wider than both ``gap`` times the median gap of the line
+    and ``min_gap`` times its height separates two words (letters are closer than words, at any
+    type size).  A line without ink is one word.
+
+    Examples
+    --------
+    >>> g = np.full((20, 100), 220, np.uint8)
+    >>> for x0 in (5, 12, 19, 50, 57):           # two words: 3 letters, 2 letters
+    ...     g[5:15, x0 : x0 + 5] = 20
+    >>> [round(w[0][0]) for w in split_words(g, [(0, 0), (100, 0), (100, 20), (0, 20)])]
+    [5, 50]
+    """
+    c = np.asarray(corners, np.float64).reshape(4, 2)
+    start, u, v, length, thick = _frame(c)
+    w, h = int(np.ceil(length)), int(np.ceil(thick))
+    if w < 2 or h < 1:
+        return [c.tolist()]
+    A = np.array([u, v])
+    M = np.concatenate([A, (-A @ start + A @ np.array([0.5, 0.5]) - 0.5)[:, None]], axis=1)
+    crop = cv2.warpAffine(gray, M, (w, h), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    _, high = cv2.threshold(crop, 0, 1, cv2.THRESH_BINARY + cv2.THRESH_OTSU)
+    n_high = int(high.sum())
+    ink = high if n_high < high.size - n_high else 1 - high
+    on = np.concatenate([[0], ink.any(axis=0).astype(np.int8), [0]])
+    edges = np.flatnonzero(np.diff(on))
+    runs = edges.reshape(-1, 2)  # [start, end) of each run of columns with ink
+    if len(runs) == 0:
+        return [c.tolist()]
+    gaps = runs[1:, 0] - runs[:-1, 1]
+    cut = max(min_gap * thick, gap * float(np.median(gaps))) if len(gaps) else np.inf
+    words, s0 = [], runs[0, 0]
+    for k, g in enumerate(gaps):
+        if g > cut:
+            words.append((s0, runs[k, 1]))
+            s0 = runs[k + 1, 0]
+    words.append((s0, runs[-1, 1]))
+    out = []
+    for s, e in words:
+        a, b = start + u * s, start + u * e
+        quad = [tuple(a), tuple(b), tuple(b + v * thick), tuple(a + v * thick)]
+        out.append([list(p) for p in cyclic_clockwise(quad)])
+    return out
