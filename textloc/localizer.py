@@ -42,6 +42,9 @@ class TextRegion:
     text, text_score : str or None, float or None
         What a recognizer read in the line and its confidence in [0, 1]
         (:class:`textloc.reader.TextReader`); None when not read.
+    word_texts : tuple of str
+        The text of each word when the line's text splits into as many words
+        as it has boxes; empty otherwise.
     """
 
     x: int
@@ -54,6 +57,7 @@ class TextRegion:
     words: tuple = ()
     text: "str | None" = None
     text_score: "float | None" = None
+    word_texts: tuple = ()
 
     def to_dict(self) -> dict:
         """JSON-ready built-in types.
@@ -70,6 +74,9 @@ class TextRegion:
             "polygon": [[float(px), float(py)] for px, py in self.polygon],
             "words": [{"x": int(x), "y": int(y), "w": int(w), "h": int(h)} for x, y, w, h in self.words],
         }
+        if self.word_texts and len(self.word_texts) == len(self.words):
+            for word, text in zip(out["words"], self.word_texts):
+                word["text"] = str(text)
         if self.text is not None:
             out["text"] = str(self.text)
             out["text_score"] = None if self.text_score is None else float(self.text_score)
