@@ -89,11 +89,12 @@ def textloc_jsonl(data: Path, preset: str, side, path: Path, *, time_inside: boo
 def score_row(name, side, path, samples):
     from textloc.evaluate import evaluate, load_detections_jsonl
 
-    r = evaluate(samples, load_detections_jsonl(path), rotated=True)
+    r = evaluate(samples, load_detections_jsonl(path), rotated=True, level="line")
     d, i = r.deteval, r.iou
     row = (f"| {name} | {side} | {d.precision:.3f} | {d.recall:.3f} | **{d.f:.3f}** | {i.precision:.3f} | "
             f"{i.recall:.3f} | **{i.f:.3f}** | {r.rotated.f:.3f} | {r.recall:.3f} | {r.false_alarm_rate:.3f} | "
-            f"{r.duplicate_rate:.3f} | {r.ms_median:.1f} | {r.ms_p95:.1f} | {r.images_per_second:.1f} |")
+            f"{r.duplicate_rate:.3f} | {100 * r.nesting_rate:.1f}% | {r.ms_median:.1f} | {r.ms_p95:.1f} | "
+            f"{r.images_per_second:.1f} |")
     return row, r
 
 
@@ -139,6 +140,7 @@ def quality_target_lines(r):
         ("`default` DetEval F >= 0.45 (stretch 0.60), MSRA-TD500 test at 640", f"{r.deteval.f:.3f}", r.deteval.f >= 0.45),
         ("`default` IoU >= 0.5 F >= 0.40", f"{r.iou.f:.3f}", r.iou.f >= 0.40),
         ("`default` duplicate rate <= 2%", f"{100 * r.duplicate_rate:.1f}%", r.duplicate_rate <= 0.02),
+        ("`default` nesting rate <= 2% (lines, issue 26)", f"{100 * r.nesting_rate:.1f}%", r.nesting_rate <= 0.02),
         ("`default` median ms/image <= 5 (evaluation run)", f"{r.ms_median:.2f} ms", r.ms_median <= 5.0),
     ):
         rows.append(f"| {target} | {value} | {'yes' if ok else '**no**'} |")
@@ -151,6 +153,8 @@ EXTRA_SECTIONS = (
      "bench.studies.ablation  (validation = every 5th image of MSRA-TD500 train and AU-MSTR train, "
      "`textloc.training.validation_split`; models trained on the rest)"),
     ("folds.md", "5-fold check over all the training data", "bench.studies.folds"),
+    ("lines_words.md", "Lines and words instead of nested regions (5-fold, training data only)",
+     "bench.studies.lines_words"),
     ("working_side.md", "Working resolution on large photos (`Config.max_side`, training data only)",
      "bench.studies.working_side"),
     ("seed_spread.md", "The training seed and the test score (MSRA-TD500 test)", "bench.studies.seed_spread"),
@@ -284,7 +288,9 @@ def main(argv=None) -> int:
         "precision 0.4) with a split's area recall taken as the **union** of its pieces; IoU = one-to-one "
         "matching at IoU >= 0.5; rotated IoU F = the same matching on the oriented shapes (MSRA-TD500's "
         "rotated lines, each detector's polygons); recall / FAR = the paper's eqs. 13-14 on the IoU matching; dup = "
-        "detections overlapping an earlier one at IoU >= 0.8. ms = time inside the detector per image "
+        "detections overlapping an earlier one at IoU >= 0.8; nested = detections lying >= 0.8 inside a larger "
+        "one of the same image (a word beside its line: what both protocols forgive and a reader does not; "
+        "textloc's regions are text lines, scored at line level). ms = time inside the detector per image "
         "(decoding excluded; at 640 the timed call gets the image already at 640, as for the peers, whose "
         "copies `bench/peers/run_peers.py` shrinks outside the timing: textloc's from its grey 640-px image, "
         "the peers' from a colour one), images/s = the paper's eq. 15 from those times. textloc's 'native' rows "
@@ -294,8 +300,9 @@ def main(argv=None) -> int:
         "threads, pinned one per CPU (`tikernels._runtime._pin_workers`); PP-OCRv5 on onnxruntime with 2 intra-op threads; PP-OCRv5's own pre-processing caps "
         "its input at 960 px, so its 'native' row is at most 960 px.",
         "",
-        "| system | side | DetEval P | R | F | IoU P | R | F | rotated IoU F | recall | FAR | dup | ms median | ms p95 | images/s |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "| system | side | DetEval P | R | F | IoU P | R | F | rotated IoU F | recall | FAR | dup | nested | ms median "
+        "| ms p95 | images/s |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
         *rows,
         "",
     ]

@@ -32,7 +32,7 @@ def detect_dataset(samples, localizer, *, show_progress=True):
             boxes=[[r.x, r.y, r.w, r.h] for r in regions],
             scores=[r.score for r in regions],
             polygons=[r.polygon for r in regions] if regions else None,
-            width=img.shape[1], height=img.shape[0], ms=ms,
+            width=img.shape[1], height=img.shape[0], ms=ms, words=[r.words for r in regions],
         ))
     return out
 
