@@ -13,7 +13,8 @@ In one run, on the same images (MSRA-TD500 test by default) at longest side
    ``bench/out/peers/<peer>_<side>.jsonl`` (``--reuse-peers`` keeps existing files);
 3. everything is scored by :mod:`textloc.evaluate` (DetEval with the union split rule,
    IoU >= 0.5 one-to-one, the paper's criteria), axis-aligned boxes, don't-care lines ignored;
-4. ``bench/speed/kernels.py`` and ``bench/speed/pipeline.py`` are run and their tables copied in;
+4. ``bench/speed/kernels.py``, ``bench/speed/pipeline.py`` and ``bench/speed/startup.py`` are run and their
+   tables copied in;
 5. the outputs of the slower scripts (``bench/studies/``, demo speed, fuzz, soak) are copied in
    from ``bench/out/`` when present, with the command and the time each was made; a section whose
    output is not in ``bench/out/`` (a fresh clone: it is not committed) is carried over unchanged
@@ -98,7 +99,7 @@ def score_row(name, side, path, samples):
     return row, r
 
 
-def target_lines(kernels_json, pipeline_json):
+def target_lines(kernels_json, pipeline_json, startup_json=None):
     """Table rows ``| target | measured | met |`` from the benchmark JSON files of this run."""
     import json
 
@@ -123,13 +124,20 @@ def target_lines(kernels_json, pipeline_json):
     if pipeline_json is not None and pipeline_json.exists():
         p = json.loads(pipeline_json.read_text())
         t = p["taichi_ms"]["median"]
-        row("`detect()` median <= 3 ms per image (longest side 640)", f"{t:.2f} ms", t <= 3.0)
-        row("`detect()` >= 3x faster than the OpenCV + NumPy pipeline",
-            f"{1 / p['ratio_median']:.2f}x ({p['reference_ms']['median']:.2f} ms)", 1 / p["ratio_median"] >= 3.0)
-        warm = sorted(s["first_detect_s"] for s in p["startup"][1:]) or [p["startup"][0]["first_detect_s"]]
-        med = warm[len(warm) // 2]
-        row("`import textloc` to first `detect()` <= 1.5 s (warm cache)",
-            f"{med:.2f} s median of {len(warm)} warm runs", med <= 1.5)
+        row("`detect()` median <= 3 ms per image, stream protocol (longest side 640)", f"{t:.2f} ms", t <= 3.0)
+        row("`detect()` >= 4x faster than the OpenCV + NumPy pipeline, stream protocol",
+            f"{1 / p['ratio_median']:.2f}x ({p['reference_ms']['median']:.2f} ms)", 1 / p["ratio_median"] >= 4.0)
+    if startup_json is not None and startup_json.exists():
+        by = {(r["measure"], r["cache"]): r for r in json.loads(startup_json.read_text())["rows"]}
+        for (measure, cache), target, limit in (
+                (("textloc detect ONE.png (wall)", "warm"), "`textloc detect ONE.png` wall time <= 0.8 s (warm cache)", 0.8),
+                (("textloc detect ONE.png (wall)", "empty"), "`textloc detect ONE.png` wall time <= 1.5 s (empty cache)",
+                 1.5),
+                (("first result (import, TextLocalizer(), detect())", "warm"),
+                 "`import textloc` -> first result <= 0.5 s (warm cache)", 0.5)):
+            r = by.get((measure, cache))
+            if r:
+                row(target, f"{r['median_s']:.2f} s median of {r['runs']}", r["median_s"] <= limit)
     return rows
 
 
@@ -259,15 +267,18 @@ def main(argv=None) -> int:
     rows.append(score_row("**textloc** `default` as shipped", f"native photo, max_side {shipped}",
                           OUT / "textloc_default_shipped.jsonl", samples)[0])
 
-    kernels = pipeline = ""
+    kernels = pipeline = startup = ""
     if not args.skip_kernels:
         kernels = run([sys.executable, "-m", "bench.speed.kernels", "--json", OUT / "kernels.json"],
                       capture_output=True).stdout
     if not args.skip_pipeline:
         pipeline = run([sys.executable, "-m", "bench.speed.pipeline", "--data", args.data, "--json",
                         OUT / "pipeline.json"], capture_output=True).stdout
+        startup = run([sys.executable, "-m", "bench.speed.startup", "--json", OUT / "startup.json"],
+                      capture_output=True).stdout
 
-    targets = target_lines(OUT / "kernels.json" if kernels else None, OUT / "pipeline.json" if pipeline else None)
+    targets = target_lines(OUT / "kernels.json" if kernels else None, OUT / "pipeline.json" if pipeline else None,
+                           OUT / "startup.json" if startup else None)
     targets += quality_target_lines(scored["default", "640"])
     info = machine_info()
     md = [
@@ -316,6 +327,8 @@ def main(argv=None) -> int:
     if pipeline:
         md += ["## `detect()` vs the same pipeline in OpenCV + NumPy (`bench/speed/pipeline.py`)", "", "```",
                pipeline.rstrip(), "```", ""]
+    if startup:
+        md += ["## Start-up in fresh processes (`bench/speed/startup.py`)", "", "```", startup.rstrip(), "```", ""]
     if kernels:
         md += ["## Kernels vs OpenCV / NumPy / PyWavelets (`bench/speed/kernels.py`)", "", "```", kernels.rstrip(),
                "```", ""]
