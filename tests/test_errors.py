@@ -2,6 +2,7 @@
 
 import json
 import os
+import stat
 import subprocess
 import sys
 from pathlib import Path
@@ -181,9 +182,12 @@ def test_draw_never_writes_outside_its_folder(tmp_path):
     names = sorted(p.name for p in draw.iterdir())
     assert names == ["..png.png", "abs.jpg", "x.png", "x_1.png"], names  # splitext("..png") has no suffix
     assert not (draw / "abs.jpg").is_symlink()
+    umask = os.umask(0o022)
+    os.umask(umask)
     for n in names:
         out = cv2.imread(str(draw / n))
         assert out is not None and out.shape == img.shape + (3,)
+        assert stat.S_IMODE((draw / n).stat().st_mode) == 0o666 & ~umask, n  # an ordinary file (not 0600)
 
 
 @pytest.mark.parametrize(
@@ -198,3 +202,29 @@ def test_draw_names_are_plain_file_names(path, expected):
 def test_draw_names_are_unique_case_insensitively():
     used = set()
     assert [cli._draw_name(p, used) for p in ("a/X.png", "b/x.png", "c/x.png")] == ["X.png", "x_1.png", "x_2.png"]
+
+
+@pytest.mark.parametrize("umask", [0o022, 0o077, 0o002, 0o000])
+def test_draw_files_get_the_mode_open_gives_under_the_umask(tmp_path, umask):
+    """``--draw`` writes through a temporary file and a rename; the result is an ordinary file: the mode
+    ``open()`` gives a new file under the same umask (0o666 & ~umask), not mkstemp's 0600."""
+    (tmp_path / "out").mkdir()
+    victim = tmp_path / "victim.png"
+    victim.write_bytes(b"must stay")
+    os.symlink(victim, tmp_path / "out" / "linked.png")
+    old = os.umask(umask)
+    try:
+        with open(tmp_path / "ref.jsonl", "w"):  # how the --json file is created
+            pass
+        cli._write_inside(str(tmp_path / "out" / "new.png"), b"new")
+        cli._write_inside(str(tmp_path / "out" / "linked.png"), b"replaced")
+    finally:
+        os.umask(old)
+    want = stat.S_IMODE((tmp_path / "ref.jsonl").stat().st_mode)
+    assert want == 0o666 & ~umask
+    for name, data in (("new.png", b"new"), ("linked.png", b"replaced")):
+        p = tmp_path / "out" / name
+        assert not p.is_symlink() and p.read_bytes() == data
+        assert stat.S_IMODE(p.stat().st_mode) == want, (name, oct(p.stat().st_mode))
+    assert victim.read_bytes() == b"must stay"  # the planted link was replaced, not followed
+    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == ["linked.png", "new.png"]  # no temporary left

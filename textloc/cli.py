@@ -165,12 +165,21 @@ def _write_inside(path_out, data: bytes) -> None:
     """Write ``data`` to ``path_out`` through a temporary file in the same folder, then rename.
 
     The rename replaces whatever ``path_out`` was (a symbolic link too) instead
-    of writing through it, so nothing outside the folder is touched.
+    of writing through it, so nothing outside the folder is touched.  The file
+    is created as ``open()`` creates one (mode 0o666 less the umask; mkstemp's
+    0600 made drawings unreadable to the group when the JSON file was not).
     """
-    import tempfile
+    import secrets
 
     folder = os.path.dirname(os.path.abspath(path_out))
-    fd, tmp = tempfile.mkstemp(dir=folder, prefix=".textloc-", suffix=".tmp")
+    flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_BINARY", 0)
+    while True:  # a fresh name (O_EXCL: never an existing file or link)
+        tmp = os.path.join(folder, f".textloc-{secrets.token_hex(8)}.tmp")
+        try:
+            fd = os.open(tmp, flags, 0o666)
+            break
+        except FileExistsError:
+            continue
     try:
         with os.fdopen(fd, "wb") as f:
             f.write(data)
