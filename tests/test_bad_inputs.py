@@ -509,3 +509,34 @@ def test_kernels_refuse_rows_wider_than_their_20_bit_width_field():
         with pytest.raises(ValueError, match=rf"is too wide, got shape \(2, {MAX_WIDTH + 64}\); the width must be <= "
                                              rf"{MAX_WIDTH}"):
             call()
+
+
+def test_cli_escapes_control_characters_in_names(tmp_path):
+    """A newline (or an escape sequence, or bytes that are not UTF-8) in a file name must not split or garble
+    the one-line messages: names are shown with such characters escaped as in ``repr``; the JSON keeps them."""
+    d = tmp_path / "names"
+    d.mkdir()
+    good = cv2.imencode(".png", text_scene(3, dark_text=True, h=120, w=200)[0])[1].tobytes()
+    files = {"a\nb.png": good, "bad\nname.png": b"not an image", "esc\x1b[31mred.png": b"nor this",
+             os.fsdecode(b"latin\xe9.png"): good}
+    for name, data in files.items():
+        with open(os.path.join(os.fsencode(d), os.fsencode(name)), "wb") as f:
+            f.write(data)
+    out = tmp_path / "out.jsonl"
+    env = dict(os.environ, PYTHONPATH=str(REPO), PYTHONIOENCODING="utf-8")
+    r = subprocess.run([sys.executable, "-m", "textloc", "detect", str(d), "--json", str(out)], capture_output=True,
+                       env=env, timeout=300)
+    stdout, stderr = r.stdout.decode("utf-8"), r.stderr.decode("utf-8")
+    assert r.returncode == 1, stderr
+    assert "\x1b" not in stdout + stderr and "Traceback" not in stderr
+    errors = [ln for ln in stderr.splitlines() if ln.startswith("textloc: error: ")]
+    assert errors == [f"textloc: error: {d}/bad\\nname.png: unsupported or unrecognised image format (first bytes "
+                      "b'not an i'); accepted: PNG, JPEG, GIF, BMP, TIFF, WebP, PNM",
+                      f"textloc: error: {d}/esc\\x1b[31mred.png: unsupported or unrecognised image format (first "
+                      "bytes b'nor this'); accepted: PNG, JPEG, GIF, BMP, TIFF, WebP, PNM"], stderr
+    summary = stdout.splitlines()
+    assert len(summary) == 2, stdout
+    assert summary[0].startswith(f"{d}/a\\nb.png: ") and summary[1].startswith(f"{d}/latin\\udce9.png: ")
+    assert all(re.fullmatch(r".*: \d+ region\(s\) in [0-9.]+ ms", ln) for ln in summary), summary
+    recs = [json.loads(ln) for ln in out.read_text().splitlines()]
+    assert sorted(rec["image"] for rec in recs) == sorted(str(d / n) for n in files)  # the JSON: the names as they are

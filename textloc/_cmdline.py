@@ -12,7 +12,7 @@ import math
 import os
 import sys
 
-__all__ = ["fraction", "int_at_least", "max_side_arg", "stdout_reserved"]
+__all__ = ["fraction", "int_at_least", "max_side_arg", "printable", "stdout_reserved"]
 
 
 def fraction(text):
@@ -62,6 +62,19 @@ def int_at_least(lo: int):
         return v
 
     return parse
+
+
+def printable(text) -> str:
+    """``text`` for a one-line message: characters that are not printable (a newline, an escape
+    sequence, a byte of a file name that is not UTF-8) escaped as ``repr`` escapes them.
+
+    >>> print(printable("a\\nb\\x1b[0m.png"), printable("caf\\udce9.png"), printable("é ok.png"))
+    a\\nb\\x1b[0m.png caf\\udce9.png é ok.png
+    """
+    text = str(text)
+    if text.isprintable():
+        return text
+    return "".join(c if c.isprintable() else repr(c)[1:-1] for c in text)
 
 
 @contextlib.contextmanager

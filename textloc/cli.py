@@ -31,7 +31,7 @@ import os
 import sys
 import time
 
-from ._cmdline import fraction, int_at_least, max_side_arg, stdout_reserved
+from ._cmdline import fraction, int_at_least, max_side_arg, printable, stdout_reserved
 from .errors import ImageFileError, TextlocError
 from .presets import PRESET_NAMES
 
@@ -222,15 +222,15 @@ def _cmd_detect(args) -> int:
                 ms = (time.perf_counter() - t0) * 1e3
             except Exception as exc:  # one bad file must not stop the others
                 status = 1
-                msg = _one_line(exc)
-                msg = msg[len(repr(path)) + 2 :] if msg.startswith(f"{path!r}: ") else msg  # named by `shown`
+                msg = str(exc)
+                msg = _one_line(msg[len(repr(path)) + 2 :] if msg.startswith(f"{path!r}: ") else msg)  # named by `shown`
                 if not isinstance(exc, TextlocError):  # not a documented refusal: say so
                     msg = f"{type(exc).__name__}: {msg}"
                 if args.debug:
                     import traceback
 
                     traceback.print_exc()
-                print(f"textloc: error: {shown}: {msg}", file=sys.stderr)
+                print(f"textloc: error: {printable(shown)}: {msg}", file=sys.stderr)
                 if json_file is not None:
                     json_file.write(json.dumps({"image": shown, "error": msg}) + "\n")
                 continue
@@ -239,14 +239,14 @@ def _cmd_detect(args) -> int:
             if json_file is not None:
                 json_file.write(json.dumps(rec) + "\n")
             if args.json != "-":
-                print(f"{shown}: {len(regions)} region(s) in {ms:.1f} ms")
+                print(f"{printable(shown)}: {len(regions)} region(s) in {ms:.1f} ms")
             if args.draw:
                 name = _draw_name(path, used_names)
                 try:
                     _draw(img, regions, os.path.join(args.draw, name))
                 except Exception as exc:
                     status = 1
-                    print(f"textloc: error: {shown}: drawing failed: {_one_line(exc)}", file=sys.stderr)
+                    print(f"textloc: error: {printable(shown)}: drawing failed: {_one_line(exc)}", file=sys.stderr)
     return status
 
 
@@ -380,7 +380,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _one_line(exc) -> str:
-    msg = " ".join(str(exc).split()) or type(exc).__name__
+    msg = printable(" ".join(str(exc).split())) or type(exc).__name__
     return msg if len(msg) <= 1000 else msg[:997] + "..."
 
 
