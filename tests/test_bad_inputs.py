@@ -540,3 +540,178 @@ def test_cli_escapes_control_characters_in_names(tmp_path):
     assert all(re.fullmatch(r".*: \d+ region\(s\) in [0-9.]+ ms", ln) for ln in summary), summary
     recs = [json.loads(ln) for ln in out.read_text().splitlines()]
     assert sorted(rec["image"] for rec in recs) == sorted(str(d / n) for n in files)  # the JSON: the names as they are
+
+
+# ------------------------------------------------------------------ folders, globs, links
+def _tree(root):
+    """``root/a.png``, ``root/sub/b.png``, ``root/.hidden/h.png``, ``root/sub/.h.png``, ``root/sub/notes.txt``."""
+    (root / "sub").mkdir(parents=True)
+    (root / ".hidden").mkdir()
+    img = cv2.imencode(".png", text_scene(5, dark_text=True, h=96, w=160)[0])[1].tobytes()
+    for rel in ("a.png", "sub/b.png", ".hidden/h.png", "sub/.h.png"):
+        (root / rel).write_bytes(img)
+    (root / "sub" / "notes.txt").write_text("not an image")
+    return root
+
+
+def _expand(*args, cwd=None):
+    """``textloc.cli.expand_paths(args)`` in a subprocess (a hang fails after 60 s instead of stalling the run)."""
+    code = "import json, sys\nfrom textloc.cli import expand_paths\nprint(json.dumps(expand_paths(sys.argv[1:])))\n"
+    env = dict(os.environ, PYTHONPATH=str(REPO))
+    r = subprocess.run([sys.executable, "-c", code, *map(str, args)], capture_output=True, text=True, env=env,
+                       timeout=60, cwd=cwd)
+    assert r.returncode == 0, r.stderr
+    return [tuple(x) for x in json.loads(r.stdout)]
+
+
+@pytest.mark.parametrize("pattern", ["**/*.png", "**", "*/**/*.png", "**/sub/*", "sub/**/*.txt", "**/*.[pP][nN]*"])
+def test_recursive_globs_match_glob_on_a_tree_without_links(tmp_path, pattern):
+    """Without links the expansion is the standard library's (hidden names skipped, only files kept)."""
+    import glob
+
+    from textloc.cli import expand_paths
+
+    root = _tree(tmp_path / "t")
+    want = sorted(f for f in glob.glob(str(root / pattern), recursive=True) if os.path.isfile(f))
+    assert want, "the pattern must match something"
+    assert expand_paths([str(root / pattern)]) == [(f, f) for f in want]
+    cwd = os.getcwd()
+    try:  # a relative pattern keeps relative names
+        os.chdir(root)
+        want = sorted(f for f in glob.glob(pattern, recursive=True) if os.path.isfile(f))
+        assert expand_paths([pattern]) == [(f, f) for f in want]
+    finally:
+        os.chdir(cwd)
+
+
+@pytest.mark.parametrize("links", [1, 2])
+def test_recursive_glob_does_not_follow_links_into_cycles(tmp_path, links):
+    """``**`` does not descend into symbolic links to folders: two links to ``..`` made the old expansion
+    (glob.glob) run for minutes, one gave the same file 41 times.  A link to a file is matched like a file."""
+    root = _tree(tmp_path / "t")
+    os.symlink("..", root / "up")
+    if links == 2:
+        os.symlink("..", root / "sub" / "up2")
+    os.symlink("a.png", root / "sub" / "c.png")  # a link to a file
+    want = [str(root / "a.png"), str(root / "sub" / "b.png"), str(root / "sub" / "c.png")]
+    assert _expand(root / "**" / "*.png") == [(f, f) for f in want]
+    rel = ["a.png", os.path.join("sub", "b.png"), os.path.join("sub", "c.png")]
+    assert _expand(os.path.join("**", "*.png"), cwd=root) == [(f, f) for f in rel]
+    # folder mode: the same decision (links to folders inside are not followed); hidden names are kept there
+    assert _expand(root) == [(f, f) for f in sorted(want + [str(root / ".hidden" / "h.png"),
+                                                          str(root / "sub" / ".h.png")])]
+
+
+def test_folder_mode_reports_broken_links_and_survives_loops(tmp_path):
+    """A folder with links to ``.`` and ``..``, a link to a file, a dangling link and a link to itself: every
+    real image once, the linked file under its own name, and the two links that cannot be read reported
+    (they used to vanish silently)."""
+    root = _tree(tmp_path / "t")
+    os.symlink(".", root / "self")
+    os.symlink("..", root / "sub" / "up")
+    os.symlink("a.png", root / "c.png")
+    os.symlink("missing.png", root / "gone.png")
+    os.symlink("loop.png", root / "loop.png")
+    out = tmp_path / "out.jsonl"
+    env = dict(os.environ, PYTHONPATH=str(REPO))
+    r = subprocess.run([sys.executable, "-m", "textloc", "detect", str(root), str(root / "**" / "*.png"), "--json",
+                        str(out)], capture_output=True, text=True, env=env, timeout=300)
+    assert r.returncode == 1, r.stderr
+    recs = [json.loads(ln) for ln in out.read_text().splitlines()]
+    names = [os.path.relpath(rec["image"], root) for rec in recs]
+    folder = [".hidden/h.png", "a.png", "c.png", "gone.png", "loop.png", "sub/.h.png", "sub/b.png"]
+    pattern = ["a.png", "c.png", "gone.png", "loop.png", "sub/b.png"]
+    assert names == folder + pattern, names
+    errors = {os.path.relpath(rec["image"], root): rec["error"] for rec in recs if "error" in rec}
+    assert errors == {"gone.png": "cannot read: No such file or directory",
+                      "loop.png": "cannot read: Too many levels of symbolic links"}, errors
+    assert len([ln for ln in r.stderr.splitlines() if ln.startswith("textloc: error: ")]) == 4
+    by_name = {os.path.relpath(rec["image"], root): rec for rec in recs}
+    assert by_name["c.png"]["regions"] == by_name["a.png"]["regions"]  # the link is read as its target
+
+
+def _no_dac_prefix(tmp_path):
+    """A command prefix under which ``chmod 000`` stops a reader: none for a normal user; as root (our CI),
+    ``setpriv`` dropping CAP_DAC_OVERRIDE and CAP_DAC_READ_SEARCH from the bounding set (same uid, so the
+    interpreter and the kernel cache stay usable).  Skips when neither is possible."""
+    if os.geteuid() != 0:
+        return []
+    import shutil
+
+    setpriv = shutil.which("setpriv")
+    if setpriv is None:
+        pytest.skip("running as root without setpriv (util-linux): chmod 000 cannot stop a root reader here")
+    probe = tmp_path / "probe"
+    probe.mkdir()
+    os.chmod(probe, 0)
+    prefix = [setpriv, "--bounding-set", "-dac_override,-dac_read_search"]
+    try:
+        r = subprocess.run(prefix + [sys.executable, "-c", "import os, sys; os.listdir(sys.argv[1])", str(probe)],
+                           capture_output=True, text=True, timeout=60)
+    except (OSError, subprocess.SubprocessError) as exc:
+        pytest.skip(f"running as root and setpriv fails ({exc}): chmod 000 cannot stop a root reader here")
+    finally:
+        os.chmod(probe, 0o755)
+    if "PermissionError" not in r.stderr:
+        pytest.skip(f"running as root and cannot drop CAP_DAC_OVERRIDE (setpriv: {r.stderr.strip()[-200:]!r}): "
+                    "chmod 000 cannot stop a root reader here")
+    return prefix
+
+
+def test_unreadable_folder_is_reported_not_skipped(tmp_path):
+    """A subfolder that cannot be listed is reported like an unreadable file ("cannot read folder: Permission
+    denied"), inside a folder and given directly; it used to be skipped silently, and given directly was
+    called "a folder with no image files".  Real permissions (chmod 000), as root without DAC override."""
+    prefix = _no_dac_prefix(tmp_path)
+    root = _tree(tmp_path / "t")
+    locked = root / "locked"
+    locked.mkdir()
+    (locked / "x.png").write_bytes((root / "a.png").read_bytes())
+    out = tmp_path / "out.jsonl"
+    env = dict(os.environ, PYTHONPATH=str(REPO))
+    os.chmod(locked, 0)
+    try:
+        r = subprocess.run(prefix + [sys.executable, "-m", "textloc", "detect", str(root), str(locked),
+                                     str(root / "**" / "*.png"), "--json", str(out)],
+                           capture_output=True, text=True, env=env, timeout=300)
+    finally:
+        os.chmod(locked, 0o755)
+    assert r.returncode == 1, r.stderr
+    recs = [json.loads(ln) for ln in out.read_text().splitlines()]
+    got = [(os.path.relpath(rec["image"], root), rec.get("error")) for rec in recs]
+    denied = "cannot read folder: Permission denied"
+    assert got == [(".hidden/h.png", None), ("a.png", None), ("locked", denied), ("sub/.h.png", None),
+                   ("sub/b.png", None), ("locked", denied), ("a.png", None), ("locked", denied),
+                   ("sub/b.png", None)], got
+    assert r.stderr.count(f"textloc: error: {locked}: {denied}\n") == 3, r.stderr
+
+
+def test_unreadable_folder_simulated(tmp_path, monkeypatch):
+    """The same, in this process, with listing the folder failing with EACCES (simulated: runs as any user)."""
+    from textloc import cli
+    from textloc._image import list_images
+
+    root = _tree(tmp_path / "t")
+    (root / "locked").mkdir()
+    (root / "locked" / "x.png").write_bytes(b"")
+    real = os.scandir
+
+    def scandir(path="."):
+        if os.path.basename(os.fspath(path)) == "locked":
+            raise PermissionError(13, "Permission denied", os.fspath(path))
+        return real(path)
+
+    monkeypatch.setattr(os, "scandir", scandir)
+    locked = str(root / "locked")
+    problems = []
+    assert list_images(root, errors=problems) == [str(root / n) for n in (".hidden/h.png", "a.png", "sub/.h.png",
+                                                                           "sub/b.png")]
+    assert [(p, e.strerror) for p, e in problems] == [(locked, "Permission denied")]
+    with pytest.raises(ImageFileError, match=r"'.*locked': cannot read folder: Permission denied"):
+        list_images(root)
+    items = cli.expand_paths([str(root), locked])
+    assert [os.path.relpath(p, root) for _, p in items] == [".hidden/h.png", "a.png", "locked", "sub/.h.png",
+                                                            "sub/b.png", "locked"]
+    assert str(cli._folder_error(locked)) == "cannot read folder: Permission denied"
+    (tmp_path / "empty").mkdir()
+    assert str(cli._folder_error(str(tmp_path / "empty"))).startswith("a folder with no image files (.jpg, ")

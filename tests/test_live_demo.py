@@ -374,3 +374,25 @@ def test_mjpeg_stream_delivers_frames(server):
         time.sleep(0.01)
     assert server.viewers == 0
     conn.close()
+
+
+def test_folder_source_reports_unreadable_folders(tmp_path, monkeypatch, capsys):
+    """A subfolder that cannot be listed is named on stderr (it used to vanish); the folder itself unreadable
+    is "cannot read folder", not "no images" (listing simulated to fail with EACCES: runs as root too)."""
+    (tmp_path / "locked").mkdir()
+    cv2.imwrite(str(tmp_path / "a.png"), np.full((20, 30, 3), 7, np.uint8))
+    cv2.imwrite(str(tmp_path / "locked" / "b.png"), np.full((20, 30, 3), 9, np.uint8))
+    real = os.scandir
+
+    def scandir(path="."):
+        if os.path.basename(os.fspath(path)) in ("locked", "alsolocked"):
+            raise PermissionError(13, "Permission denied", os.fspath(path))
+        return real(path)
+
+    monkeypatch.setattr(os, "scandir", scandir)
+    src = open_source(str(tmp_path))
+    assert [int(src.read()[1][0, 0, 0]), src.read()[0]] == [7, False]
+    assert capsys.readouterr().err == f"textloc demo: skipping unreadable folder {tmp_path / 'locked'}: Permission denied\n"
+    (tmp_path / "alsolocked").mkdir()
+    with pytest.raises(OSError, match=r"cannot read folder '.*alsolocked': Permission denied"):
+        open_source(str(tmp_path / "alsolocked"))

@@ -45,8 +45,15 @@ MAX_SIDE = MAX_WIDTH
 IMAGE_EXTENSIONS = (".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff", ".webp", ".pgm", ".ppm", ".gif")
 
 
-def list_images(folder) -> "list[str]":
+def list_images(folder, *, errors=None) -> "list[str]":
     """The image files (by :data:`IMAGE_EXTENSIONS`) under ``folder``, recursively, sorted as strings.
+
+    Symbolic links to files are listed under their own names (a dangling one
+    too: reading it says why it fails); links to folders inside ``folder``
+    are not followed (a link to ``..`` would list the same files again and
+    again, without end).  A folder that cannot be listed (permission denied)
+    raises :class:`~textloc.errors.ImageFileError`; with ``errors`` (a list)
+    it is appended to it as ``(path, OSError)`` instead, and skipped.
 
     Examples
     --------
@@ -55,12 +62,22 @@ def list_images(folder) -> "list[str]":
     ...     for name in ("b.PNG", "a/c.jpg", "notes.txt"):
     ...         (pathlib.Path(d) / name).parent.mkdir(exist_ok=True)
     ...         (pathlib.Path(d) / name).touch()
+    ...     os.symlink("..", os.path.join(d, "a", "up"))  # not followed
     ...     [os.path.relpath(f, d) for f in list_images(d)]
     ['a/c.jpg', 'b.PNG']
     """
     from pathlib import Path
 
-    return sorted(str(f) for f in Path(folder).rglob("*") if f.is_file() and f.suffix.lower() in IMAGE_EXTENSIONS)
+    found, problems = [], []
+    for top, _dirs, files in os.walk(folder, onerror=problems.append):  # (followlinks=False)
+        found.extend(str(Path(top, f)) for f in files if os.path.splitext(f)[1].lower() in IMAGE_EXTENSIONS)
+    failed = [(str(Path(exc.filename if exc.filename is not None else folder)), exc) for exc in problems]
+    if failed and errors is None:
+        path, exc = failed[0]
+        raise ImageFileError(f"{path!r}: cannot read folder: {exc.strerror or exc}")
+    if errors is not None:
+        errors.extend(failed)
+    return sorted(found)
 
 
 def to_gray(image, name: str = "image") -> np.ndarray:

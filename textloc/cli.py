@@ -66,23 +66,72 @@ def expand_paths(paths):
     """Files, folders (their images, recursively, sorted) and globs -> list of ``(shown, path)``.
 
     A pattern or path that matches nothing is kept, so that it is reported as
-    an error in the output rather than silently dropped.
+    an error in the output rather than silently dropped; so is a folder that
+    cannot be listed.  Neither a folder nor ``**`` in a pattern descends into
+    symbolic links to folders (a link to ``..`` would repeat the same files
+    without end); a link to a file is taken like a file.
     """
     from ._image import list_images
 
     out = []
     for p in paths:
+        problems = []
         if os.path.isdir(p):
-            found = list_images(p)
+            found = sorted(list_images(p, errors=problems) + [path for path, _ in problems])
             out.extend((f, f) for f in found) if found else out.append((p, p))  # an empty folder is reported
         elif os.path.exists(p):
             out.append((p, p))
         elif glob.has_magic(p):
-            found = sorted(glob.glob(p, recursive=True))
-            out.extend((f, f) for f in found if os.path.isfile(f)) if found else out.append((p, p))
+            found = sorted(set(_glob(p, problems)))
+            matched = [f for f in found if not os.path.isdir(f)] + [path for path, _ in problems]
+            out.extend((f, f) for f in sorted(matched)) if found else out.append((p, p))
         else:
             out.append((p, p))
     return out
+
+
+def _glob(pattern: str, problems: list) -> "list[str]":
+    """``glob.glob(pattern, recursive=True)``, except that ``**`` does not descend into symbolic links to
+    folders (``glob`` follows them, into cycles); folders ``**`` cannot list go to ``problems`` as
+    ``(path, OSError)``."""
+    import re
+
+    seps = re.escape(os.sep + (os.altsep or ""))
+    parts = re.split(f"[{seps}]", pattern)
+    if "**" not in parts:
+        return glob.glob(pattern)  # each component lists one folder: no recursion
+    i = parts.index("**")
+    head, rest = os.sep.join(parts[:i]), os.sep.join(parts[i + 1 :])
+    if i == 1 and parts[0] == "":  # "/**/..."
+        head = os.sep
+    bases = glob.glob(head) if glob.has_magic(head) else [head]
+    out = []
+    for base in bases:
+        if not os.path.isdir(base or os.curdir):
+            continue
+        errors = []
+        for top, dirs, _files in os.walk(base or os.curdir, onerror=errors.append):  # (followlinks=False)
+            dirs[:] = [d for d in dirs if not d.startswith(".")]  # as glob: "**" skips hidden folders
+            if not base:  # a relative "**/...": names without "./", as glob gives them
+                top = "" if top == os.curdir else top[len(os.curdir + os.sep) :]
+            if rest:
+                out.extend(_glob(os.path.join(glob.escape(top), rest), problems))
+            else:  # "x/**": the folders and everything in them
+                out.extend([top] * bool(top) + glob.glob(os.path.join(glob.escape(top), "*")))
+        problems.extend((e.filename if base else os.path.normpath(e.filename), e) for e in errors)
+    return out
+
+
+def _folder_error(path) -> ImageFileError:
+    """Why a folder gives no image: it cannot be listed, or it holds none."""
+    try:
+        with os.scandir(path):
+            pass
+    except OSError as exc:
+        return ImageFileError(f"cannot read folder: {exc.strerror or exc}")
+    from ._image import IMAGE_EXTENSIONS
+
+    return ImageFileError(f"a folder with no image files ({', '.join(IMAGE_EXTENSIONS)})")
 
 
 @contextlib.contextmanager
@@ -191,7 +240,6 @@ def _write_inside(path_out, data: bytes) -> None:
 
 
 def _cmd_detect(args) -> int:
-    from ._image import IMAGE_EXTENSIONS
     from .localizer import TextLocalizer
     from .presets import config_for
 
@@ -214,8 +262,8 @@ def _cmd_detect(args) -> int:
             json_file = stack.enter_context(open(args.json, "w", encoding="utf-8"))
         for shown, path in items:
             try:
-                if os.path.isdir(path):  # a folder in which expand_paths found no image
-                    raise ImageFileError(f"a folder with no image files ({', '.join(IMAGE_EXTENSIONS)})")
+                if os.path.isdir(path):  # a folder in which expand_paths found no image, or cannot list
+                    raise _folder_error(path)
                 img = _read_image(path, quiet=not args.debug)
                 t0 = time.perf_counter()
                 regions = loc.detect(img)

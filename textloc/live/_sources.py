@@ -12,6 +12,7 @@ import time
 import cv2
 import numpy as np
 
+from .._cmdline import printable
 from .._image import list_images, to_gray
 from ..errors import ImageError
 
@@ -171,7 +172,13 @@ class FolderSource:
 
     def __init__(self, path):
         self.name = str(path)
-        self._files = list_images(path)
+        problems = []
+        self._files = list_images(path, errors=problems)
+        for folder, exc in problems:  # a subfolder that cannot be listed: said, not skipped silently
+            if os.path.abspath(folder) == os.path.abspath(path):
+                raise OSError(f"cannot read folder {str(path)!r}: {exc.strerror or exc}")
+            print(f"textloc demo: skipping unreadable folder {printable(folder)}: {exc.strerror or exc}",
+                  file=sys.stderr)
         if not self._files:
             raise OSError(f"no images in folder {str(path)!r}")
         self._i = 0
