@@ -396,3 +396,50 @@ def test_folder_source_reports_unreadable_folders(tmp_path, monkeypatch, capsys)
     (tmp_path / "alsolocked").mkdir()
     with pytest.raises(OSError, match=r"cannot read folder '.*alsolocked': Permission denied"):
         open_source(str(tmp_path / "alsolocked"))
+
+
+def _png_claiming(width, height):
+    """A 100-byte PNG whose header claims ``width`` x ``height`` grey pixels (a decompression bomb)."""
+    import struct
+    import zlib
+
+    def chunk(kind, payload):
+        return struct.pack(">I", len(payload)) + kind + payload + struct.pack(">I", zlib.crc32(kind + payload))
+
+    ihdr = struct.pack(">IIBBBBB", width, height, 8, 0, 0, 0, 0)
+    return b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", ihdr) + chunk(b"IDAT", zlib.compress(b"\x00" * 64)) + chunk(b"IEND", b"")
+
+
+def test_folder_source_refuses_decompression_bombs_before_decoding(tmp_path, monkeypatch, capsys):
+    """``--input FOLDER`` reads with the guarded reader of ``textloc detect`` (a 389 KB PNG declaring
+    20000 x 20000 took the demo to 2.5 GB through cv2.imread): the bomb is skipped with one line on stderr
+    and never reaches a decoder; grey and BGRA images become BGR frames."""
+    bomb = tmp_path / "b_bomb.png"
+    bomb.write_bytes(_png_claiming(20000, 20000))
+    cv2.imwrite(str(tmp_path / "a.png"), np.full((20, 30, 3), 7, np.uint8))
+    grey = np.arange(600, dtype=np.uint8).reshape(20, 30)
+    cv2.imwrite(str(tmp_path / "c_grey.png"), grey)
+    bgra = np.dstack([np.full((20, 30), v, np.uint8) for v in (1, 2, 3, 200)])
+    cv2.imwrite(str(tmp_path / "d_bgra.png"), bgra)
+    imread, imdecode = cv2.imread, cv2.imdecode
+
+    def guarded_imread(path, *args):
+        assert os.path.basename(str(path)) != bomb.name, "cv2.imread was given the bomb"
+        return imread(path, *args)
+
+    def guarded_imdecode(buf, *args):
+        assert bytes(buf[:33]) != bomb.read_bytes()[:33], "the bomb reached cv2.imdecode"
+        return imdecode(buf, *args)
+
+    monkeypatch.setattr(cv2, "imread", guarded_imread)
+    monkeypatch.setattr(cv2, "imdecode", guarded_imdecode)
+    src = open_source(str(tmp_path))
+    frames = []
+    while (got := src.read())[0]:
+        frames.append(got[1])
+    assert [f.shape for f in frames] == [(20, 30, 3)] * 3
+    assert int(frames[0][0, 0, 0]) == 7
+    np.testing.assert_array_equal(frames[1], cv2.cvtColor(grey, cv2.COLOR_GRAY2BGR))
+    np.testing.assert_array_equal(frames[2], bgra[:, :, :3])
+    assert capsys.readouterr().err == (f"textloc demo: skipping unreadable image {bomb}: PNG header says 20000 x "
+                                       "20000 = 400000000 pixels, more than max_pixels = 67108864\n")

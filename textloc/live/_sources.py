@@ -13,7 +13,7 @@ import cv2
 import numpy as np
 
 from .._cmdline import printable
-from .._image import list_images, to_gray
+from .._image import list_images, read_image, to_gray
 from ..errors import ImageError
 
 __all__ = ["Frame", "SynthSource", "VideoSource", "FolderSource", "open_source", "FrameGrabber"]
@@ -165,7 +165,13 @@ class VideoSource:
 
 
 class FolderSource:
-    """The images of a folder (recursively, sorted), one frame each; unreadable files are skipped."""
+    """The images of a folder (recursively, sorted), one BGR frame each.
+
+    Files are read with :func:`textloc.read_image`, as ``textloc detect``
+    reads them (format sniffed, pixel limit checked in the header before
+    decoding, EXIF orientation ignored); a file that cannot be used is
+    skipped with one line on stderr saying why.
+    """
 
     live = False
     fps = None
@@ -187,10 +193,19 @@ class FolderSource:
         while self._i < len(self._files):
             path = self._files[self._i]
             self._i += 1
-            img = cv2.imread(path, cv2.IMREAD_COLOR)
-            if img is not None:
-                return True, img
-            print(f"textloc demo: skipping unreadable image {path}", file=sys.stderr)
+            try:  # the reader of `textloc detect`: format and pixel limit checked in the header first
+                img = read_image(path)
+            except ImageError as exc:
+                msg = str(exc)
+                msg = msg[len(repr(path)) + 2 :] if msg.startswith(f"{path!r}: ") else msg
+                print(f"textloc demo: skipping unreadable image {printable(path)}: {printable(' '.join(msg.split()))}",
+                      file=sys.stderr)
+                continue
+            if img.ndim == 2:  # frames are BGR, as cv2.imread(IMREAD_COLOR) gave them
+                img = cv2.cvtColor(img, cv2.COLOR_GRAY2BGR)
+            elif img.shape[2] == 4:
+                img = cv2.cvtColor(img, cv2.COLOR_BGRA2BGR)
+            return True, img
         return False, None
 
     def release(self):
