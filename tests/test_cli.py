@@ -142,3 +142,59 @@ def test_train_is_deterministic_and_its_model_is_usable(tmp_path):
     run("detect", data / "images", "--json", jl)
     p = run("eval", "--data", data, "--detections", jl)
     assert p.returncode == 0, p.stderr and "IoU" in p.stdout
+
+
+# ------------------------------------------------------------------ stdout closed or broken
+def _close_stdout():
+    os.close(1)
+
+
+def test_closed_stdout_is_a_data_error_not_an_internal_one(tmp_path):
+    """``1>&-``: results that would go to stdout cannot be written: exit 4 with one line naming the option
+    (it was exit 70, AttributeError); with --json FILE the run works and the file holds only the JSON."""
+    env = dict(os.environ, PYTHONPATH=str(REPO))
+    for flags in (["--json", "-"], []):
+        p = subprocess.run([sys.executable, "-m", "textloc", "detect", str(EXAMPLE), *flags], stderr=subprocess.PIPE,
+                           text=True, env=env, timeout=300, preexec_fn=_close_stdout)
+        assert p.returncode == 4, p.stderr
+        assert "Traceback" not in p.stderr and "internal error" not in p.stderr
+        what = "--json -" if flags else "the results (one line per image)"
+        assert p.stderr.splitlines()[-1] == (f"textloc: error: stdout is closed: cannot write {what} there; "
+                                             "give --json OUT.jsonl"), p.stderr
+    out = tmp_path / "out.jsonl"
+    p = subprocess.run([sys.executable, "-m", "textloc", "detect", str(EXAMPLE), "--json", str(out)],
+                       stderr=subprocess.PIPE, text=True, env=env, timeout=300, preexec_fn=_close_stdout)
+    assert p.returncode == 0, p.stderr
+    assert [json.loads(line)["image"] for line in out.read_text().splitlines()] == [str(EXAMPLE)]
+
+
+@pytest.mark.parametrize("flags", [["--json", "-"], []])
+def test_broken_pipe_ends_the_run_quietly_with_status_141(tmp_path, flags):
+    """``textloc detect ... | head -c 10``: the reader goes away; the run stops with 141 (as a process killed by
+    SIGPIPE) and nothing on stderr but the start-up line (it was exit 4 "Broken pipe")."""
+    img = tmp_path / "small.png"
+    cv2.imwrite(str(img), text_scene(3, dark_text=True, h=96, w=160)[0])
+    env = dict(os.environ, PYTHONPATH=str(REPO))
+    # > 64 KiB of output in all: the writer must hit the closed pipe whatever the timing
+    p = subprocess.Popen([sys.executable, "-m", "textloc", "detect", *[str(img)] * 600, *flags],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env)
+    try:
+        assert len(p.stdout.read(10)) == 10
+        p.stdout.close()
+        stderr = p.stderr.read().decode()
+        p.stderr.close()
+        rc = p.wait(timeout=300)
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.wait()
+    assert rc == 141, stderr
+    assert [ln for ln in stderr.splitlines() if not ln.startswith("[Taichi]")] == [
+        ln for ln in stderr.splitlines() if ln.startswith("textloc: kernels ready")], stderr
+
+
+def test_exit_141_is_documented():
+    from textloc import cli
+
+    assert cli.EXIT_BROKEN_PIPE == 141 and "  141  " in cli.EXIT_CODES and "  141  " in cli.__doc__
+    assert "141" in (REPO / "README.md").read_text()

@@ -443,3 +443,29 @@ def test_folder_source_refuses_decompression_bombs_before_decoding(tmp_path, mon
     np.testing.assert_array_equal(frames[2], bgra[:, :, :3])
     assert capsys.readouterr().err == (f"textloc demo: skipping unreadable image {bomb}: PNG header says 20000 x "
                                        "20000 = 400000000 pixels, more than max_pixels = 67108864\n")
+
+
+def test_jsonl_stdout_closed_or_broken(tmp_path):
+    """``--jsonl -`` with stdout closed: exit 2 (the demo's I/O error) with one line, no traceback (it was
+    70, AttributeError); with the reader gone (``| head -c 10``): exit 141 with the demo's stop line."""
+    cmd, env = demo_cmd("--input", "synth:160x120", "--frames", "3", "--jsonl", "-", "--quiet")
+    p = subprocess.run(cmd, env=env, stderr=subprocess.PIPE, text=True, timeout=120, preexec_fn=lambda: os.close(1))
+    assert p.returncode == 2, p.stderr
+    assert p.stderr.splitlines()[-1] == ("textloc demo: error: stdout is closed: cannot write --jsonl - there; "
+                                         "give --jsonl FILE")
+    assert "Traceback" not in p.stderr
+    cmd, env = demo_cmd("--input", "synth:160x120", "--jsonl", "-", "--quiet")  # no frame limit: ends on EPIPE
+    p = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    try:
+        assert len(p.stdout.read(10)) == 10
+        p.stdout.close()
+        stderr = p.stderr.read().decode()
+        p.stderr.close()
+        rc = p.wait(timeout=120)
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.wait()
+    assert rc == 141, stderr
+    assert stderr.splitlines()[-1] == "textloc demo: stopped: the JSON Lines reader closed the pipe", stderr
+    assert "Traceback" not in stderr and "Exception ignored" not in stderr

@@ -12,7 +12,12 @@ import math
 import os
 import sys
 
-__all__ = ["fraction", "int_at_least", "max_side_arg", "printable", "stdout_reserved"]
+__all__ = ["fraction", "int_at_least", "max_side_arg", "printable", "stdout_reserved", "stdout_closed",
+           "keep_fd1_taken", "silence_stdout", "EXIT_BROKEN_PIPE"]
+
+#: Exit status when stdout is a pipe whose reader went away (128 + SIGPIPE, as a shell reports a process
+#: killed by SIGPIPE); the run stops quietly.
+EXIT_BROKEN_PIPE = 141
 
 
 def fraction(text):
@@ -77,13 +82,49 @@ def printable(text) -> str:
     return "".join(c if c.isprintable() else repr(c)[1:-1] for c in text)
 
 
+def keep_fd1_taken() -> None:
+    """If file descriptor 1 is closed (``1>&-``), open ``os.devnull`` on it.
+
+    Else the next file opened (a JSON output, a temporary file) would get
+    descriptor 1 and receive whatever a library prints to "stdout".  Python
+    has already set ``sys.stdout`` to None in that case: :func:`stdout_closed`.
+    """
+    try:
+        os.fstat(1)
+    except OSError:
+        fd = os.open(os.devnull, os.O_WRONLY)
+        if fd != 1:
+            os.dup2(fd, 1)
+            os.close(fd)
+
+
+def stdout_closed() -> bool:
+    """Whether the process started with stdout closed (Python then sets ``sys.stdout`` to None)."""
+    return sys.stdout is None
+
+
+def silence_stdout() -> None:
+    """After a broken pipe: point fd 1 at ``os.devnull``, so that the interpreter's last flush of
+    ``sys.stdout`` does not fail again ("Exception ignored ... BrokenPipeError")."""
+    try:
+        fd = os.open(os.devnull, os.O_WRONLY)
+    except OSError:
+        return
+    os.dup2(fd, 1)
+    os.close(fd)
+
+
 @contextlib.contextmanager
-def stdout_reserved():
+def stdout_reserved(option: str = "--json -", instead: str = "--json OUT.jsonl"):
     """Yield a text stream on the real stdout while fd 1 and ``sys.stdout`` go to stderr.
 
     With ``--json -`` / ``--jsonl -`` the results are the only bytes on stdout: whatever else
-    prints (Taichi, a library, our own progress) reaches stderr instead.
+    prints (Taichi, a library, our own progress) reaches stderr instead.  A closed stdout raises
+    ``OSError`` naming ``option`` (and ``instead``, what to give instead); a broken pipe raises
+    ``BrokenPipeError`` from the write that met it (see :data:`EXIT_BROKEN_PIPE`).
     """
+    if stdout_closed():
+        raise OSError(f"stdout is closed: cannot write {option} there; give {instead}")
     sys.stdout.flush()
     saved = os.dup(1)
     os.dup2(2, 1)
@@ -94,6 +135,15 @@ def stdout_reserved():
         yield real
     finally:
         sys.stdout = old
-        real.flush()
+        failed = None
+        try:
+            real.flush()
+        except OSError as exc:  # the reader went away
+            failed = exc
         os.dup2(real.fileno(), 1)
-        real.close()
+        try:
+            real.close()
+        except OSError:
+            pass  # (the flush above failed already; the descriptor is closed all the same)
+        if failed is not None and sys.exc_info()[0] is None:
+            raise failed

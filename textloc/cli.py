@@ -31,18 +31,19 @@ import os
 import sys
 import time
 
-from ._cmdline import fraction, int_at_least, max_side_arg, printable, stdout_reserved
+from ._cmdline import (EXIT_BROKEN_PIPE, fraction, int_at_least, keep_fd1_taken, max_side_arg, printable,
+                       silence_stdout, stdout_closed, stdout_reserved)
 from .errors import ImageFileError, TextlocError
 from .presets import PRESET_NAMES
 
 __all__ = ["main", "expand_paths", "EXIT_OK", "EXIT_INPUTS_FAILED", "EXIT_USAGE", "EXIT_MODEL", "EXIT_DATA",
-           "EXIT_INTERNAL", "EXIT_INTERRUPTED"]
+           "EXIT_INTERNAL", "EXIT_INTERRUPTED", "EXIT_BROKEN_PIPE"]
 
 EXIT_OK = 0  #: every input was processed
 EXIT_INPUTS_FAILED = 1  #: detect: some inputs could not be read, decoded or drawn (the others were processed)
 EXIT_USAGE = 2  #: bad command line or option value (also argparse's own errors)
 EXIT_MODEL = 3  #: the model file is missing, not a textloc model, corrupt, tampered or incompatible
-EXIT_DATA = 4  #: a dataset, ground-truth, detections or output path cannot be read or written
+EXIT_DATA = 4  #: a dataset, ground-truth, detections or output path (a closed stdout too) cannot be read or written
 EXIT_INTERNAL = 70  #: an unexpected error (a bug: please report it with the --debug traceback)
 EXIT_INTERRUPTED = 130  #: interrupted (Ctrl-C)
 
@@ -52,8 +53,10 @@ EXIT_CODES = """\
   2    usage error: bad command line or option value
   3    model error: the model file is missing, invalid or incompatible
   4    data error: a dataset, ground-truth, detections or output path cannot be read or written
+       (also stdout closed, 1>&-, when the results go there)
   70   internal error (a bug: rerun with --debug and report the traceback)
-  130  interrupted"""
+  130  interrupted
+  141  stdout is a pipe whose reader went away (| head): the run stops quietly, as on SIGPIPE"""
 __doc__ = __doc__.replace("{EXIT_CODES}", EXIT_CODES)
 
 
@@ -243,6 +246,9 @@ def _cmd_detect(args) -> int:
     from .localizer import TextLocalizer
     from .presets import config_for
 
+    if stdout_closed() and (args.json == "-" or not args.json):  # before any work: it would be lost
+        what = "--json -" if args.json == "-" else "the results (one line per image)"
+        raise OSError(f"stdout is closed: cannot write {what} there; give --json OUT.jsonl")
     loc = TextLocalizer(config_for(args.preset, args.max_side), model=args.model, preset=args.preset)
     items = expand_paths(args.paths)
     # compile (or load from the offline cache) before the first image, so that "ms" is the
@@ -445,6 +451,15 @@ def _add_debug_to_commands(ap) -> None:
 
 def main(argv=None) -> int:
     """Run the ``textloc`` command; returns the exit status (see the module docstring)."""
+    keep_fd1_taken()
+    try:
+        return _main(argv)
+    except BrokenPipeError:  # `textloc detect ... | head`: the reader went away; nothing more to say
+        silence_stdout()
+        return EXIT_BROKEN_PIPE
+
+
+def _main(argv) -> int:
     ap = build_parser()
     _add_debug_to_commands(ap)
     args = ap.parse_args(argv)
@@ -452,6 +467,8 @@ def main(argv=None) -> int:
     args.debug = debug
     try:
         return args.func(args)
+    except BrokenPipeError:
+        raise
     except KeyboardInterrupt:
         print("textloc: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED

@@ -8,7 +8,7 @@ import signal
 import sys
 import threading
 
-from .._cmdline import max_side_arg, stdout_reserved
+from .._cmdline import EXIT_BROKEN_PIPE, keep_fd1_taken, max_side_arg, silence_stdout, stdout_reserved
 from ..presets import PRESET_NAMES
 
 __all__ = ["build_parser", "main", "make_localizer"]
@@ -103,13 +103,16 @@ def _report(stats):
 
 
 def main(argv=None) -> int:
-    """Run the demo; returns the exit status (0; 1 when the input failed; 2 on a usage or I/O error)."""
-    args = build_parser().parse_args(argv)
+    """Run the demo; returns the exit status (0; 1 when the input failed; 2 on a usage or I/O error, a
+    closed stdout with ``--jsonl -`` included; 141 when the reader of stdout went away)."""
+    keep_fd1_taken()
     try:
+        args = build_parser().parse_args(argv)
         return _main(args)
     except BrokenPipeError:  # `textloc demo --jsonl - | head`: the reader went away; the outputs are closed
+        silence_stdout()
         print("textloc demo: stopped: the JSON Lines reader closed the pipe", file=sys.stderr)
-        return 0
+        return EXIT_BROKEN_PIPE
     except (ValueError, OSError) as exc:
         print(f"textloc demo: error: {exc}", file=sys.stderr)
         return 2
@@ -139,7 +142,7 @@ def _main(args) -> int:
                 stack.callback(signal.signal, sig, signal.signal(sig, on_signal))
         jsonl = None
         if args.jsonl == "-":
-            jsonl = stack.enter_context(stdout_reserved())
+            jsonl = stack.enter_context(stdout_reserved("--jsonl -", "--jsonl FILE"))
         elif args.jsonl:
             jsonl = stack.enter_context(open(args.jsonl, "w", encoding="utf-8"))
         source = open_source(args.input)

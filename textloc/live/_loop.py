@@ -341,7 +341,10 @@ def run(source, localizer, *, tracker=None, video=None, jsonl=None, server=None,
         if video is not None:
             video.close()
         if jsonl is not None:
-            jsonl.flush()
+            try:
+                jsonl.flush()
+            except OSError as exc:  # (a broken pipe: reported as the output thread's error, once)
+                outputs.error = outputs.error or exc
         if server is not None:
             stats = server.stats()
             stats["running"] = False
