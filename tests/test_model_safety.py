@@ -195,3 +195,85 @@ def test_the_shipped_model_and_a_resave_load(tmp_path):
         for name in z.namelist():
             header = z.read(name)[:128]
             assert b"'descr': '<f8'" in header or b"'descr': '<U" in header, (name, header)
+
+
+# ------------------------------------------------------------------ metadata of the wrong type or range
+@pytest.mark.parametrize(
+    "changes, match",
+    [
+        ({"feature_set": ["stroke"]}, r"feature_set must be one of \['extended', 'paper', 'stroke'\], got \['stroke'\]"),
+        ({"feature_set": {"stroke": 1}}, r"feature_set must be one of .*, got \{'stroke': 1\}"),
+        ({"feature_set": 25}, r"feature_set must be one of .*, got 25"),
+        ({"feature_version": "2"}, r"feature_version must be an int, got '2'"),
+        ({"feature_version": 2.0}, r"feature_version must be an int, got 2\.0"),
+        ({"feature_version": True}, r"feature_version must be an int, got True"),
+        ({"format_version": True}, r"is not a textloc-svm v1 model \(format='textloc-svm', version=True\)"),
+        ({"feature_names": "x"}, r"feature_names must be a list of 25 strings, got 'x'"),
+        ({"feature_names": ["a"] * 24}, r"feature_names must be a list of 25 strings, got a list of 24"),
+        ({"calibration": {"method": "platt", "a": 10**400, "b": 0.0}}, r"calibration must be"),
+        ({"calibration": {"method": "platt", "a": 1.0, "b": 10**400}}, r"calibration must be"),
+        ({"calibration": {"method": "platt", "a": 1.0, "b": [0.0]}}, r"calibration must be"),
+        ({"calibration": {"method": "platt", "a": True, "b": 0.0}}, r"calibration must be"),
+        ({"calibration": {"method": "platt", "a": 1.0, "b": 0.0, "prior": 1.5}}, r"calibration must be"),
+        ({"calibration": {"method": "platt", "a": 1.0, "b": 0.0, "prior": "x"}}, r"calibration must be"),
+        ({"calibration": {"method": "platt", "a": 1.0, "b": 0.0, "extra": 1}}, r"calibration must be"),
+        ({"calibration": {"method": ["platt"], "a": 1.0, "b": 0.0}}, r"calibration must be"),
+        ({"calibration": "platt"}, r"calibration must be"),
+        ({"n_images": -1}, r"n_images must be an int >= 0, got -1"),
+        ({"n_images": 10**400}, r"n_images must be an int >= 0 and < 2\*\*63, got 1000000000"),
+        ({"n_images": "831"}, r"n_images must be an int >= 0, got '831'"),
+        ({"seed": 1.5}, r"seed must be an int >= 0, got 1\.5"),
+        ({"max_side": 0}, r"max_side must be an int >= 1 or null, got 0"),
+        ({"max_per_class": [4000]}, r"max_per_class must be an int >= 1, got \[4000\]"),
+        ({"min_extent": 2.0}, r"min_extent must be a number in \[0, 1\], got 2\.0"),
+        ({"min_complete": "0.2"}, r"min_complete must be a number in \[0, 1\], got '0\.2'"),
+        ({"cv_f1_mean": 10**400}, r"cv_f1_mean must be a number in \[0, 1\]"),
+        ({"C": 0}, r"C must be a number > 0, got 0"),
+        ({"C": {"value": 3}}, r"C must be a number > 0"),
+        ({"gamma_param": -1.0}, r"gamma_param must be a number > 0, 'scale' or 'auto', got -1\.0"),
+        ({"trained_on": "data"}, r"trained_on must be a list of strings, got 'data'"),
+        ({"trained_on": [1, 2]}, r"trained_on must be a list of strings, got \[1, 2\]"),
+        ({"preset": 3}, r"preset must be a string, got 3"),
+        ({"config": [1]}, r"config must be an object \(a dict\), got \[1\]"),
+        ({"sha256": 5}, r"fails its SHA-256 check"),
+    ],
+)
+def test_metadata_of_the_wrong_type_or_range_is_a_model_error(tmp_path, changes, match):
+    """Every metadata field the trainer writes is checked for type and range: a wrong one is a ModelError naming
+    the file and the field (``feature_set: ["stroke"]`` escaped as ``TypeError: unhashable type: 'list'``, a
+    calibration of 10**400 as a TypeError from np.isfinite)."""
+    arrays = _shipped_arrays()
+    meta = json.loads(str(arrays["metadata"]))
+    meta.update(changes)
+    if "sha256" not in changes:
+        meta["sha256"] = SVMModel._digest({k: v for k, v in arrays.items() if k != "metadata"}, meta.get("calibration"))
+    p = _save(tmp_path / "crafted.npz", dict(arrays, metadata=np.array(json.dumps(meta))))
+    with pytest.raises(ModelError, match=match) as info:
+        SVMModel.load(p)
+    assert "crafted.npz" in str(info.value)
+    assert len(str(info.value)) < 600  # a huge value is cut short in the message
+
+
+def test_cli_wrong_metadata_type_is_exit_3(tmp_path):
+    arrays = _shipped_arrays()
+    meta = json.loads(str(arrays["metadata"]))
+    meta["feature_set"] = ["stroke"]
+    p = _save(tmp_path / "listed.npz", dict(arrays, metadata=np.array(json.dumps(meta))))
+    env = dict(os.environ, PYTHONPATH=str(REPO))
+    r = subprocess.run([sys.executable, "-m", "textloc", "detect", str(REPO / "examples" / "doorplate.png"),
+                        "--model", str(p)], capture_output=True, text=True, env=env, timeout=300)
+    assert r.returncode == 3, r.stderr
+    assert r.stderr.splitlines()[-1].startswith(f"textloc: error: invalid model {str(p)!r}: feature_set must be")
+
+
+def test_unknown_metadata_keys_are_kept_and_in_memory_models_are_checked_alike(tmp_path):
+    m = SVMModel.load(default_model_path())
+    kw = {k: getattr(m, k) for k in ("scaler_mean", "scaler_scale", "support_vectors", "dual_coef", "intercept",
+                                     "gamma")}
+    note = {"anything": [1, {"x": None}], "big": 10**400}  # not interpreted by textloc: kept as given
+    m2 = SVMModel(**kw, metadata=dict(m.metadata, note=note))
+    p = tmp_path / "noted.npz"
+    m2.save(p)
+    assert SVMModel.load(p).metadata["note"] == note
+    with pytest.raises(ModelError, match=r"invalid model <in memory>: feature_set must be one of"):
+        SVMModel(**kw, metadata=dict(m.metadata, feature_set=["stroke"]))

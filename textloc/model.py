@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 import os
 from importlib import resources
 
@@ -68,6 +69,85 @@ def signed_log1p(X):
     return np.sign(X) * np.log1p(np.abs(X))
 
 
+def _short(value) -> str:
+    """``repr(value)``, cut to 80 characters (a crafted file may hold a 400-digit number)."""
+    text = repr(value)
+    return text if len(text) <= 80 else text[:77] + "..."
+
+
+def _is_int(v) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool)
+
+
+def _is_number(v, lo=-math.inf, hi=math.inf, *, open_lo=False) -> bool:
+    """A JSON number (not a bool), finite as a float, in ``[lo, hi]`` (``(lo, hi]`` with ``open_lo``)."""
+    if not isinstance(v, (int, float)) or isinstance(v, bool):
+        return False
+    try:
+        f = float(v)
+    except OverflowError:  # an int beyond the float range
+        return False
+    return math.isfinite(f) and (f > lo if open_lo else f >= lo) and f <= hi
+
+
+def _int_field(lo, *, none=False):
+    def check(v):
+        if none and v is None:
+            return None
+        if not _is_int(v) or v < lo:
+            return f"must be an int >= {lo}{' or null' if none else ''}, got {_short(v)}"
+        if v >= 2**63:
+            return f"must be an int >= {lo} and < 2**63, got {_short(v)}"
+        return None
+
+    return check
+
+
+def _number_field(lo, hi, text, *, open_lo=False, also=()):
+    def check(v):
+        if v in also and isinstance(v, str):
+            return None
+        return None if _is_number(v, lo, hi, open_lo=open_lo) else f"must be {text}, got {_short(v)}"
+
+    return check
+
+
+def _strings(v, n=None):
+    return isinstance(v, list) and all(isinstance(x, str) for x in v) and (n is None or len(v) == n)
+
+
+#: The informational metadata ``textloc train`` writes: field -> check returning a problem or None.
+#: (``feature_version``, ``feature_set``, ``feature_names`` and ``calibration``, which change what the
+#: model computes, are checked in ``SVMModel._check``; other keys are kept as they are, never interpreted.)
+_INFO_FIELDS = {
+    "trained_on": lambda v: None if _strings(v) else f"must be a list of strings, got {_short(v)}",
+    "n_images": _int_field(0),
+    "max_side": _int_field(1, none=True),
+    "preset": lambda v: None if isinstance(v, str) else f"must be a string, got {_short(v)}",
+    "config": lambda v: None if isinstance(v, dict) else f"must be an object (a dict), got {_short(v)}",
+    "synthetic_negative_images": _int_field(0),
+    "min_extent": _number_field(0.0, 1.0, "a number in [0, 1]"),
+    "min_complete": _number_field(0.0, 1.0, "a number in [0, 1]"),
+    "max_per_class": _int_field(1),
+    "seed": _int_field(0),
+    "C": _number_field(0.0, math.inf, "a number > 0", open_lo=True),
+    "gamma_param": _number_field(0.0, math.inf, "a number > 0, 'scale' or 'auto'", open_lo=True,
+                                 also=("scale", "auto")),
+    "cv_f1_mean": _number_field(0.0, 1.0, "a number in [0, 1]"),
+    "n_per_class": _int_field(0),
+}
+
+#: Largest |a| and |b| of a score calibration (the shipped models: a ~2, |b| ~1).
+MAX_CALIBRATION = 1e6
+
+
+def _calibration_ok(cal) -> bool:
+    return (isinstance(cal, dict) and set(cal) <= {"method", "a", "b", "prior"} and cal.get("method") == "platt"
+            and _is_number(cal.get("a"), 0.0, MAX_CALIBRATION, open_lo=True)
+            and _is_number(cal.get("b"), -MAX_CALIBRATION, MAX_CALIBRATION)
+            and ("prior" not in cal or _is_number(cal["prior"], 0.0, 1.0, open_lo=True) and cal["prior"] < 1))
+
+
 class SVMModel:
     """Runtime RBF-SVM decision function (positive = text), NumPy only.
 
@@ -97,9 +177,17 @@ class SVMModel:
 
     @property
     def n_features(self) -> int:
-        return len(FEATURE_SETS.get(self.feature_set, ())) or N_FEATURES
+        fs = self.feature_set
+        return len(FEATURE_SETS.get(fs, ())) if isinstance(fs, str) and fs in FEATURE_SETS else N_FEATURES
 
     def _check(self, source):
+        problems = self._metadata_problems()
+        if isinstance(self.feature_set, str) and self.feature_set in FEATURE_SETS:  # (else no shape to check)
+            problems = self._array_problems() + problems
+        if problems:
+            raise ModelError(f"invalid model {source}: " + "; ".join(problems))
+
+    def _array_problems(self) -> list:
         d = self.n_features
         sv = self.support_vectors
         problems = []
@@ -116,21 +204,37 @@ class SVMModel:
             problems.append(f"gamma must be > 0, got {self.gamma}")
         if np.any(self.scaler_scale <= 0):
             problems.append("scaler_scale must be > 0")
-        if self.metadata.get("feature_version") != FEATURE_VERSION:
-            problems.append(
-                f"feature_version {self.metadata.get('feature_version')!r} does not match this textloc ({FEATURE_VERSION})"
-            )
-        if self.feature_set not in FEATURE_SETS:
-            problems.append(f"unknown feature_set {self.feature_set!r} (accepted: {sorted(FEATURE_SETS)})")
-        cal = self.metadata.get("calibration")
-        if cal is not None:
-            ok = (isinstance(cal, dict) and cal.get("method") == "platt"
-                  and all(isinstance(cal.get(k), (int, float)) and not isinstance(cal.get(k), bool)
-                          and np.isfinite(cal.get(k)) for k in ("a", "b")) and cal["a"] > 0)
-            if not ok:
-                problems.append(f"calibration must be {{'method': 'platt', 'a': > 0, 'b': finite}}, got {cal!r}")
-        if problems:
-            raise ModelError(f"invalid model {source}: " + "; ".join(problems))
+        return problems
+
+    def _metadata_problems(self) -> list:
+        """Type and range of every metadata field textloc reads or ``textloc train`` writes."""
+        meta = self.metadata
+        problems = []
+        version = meta.get("feature_version")
+        if not _is_int(version):
+            problems.append(f"feature_version must be an int, got {_short(version)}")
+        elif version != FEATURE_VERSION:
+            problems.append(f"feature_version {version!r} does not match this textloc ({FEATURE_VERSION})")
+        if not isinstance(self.feature_set, str):
+            problems.append(f"feature_set must be one of {sorted(FEATURE_SETS)}, got {_short(self.feature_set)}")
+        elif self.feature_set not in FEATURE_SETS:
+            problems.append(f"unknown feature_set {_short(self.feature_set)} (accepted: {sorted(FEATURE_SETS)})")
+        else:
+            d = self.n_features
+            names = meta.get("feature_names")
+            if names is not None and not _strings(names, d):
+                got = f"a list of {len(names)}" if _strings(names) else _short(names)
+                problems.append(f"feature_names must be a list of {d} strings, got {got}")
+        cal = meta.get("calibration")
+        if cal is not None and not _calibration_ok(cal):
+            problems.append(f"calibration must be {{'method': 'platt', 'a': in (0, {MAX_CALIBRATION:g}], 'b': in "
+                            f"[-{MAX_CALIBRATION:g}, {MAX_CALIBRATION:g}], optional 'prior': in (0, 1)}}, "
+                            f"got {_short(cal)}")
+        for key, check in _INFO_FIELDS.items():
+            problem = check(meta[key]) if key in meta else None
+            if problem:
+                problems.append(f"{key} {problem}")
+        return problems
 
     @property
     def n_support(self) -> int:
@@ -219,7 +323,11 @@ class SVMModel:
 
     @classmethod
     def load(cls, path) -> "SVMModel":
-        """Read a model written by :meth:`save`; any defect raises :class:`ModelError` naming the file."""
+        """Read a model written by :meth:`save`; any defect raises :class:`ModelError` naming the file.
+
+        Defects include a metadata field of the wrong type or range (every field ``textloc train``
+        writes is checked; other keys are kept as they are and never interpreted).
+        """
         path = os.fspath(path)
         if not os.path.isfile(path):
             raise ModelError(f"model file not found: {path!r}")
@@ -251,7 +359,8 @@ class SVMModel:
             assert isinstance(meta, dict)
         except Exception:
             raise ModelError(f"model file {path!r} has unreadable metadata") from None
-        if meta.get("format") != FORMAT or meta.get("format_version") != FORMAT_VERSION:
+        if meta.get("format") != FORMAT or not _is_int(meta.get("format_version")) \
+                or meta.get("format_version") != FORMAT_VERSION:
             raise ModelError(
                 f"model file {path!r} is not a {FORMAT} v{FORMAT_VERSION} model "
                 f"(format={meta.get('format')!r}, version={meta.get('format_version')!r})"
@@ -259,7 +368,11 @@ class SVMModel:
         for k in _ARRAYS:
             if data[k].dtype != np.float64:
                 raise ModelError(f"model file {path!r}: array {k} has dtype {data[k].dtype}, expected float64")
-        if cls._digest(data, meta.get("calibration")) != meta.get("sha256"):
+        try:
+            digest = cls._digest(data, meta.get("calibration"))
+        except (TypeError, ValueError, RecursionError):  # a calibration JSON cannot write back (deeply nested)
+            digest = None
+        if digest is None or digest != meta.get("sha256"):
             raise ModelError(f"model file {path!r} fails its SHA-256 check (truncated or modified)")
         if data["intercept"].shape != (2,):
             raise ModelError(f"model file {path!r}: intercept array must hold [intercept, gamma]")
