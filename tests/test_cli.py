@@ -198,3 +198,28 @@ def test_exit_141_is_documented():
 
     assert cli.EXIT_BROKEN_PIPE == 141 and "  141  " in cli.EXIT_CODES and "  141  " in cli.__doc__
     assert "141" in (REPO / "README.md").read_text()
+
+
+def _strict_json(line):
+    def refuse(name):
+        raise ValueError(f"{name} is not JSON")
+
+    return json.loads(line, parse_constant=refuse)
+
+
+def test_detect_never_writes_nan_or_infinity_into_json(tmp_path, monkeypatch, capsys):
+    """A result holding NaN or infinity (a model gone wrong) becomes the image's error record; no line of the
+    output holds the non-JSON ``NaN`` / ``Infinity`` (json.dumps writes them by default)."""
+    from textloc import cli, localizer
+
+    def detect(self, image):
+        return [localizer.TextRegion(1, 2, 3, 4, float("inf"), ((1.0, 2.0), (4.0, 2.0), (4.0, 6.0), (1.0, 6.0)))]
+
+    monkeypatch.setattr(localizer.TextLocalizer, "detect", detect)
+    monkeypatch.setattr(localizer.TextLocalizer, "warmup", lambda self: self)
+    out = tmp_path / "out.jsonl"
+    assert cli.main(["detect", str(EXAMPLE), "--json", str(out)]) == 1
+    recs = [_strict_json(line) for line in out.read_text().splitlines()]
+    assert recs == [{"image": str(EXAMPLE), "error": "the result holds a number that is not finite (NaN or "
+                                                      "infinity), which JSON cannot hold; the model is unusable"}]
+    assert f"textloc: error: {EXAMPLE}: the result holds a number that is not finite" in capsys.readouterr().err

@@ -469,3 +469,18 @@ def test_jsonl_stdout_closed_or_broken(tmp_path):
     assert rc == 141, stderr
     assert stderr.splitlines()[-1] == "textloc demo: stopped: the JSON Lines reader closed the pipe", stderr
     assert "Traceback" not in stderr and "Exception ignored" not in stderr
+
+
+def test_demo_jsonl_never_holds_nan_or_infinity(tmp_path):
+    from textloc.localizer import TextRegion
+
+    class Broken:
+        def detect(self, image):
+            return [TextRegion(1, 2, 3, 4, float("nan"), ((1.0, 2.0), (4.0, 2.0), (4.0, 6.0), (1.0, 6.0)))]
+
+    path = tmp_path / "out.jsonl"
+    with open(path, "w") as jsonl:
+        with pytest.raises(ValueError, match=r"frame 0: the result holds a number that is not finite \(NaN or "
+                                             r"infinity\), which JSON cannot hold"):
+            run(SynthSource(64, 48, frames=3), Broken(), jsonl=jsonl)
+    assert "NaN" not in path.read_text()

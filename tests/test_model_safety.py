@@ -277,3 +277,63 @@ def test_unknown_metadata_keys_are_kept_and_in_memory_models_are_checked_alike(t
     assert SVMModel.load(p).metadata["note"] == note
     with pytest.raises(ModelError, match=r"invalid model <in memory>: feature_set must be one of"):
         SVMModel(**kw, metadata=dict(m.metadata, feature_set=["stroke"]))
+
+
+# ------------------------------------------------------------------ finite but extreme values
+def _arrays_edit(**repl):
+    def edit(a):
+        out = dict(a)
+        for k, f in repl.items():
+            out[k] = f(a[k])
+        return out
+
+    return edit
+
+
+@pytest.mark.parametrize(
+    "edit, match",
+    [
+        (_arrays_edit(dual_coef=lambda v: np.full_like(v, 1e308), intercept=lambda v: np.array([0.0, 1e-300])),
+         r"dual_coef must be within \[-1e\+06, 1e\+06\]"),
+        (_arrays_edit(dual_coef=lambda v: np.full_like(v, 1e308)), r"dual_coef must be within"),
+        (_arrays_edit(intercept=lambda v: np.array([v[0], 1e-300])), r"gamma must be in \[1e-12, 1e\+06\], got 1e-300"),
+        (_arrays_edit(intercept=lambda v: np.array([v[0], 1e308])), r"gamma must be in \[1e-12, 1e\+06\], got 1e\+308"),
+        (_arrays_edit(intercept=lambda v: np.array([1e300, v[1]])), r"intercept must be within \[-1e\+09, 1e\+09\]"),
+        (_arrays_edit(scaler_scale=lambda v: np.full_like(v, 1e-320)), r"scaler_scale must be in \[1e-15, 1000\]"),
+        (_arrays_edit(scaler_scale=lambda v: np.full_like(v, 1e300)), r"scaler_scale must be in \[1e-15, 1000\]"),
+        (_arrays_edit(scaler_mean=lambda v: v + 1e300), r"scaler_mean must be within \[-1000, 1000\]"),
+        (_arrays_edit(support_vectors=lambda v: v * 1e300), r"support_vectors must be within \[-1e\+20, 1e\+20\]"),
+    ],
+)
+def test_finite_but_extreme_models_are_refused(tmp_path, edit, match):
+    """All finite, yet ``detect`` printed ``"score": Infinity`` (dual coefficients 1e308, gamma 1e-300) or gave
+    NaN scores and RuntimeWarnings (scale 1e-320, gamma 1e308): magnitudes are bounded at load, where
+    every value the decision function can then meet stays finite."""
+    p = _save(tmp_path / "extreme.npz", _with_valid_digest(edit(_shipped_arrays())))
+    with pytest.raises(ModelError, match=match) as info:
+        SVMModel.load(p)
+    assert "extreme.npz" in str(info.value)
+
+
+def test_a_model_whose_decisions_are_not_finite_is_refused(tmp_path, monkeypatch):
+    """The last check at load: the decision values on (up to 64 of) the model's own support vectors and on
+    extreme inputs must be finite (here the exponential is made to return NaN: no bound can see that)."""
+    import cv2
+
+    p = _save(tmp_path / "ok.npz", _shipped_arrays())
+    assert np.isfinite(SVMModel.load(p).decision_function(np.zeros((1, 25)))).all()
+    monkeypatch.setattr(cv2, "exp", lambda a, out=None: np.full_like(a, np.nan))
+    with pytest.raises(ModelError, match=r"ok\.npz'.*decision values on its own support vectors or on extreme "
+                                         r"inputs are not finite"):
+        SVMModel.load(p)
+
+
+def test_the_bounds_admit_the_shipped_models_with_room():
+    from textloc.model import MAX_ABS_DUAL, MAX_ABS_MEAN, MAX_ABS_SV, MAX_SCALE, MIN_SCALE
+    from textloc.presets import PRESET_NAMES, load_preset_model
+
+    for name in PRESET_NAMES:
+        m = load_preset_model(name)
+        assert np.abs(m.scaler_mean).max() * 100 < MAX_ABS_MEAN and np.abs(m.dual_coef).max() * 1e4 < MAX_ABS_DUAL
+        assert MIN_SCALE * 1e10 < m.scaler_scale.min() and m.scaler_scale.max() * 100 < MAX_SCALE
+        assert np.abs(m.support_vectors).max() * 1e15 < MAX_ABS_SV

@@ -60,6 +60,10 @@ EXIT_CODES = """\
 __doc__ = __doc__.replace("{EXIT_CODES}", EXIT_CODES)
 
 
+#: why a result cannot be written as JSON (SVMModel.load refuses models that could give such scores)
+JSON_NOT_FINITE = ("the result holds a number that is not finite (NaN or infinity), which JSON cannot hold; "
+                   "the model is unusable")
+
 #: --preset's help, for every command that takes it
 PRESET_HELP = ("configuration and model: 'default' (best measured), 'paper' (the paper's method) or 'fast' "
                "('default' without the stroke statistics: a little faster, a little less accurate)")
@@ -274,6 +278,9 @@ def _cmd_detect(args) -> int:
                 t0 = time.perf_counter()
                 regions = loc.detect(img)
                 ms = (time.perf_counter() - t0) * 1e3
+                rec = {"image": shown, "width": int(img.shape[1]), "height": int(img.shape[0]), "ms": round(ms, 3),
+                       "regions": [r.to_dict() for r in regions]}
+                line = _json_line(rec) if json_file is not None else None
             except Exception as exc:  # one bad file must not stop the others
                 status = 1
                 msg = str(exc)
@@ -288,10 +295,8 @@ def _cmd_detect(args) -> int:
                 if json_file is not None:
                     json_file.write(json.dumps({"image": shown, "error": msg}) + "\n")
                 continue
-            rec = {"image": shown, "width": int(img.shape[1]), "height": int(img.shape[0]), "ms": round(ms, 3),
-                   "regions": [r.to_dict() for r in regions]}
             if json_file is not None:
-                json_file.write(json.dumps(rec) + "\n")
+                json_file.write(line)
             if args.json != "-":
                 print(f"{printable(shown)}: {len(regions)} region(s) in {ms:.1f} ms")
             if args.draw:
@@ -302,6 +307,14 @@ def _cmd_detect(args) -> int:
                     status = 1
                     print(f"textloc: error: {printable(shown)}: drawing failed: {_one_line(exc)}", file=sys.stderr)
     return status
+
+
+def _json_line(rec) -> str:
+    """``rec`` as one line of JSON; a NaN or infinity (not JSON, though json.dumps writes it) is refused."""
+    try:
+        return json.dumps(rec, allow_nan=False) + "\n"
+    except ValueError:
+        raise TextlocError(JSON_NOT_FINITE) from None
 
 
 def _cmd_train(args) -> int:

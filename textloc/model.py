@@ -42,6 +42,16 @@ FORMAT_VERSION = 1
 _ARRAYS = ("scaler_mean", "scaler_scale", "support_vectors", "dual_coef", "intercept")
 #: Largest total uncompressed size of a model file's arrays (the shipped model: ~90 kB).
 MAX_MODEL_BYTES = 64 << 20
+# Bounds on a model's values (the shipped models are far inside each: |mean| < 6, scale in [0.08, 8],
+# |support vector| < 11, |dual coefficient| <= C = 10, gamma 0.03..0.3).  Features after signed_log1p
+# are within +-710, so with these |z| < 2e18, the squared distances < 3e41 and gamma times them
+# < 3e47: no step of the decision function overflows, and |decision| <= n * 1e6 + 1e9.
+MAX_ABS_MEAN = 1e3
+MIN_SCALE, MAX_SCALE = 1e-15, 1e3  # (StandardScaler makes a zero scale 1; near-constant features: tiny)
+MAX_ABS_SV = 1e20
+MAX_ABS_DUAL = 1e6
+MAX_ABS_INTERCEPT = 1e9
+MIN_GAMMA, MAX_GAMMA = 1e-12, 1e6
 
 
 def logistic(z):
@@ -169,6 +179,9 @@ class SVMModel:
         # Precomputed for the expansion |s - z|^2 = |s|^2 - 2 s.z + |z|^2.
         self._sv_sq = np.einsum("ij,ij->i", self.support_vectors, self.support_vectors)
         self._sv_t = np.ascontiguousarray(self.support_vectors.T)
+        if not self._decisions_finite():
+            raise ModelError("invalid model <in memory>: its decision values on its own support vectors or on "
+                             "extreme inputs are not finite")
 
     @property
     def feature_set(self) -> str:
@@ -198,13 +211,39 @@ class SVMModel:
         elif self.dual_coef.shape != (sv.shape[0],):
             problems.append(f"dual_coef must have shape ({sv.shape[0]},), got {self.dual_coef.shape}")
         arrays = (self.scaler_mean, self.scaler_scale, sv, self.dual_coef)
-        if not all(np.all(np.isfinite(a)) for a in arrays) or not np.isfinite(self.intercept):
+        finite = all(np.all(np.isfinite(a)) for a in arrays) and np.isfinite(self.intercept)
+        if not finite:
             problems.append("non-finite values")
         if not (self.gamma > 0 and np.isfinite(self.gamma)):
             problems.append(f"gamma must be > 0, got {self.gamma}")
         if np.any(self.scaler_scale <= 0):
             problems.append("scaler_scale must be > 0")
+        if problems or not finite:
+            return problems
+        # bounded magnitudes (see MAX_ABS_MEAN): then no step of decision_function can overflow
+        if not MIN_GAMMA <= self.gamma <= MAX_GAMMA:
+            problems.append(f"gamma must be in [{MIN_GAMMA:g}, {MAX_GAMMA:g}], got {self.gamma:g}")
+        for name, a, hi in (("scaler_mean", self.scaler_mean, MAX_ABS_MEAN), ("support_vectors", sv, MAX_ABS_SV),
+                            ("dual_coef", self.dual_coef, MAX_ABS_DUAL),
+                            ("intercept", np.array([self.intercept]), MAX_ABS_INTERCEPT)):
+            if np.abs(a).max() > hi:
+                problems.append(f"{name} must be within [{-hi:g}, {hi:g}], got max |x| = {np.abs(a).max():g}")
+        lo, hi = self.scaler_scale.min(), self.scaler_scale.max()
+        if lo < MIN_SCALE or hi > MAX_SCALE:
+            problems.append(f"scaler_scale must be in [{MIN_SCALE:g}, {MAX_SCALE:g}], got {lo:g} .. {hi:g}")
         return problems
+
+    def _decisions_finite(self) -> bool:
+        """Whether the decision values on (up to 64 of) the support vectors themselves and on extreme
+        inputs (0 and +-the largest float64 in every feature) are all finite."""
+        sv = self.support_vectors
+        idx = np.unique(np.linspace(0, len(sv) - 1, min(len(sv), 64)).round().astype(np.int64))
+        big = np.finfo(np.float64).max
+        k = np.arange(self.n_features)
+        extremes = np.array([np.zeros(k.size), np.full(k.size, big), np.full(k.size, -big), np.where(k % 2, big, -big)])
+        with np.errstate(all="ignore"):
+            values = np.concatenate([self._decide(np.ascontiguousarray(sv[idx])), self.decision_function(extremes)])
+        return bool(np.isfinite(values).all())
 
     def _metadata_problems(self) -> list:
         """Type and range of every metadata field textloc reads or ``textloc train`` writes."""
@@ -247,7 +286,10 @@ class SVMModel:
             raise ValueError(f"X must have shape (n, {d}), got {X.shape}")
         if X.shape[0] == 0:
             return np.zeros(0)
-        z = (signed_log1p(X) - self.scaler_mean) / self.scaler_scale
+        return self._decide((signed_log1p(X) - self.scaler_mean) / self.scaler_scale)
+
+    def _decide(self, z) -> np.ndarray:
+        """The decision values of standardised features ``z`` (n, d)."""
         # z @ sv.T in blocks of 16 rows: from ~32 rows up OpenBLAS goes multi-threaded and, with
         # the Taichi threads busy on 2 cores, took 13 ms for 60 x 21 x 967 where 16-row blocks
         # (each below its threading threshold) take 0.2 ms.

@@ -240,7 +240,12 @@ class _Outputs(threading.Thread):
             rec = {"frame": res.frame.index, "t": round(res.frame.t_capture - self.t0, 4),
                    "latency_ms": round(res.latency_ms, 3), "detect_ms": round(res.detect_ms, 3),
                    "dropped": res.dropped, "regions": regions, "tracks": [t.to_dict() for t in res.tracks]}
-            self.jsonl.write(json.dumps(rec) + "\n")
+            try:
+                line = json.dumps(rec, allow_nan=False)  # (NaN / Infinity are not JSON)
+            except ValueError:
+                raise ValueError(f"frame {res.frame.index}: the result holds a number that is not finite (NaN or "
+                                 "infinity), which JSON cannot hold; the model is unusable") from None
+            self.jsonl.write(line + "\n")
 
     def put(self, res):
         self.q.put(res)
