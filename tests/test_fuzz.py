@@ -508,3 +508,60 @@ def test_every_tikernels_entry_point_is_fuzzed():
             tikernels.init(**bad)
     # a refused init leaves the running runtime as it was (a second ti.init would invalidate its fields)
     assert tikernels.is_initialized() and tikernels.runtime_info() is info
+
+
+# ------------------------------------------------------------------ output geometry on scenes with text
+_PRESET_LOC = {}
+
+
+def _preset_loc(preset):
+    if preset not in _PRESET_LOC:
+        _PRESET_LOC[preset] = TextLocalizer(preset=preset)
+    return _PRESET_LOC[preset]
+
+
+@st.composite
+def text_images(draw):
+    """Grey scenes of ``tests/_synth.py`` (text lines on walls, stripes, grilles, noise), often rotated or
+    cropped so that text meets the border, and door plates filled by one rotated word."""
+    from _synth import grille, noise, stripes, text_scene
+
+    kind = draw(st.sampled_from(["plate", "plate", "scene", "crop", "stripes", "grille", "noise"]))
+    seed = draw(st.integers(0, 2**16))
+    h, w = draw(st.integers(24, 160)), draw(st.integers(48, 320))
+    if kind == "plate":  # one word across a small plate (a 200 x 60 "ROOM 42" at 12 degrees reached y = 65.7)
+        h, w = draw(st.integers(40, 90)), draw(st.integers(120, 260))
+        img = np.full((h, w), draw(st.integers(170, 235)), np.uint8)
+        text = draw(st.sampled_from(["ROOM 42", "EXIT", "Lab 214", "B-112", "STAIRS"]))
+        scale = draw(st.floats(0.8, 1.6))
+        (tw, th), _ = cv2.getTextSize(text, cv2.FONT_HERSHEY_SIMPLEX, scale, 2)
+        cv2.putText(img, text, ((w - tw) // 2, (h + th) // 2), cv2.FONT_HERSHEY_SIMPLEX, scale,
+                    draw(st.integers(0, 70)), 2, cv2.LINE_AA)
+    elif kind in ("scene", "crop"):
+        img = text_scene(seed, dark_text=draw(st.booleans()), h=480 if kind == "crop" else h,
+                         w=640 if kind == "crop" else w)[0]
+        if kind == "crop":
+            y, x = draw(st.integers(0, 480 - h)), draw(st.integers(0, 640 - w))
+            img = np.ascontiguousarray(img[y : y + h, x : x + w])
+    elif kind == "stripes":
+        img = stripes(draw(st.integers(2, 30)), vertical=draw(st.booleans()), h=h, w=w, seed=seed)
+    elif kind == "grille":
+        img = cv2.resize(grille(seed=seed), (w, h), interpolation=cv2.INTER_AREA)
+    else:
+        img = noise(seed, h, w)
+    angle = draw(st.floats(-30.0, 30.0)) if kind == "plate" or draw(st.booleans()) else 0.0
+    if angle:
+        m = cv2.getRotationMatrix2D((img.shape[1] / 2, img.shape[0] / 2), angle, 1.0)
+        img = cv2.warpAffine(img, m, (img.shape[1], img.shape[0]), borderMode=cv2.BORDER_REPLICATE)
+    return img
+
+
+@target(text_images(), st.sampled_from(["default", "paper", "fast"]), max_examples=120)
+def test_fuzz_regions_lie_inside_the_image(image, preset):
+    """Every box and every polygon corner lies in [0, W] x [0, H], for every preset (``paper``'s polygons,
+    not padded hence not clipped, reached 15.9 px outside)."""
+    CASES["detect geometry"] += 1
+    h, w = image.shape
+    for r in _preset_loc(preset).detect(image):
+        assert 0 <= r.x and 0 <= r.y and r.x + r.w <= w and r.y + r.h <= h
+        assert all(0.0 <= px <= w and 0.0 <= py <= h for px, py in r.polygon), (preset, r.polygon, (w, h))

@@ -29,7 +29,8 @@ class TextRegion:
         SVM decision value (> ``Config.score_threshold``; larger = more text-like).
     polygon : tuple of 4 (x, y) float pairs
         Minimum-area rectangle of the component's pixels, clockwise from the
-        top-left corner, in continuous coordinates (a pixel is a unit square).
+        top-left corner, in continuous coordinates (a pixel is a unit square),
+        each corner clipped to ``[0, W] x [0, H]`` as the box is.
     probability : float
         Calibrated probability that the region is text
         (:meth:`textloc.model.SVMModel.probability` of ``score``; NaN with a
@@ -165,7 +166,10 @@ class TextLocalizer:
             else:
                 corners = enclosing_rect(np.concatenate([oriented_box(cands, int(i)) for i in members])).tolist()
                 best.append(members[int(np.argmax(scores[members]))])
-            polys.append(pad_corners(corners, along, across, Ww, Hw) if along or across else corners)
+            if along or across:  # (pad_corners clips to the image)
+                polys.append(pad_corners(corners, along, across, Ww, Hw))
+            else:  # a rotated rectangle around a component at the border pokes out of the image: clip it too
+                polys.append([(min(max(px, 0.0), float(Ww)), min(max(py, 0.0), float(Hw))) for px, py in corners])
         polys = np.round(np.asarray(polys, np.float64) * (fx, fy), 2).tolist()  # (all regions at once)
         out = []
         for (x, y, w, h), poly, b in zip(boxes, polys, best):
