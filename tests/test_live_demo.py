@@ -484,3 +484,38 @@ def test_demo_jsonl_never_holds_nan_or_infinity(tmp_path):
                                              r"infinity\), which JSON cannot hold"):
             run(SynthSource(64, 48, frames=3), Broken(), jsonl=jsonl)
     assert "NaN" not in path.read_text()
+
+
+def test_a_trickling_client_cannot_hold_a_connection_open(monkeypatch):
+    """One byte every 0.25 s kept a connection open forever: the per-read timeout restarts with each byte.
+    The request line and headers now have a total deadline (``header_timeout``, 10 s; 1 s here, with
+    2 s of silence allowed per read so that only the deadline can end it)."""
+    import socket
+
+    from textloc.live import _server
+
+    monkeypatch.setattr(_server._Handler, "timeout", 2)
+    monkeypatch.setattr(_server._Handler, "header_timeout", 1.0, raising=False)
+    srv = LiveServer(port=0).start()
+    try:
+        port = srv._httpd.server_address[1]
+        with socket.create_connection(("127.0.0.1", port), timeout=5) as s:
+            s.sendall(b"GET /stats HTTP/1.1\r\nHost: 127.0.0.1\r\n")
+            t0 = time.monotonic()
+            ended = None
+            while ended is None and time.monotonic() - t0 < 8:
+                try:
+                    s.sendall(b"X")
+                    s.settimeout(0.25)
+                    if s.recv(1024) == b"":  # closed by the server
+                        ended = time.monotonic() - t0
+                except socket.timeout:
+                    continue
+                except OSError:  # reset by the server
+                    ended = time.monotonic() - t0
+            assert ended is not None, "the connection was still open after 8 s"
+            assert ended < 6
+        r, _ = request(srv, "/stats")  # the server still serves others
+        assert r.status == 200 and json.loads(r.read())["running"] is True
+    finally:
+        srv.close()

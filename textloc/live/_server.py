@@ -8,11 +8,14 @@ Anything else is a 404 (the path must be exactly one of the routes; a query
 string is ignored), methods other than GET and HEAD are refused, and when the
 server listens on a loopback address only loopback ``Host`` names are served
 (no DNS rebinding from a web page).  It binds to 127.0.0.1 unless told otherwise.
+A client has 10 s for its request line and headers in all (and may stay
+silent at most 10 s at a time); then the connection is closed.
 """
 
 from __future__ import annotations
 
 import http.server
+import io
 import ipaddress
 import json
 import socket
@@ -100,9 +103,47 @@ class _HTTPServer(http.server.ThreadingHTTPServer):
     live: "LiveServer"
 
 
+class _DeadlineReader(io.RawIOBase):
+    """The connection's bytes, each read waiting at most until the handler's ``_deadline`` (if set)."""
+
+    def __init__(self, sock, handler):
+        self._sock, self._handler = sock, handler
+
+    def readable(self):
+        return True
+
+    def readinto(self, buf):
+        deadline = self._handler._deadline
+        if deadline is not None:
+            left = deadline - time.monotonic()
+            if left <= 0:
+                raise TimeoutError(f"request line and headers not complete within {self._handler.header_timeout} s")
+            self._sock.settimeout(min(left, self._handler.timeout))
+        return self._sock.recv_into(buf)
+
+
 class _Handler(http.server.BaseHTTPRequestHandler):
     server_version = "textloc-live"
     timeout = 10  # seconds a client may stay silent while sending its request
+    # seconds for the whole request line and headers: the timeout above restarts with every byte, so a
+    # client sending one byte every 5 s held a connection (and a thread) open forever
+    header_timeout = 10.0
+
+    def setup(self):
+        super().setup()
+        self._deadline = None
+        self.rfile.close()  # (the socket closes only once every file made from it is closed)
+        self.rfile = io.BufferedReader(_DeadlineReader(self.connection, self))
+
+    def handle_one_request(self):
+        self._deadline = time.monotonic() + self.header_timeout
+        super().handle_one_request()  # (a TimeoutError there ends the connection, no reply)
+
+    def parse_request(self):
+        ok = super().parse_request()  # reads the headers
+        self._deadline = None
+        self.connection.settimeout(self.timeout)
+        return ok
 
     def version_string(self):
         return self.server_version
