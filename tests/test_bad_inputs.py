@@ -167,6 +167,12 @@ FILE_CASES = {
                                r"PNG header says 100000 x 100000 = 10000000000 pixels, more than max_pixels"),
     "directory": ("adir.png", None, ImageFileError, r"it is a directory"),
     "missing": ("missing.png", None, ImageFileError, r"No such file"),
+    # issue 28: what `textloc demo --input FOLDER` read with cv2.imread (2.5 GB), links that lead nowhere
+    "png-bomb-20000x20000": ("bomb20k.png", None, ImageTooLargeError,
+                             r"PNG header says 20000 x 20000 = 400000000 pixels, more than max_pixels"),
+    "dangling-symlink": ("dangling.png", None, ImageFileError, r"cannot read: No such file or directory"),
+    "symlink-loop": ("loop.png", None, ImageFileError, r"cannot read: Too many levels of symbolic links"),
+    "fifo": ("pipe.png", None, ImageFileError, r"cannot read: it is not a regular file"),
 }
 
 
@@ -181,8 +187,16 @@ def _make(tmp_path, case):
         data = _truncated_png()
     elif case == "png-bomb-100000x100000":
         data = bomb("PNG")
+    elif case == "png-bomb-20000x20000":
+        data = bomb("PNG", 20_000, 20_000)
     if case == "directory":
         p.mkdir()
+    elif case == "dangling-symlink":
+        os.symlink(tmp_path / "nowhere.png", p)
+    elif case == "symlink-loop":
+        os.symlink(p.name, p)
+    elif case == "fifo":
+        os.mkfifo(p)  # (opening it would block: it must be refused from its stat)
     elif case != "missing":
         p.write_bytes(data)
     return p

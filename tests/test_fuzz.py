@@ -11,7 +11,10 @@ runs the same targets with >= 10,000 random cases.
 
 import collections
 import dataclasses
+import io
+import json
 import math
+import os
 
 import cv2
 import numpy as np
@@ -565,3 +568,153 @@ def test_fuzz_regions_lie_inside_the_image(image, preset):
     for r in _preset_loc(preset).detect(image):
         assert 0 <= r.x and 0 <= r.y and r.x + r.w <= w and r.y + r.h <= h
         assert all(0.0 <= px <= w and 0.0 <= py <= h for px, py in r.polygon), (preset, r.polygon, (w, h))
+
+
+# ------------------------------------------------------------------ model files
+def _preset_arrays():
+    from textloc.presets import PRESETS
+
+    out = []
+    for _, name in PRESETS.values():
+        from importlib import resources
+
+        with resources.as_file(resources.files("textloc") / "models" / name) as p, np.load(p) as z:
+            out.append({k: z[k] for k in z.files})
+    return out
+
+
+MODEL_BASES = _preset_arrays()
+_MODEL_DIR = None
+
+#: JSON values of every kind (huge ints, non-finite floats, nesting) for metadata fields
+json_values = st.recursive(
+    st.one_of(st.none(), st.booleans(), st.integers(-(10**30), 10**30), st.sampled_from([10**400, -(10**400), 0, 1, 2]),
+              st.floats(allow_nan=True, allow_infinity=True), st.text(max_size=8),
+              st.sampled_from(["paper", "stroke", "extended", "platt", "textloc-svm", "scale"])),
+    lambda inner: st.one_of(st.lists(inner, max_size=4), st.dictionaries(st.text(max_size=6), inner, max_size=4)),
+    max_leaves=12)
+
+MAGNITUDES = st.one_of(st.floats(-330, 330), st.sampled_from([-320.0, -300.0, -15.0, 0.0, 6.0, 20.0, 300.0, 308.0]))
+
+
+class CraftedModel(bytes):
+    """A model file's bytes, shown as the edits that made it (the bytes themselves are ~100 kB)."""
+
+    def __new__(cls, data, edits):
+        self = super().__new__(cls, data)
+        self.edits = edits
+        return self
+
+    def __repr__(self):
+        return f"CraftedModel(<{len(self)} bytes>, edits={self.edits!r})"
+
+
+@st.composite
+def model_arrays(draw, base, edits=None, name="array"):
+    """One array of a model file: the base's, rescaled, refilled, retyped, reshaped or replaced."""
+    kind = draw(st.sampled_from(["keep", "keep", "keep", "scale", "scale", "fill", "one", "one", "random", "dtype",
+                                 "shape"]))
+    if edits is not None and kind != "keep":
+        edits.append(f"{name}: {kind}")
+    if kind == "keep":
+        return base
+    if kind == "scale":
+        with np.errstate(all="ignore"):
+            return base * np.power(10.0, draw(MAGNITUDES))  # (inf beyond 1e308, 0 below 5e-324)
+    if kind == "fill":
+        return np.full_like(base, draw(st.one_of(st.floats(allow_nan=True, allow_infinity=True),
+                                                 st.sampled_from([1e308, -1e308, 5e-324, 1e-320, 0.0, -0.0]))))
+    if kind == "random":
+        return draw(hnp.arrays(np.float64, base.shape if base.size < 4096 else (draw(st.integers(1, 40)),) + base.shape[1:],
+                               elements=st.floats(allow_nan=False, allow_infinity=False, width=64)))
+    if kind == "dtype":
+        dt = draw(st.sampled_from([np.float32, np.float16, np.int64, np.int8, np.uint8, np.bool_, np.complex128,
+                                   "<U4", "S4"]))
+        with np.errstate(all="ignore"):
+            return base.astype(dt)
+    if kind == "shape":
+        shape = draw(hnp.array_shapes(min_dims=0, max_dims=3, min_side=0, max_side=30))
+        return draw(hnp.arrays(np.float64, shape, elements=st.floats(-1e6, 1e6)))
+    i = draw(st.integers(0, base.size - 1)) if base.size else 0  # "one": a single value changed
+    out = base.copy().reshape(-1)
+    if out.size:
+        out[i] = draw(st.floats(allow_nan=True, allow_infinity=True) | st.sampled_from([1e308, 1e-320, 1e30]))
+    return out.reshape(base.shape)
+
+
+@st.composite
+def model_files(draw):
+    """A model file in a valid .npz container: the shipped models' arrays and metadata with any of them
+    rescaled, retyped, reshaped or replaced, metadata fields set to any JSON value; the SHA-256 mostly
+    recomputed (so that the content checks are what refuses)."""
+    from textloc.model import SVMModel
+
+    which = draw(st.integers(0, len(MODEL_BASES) - 1))
+    base = MODEL_BASES[which]
+    edits = [f"shipped model {which}"]
+    arrays = {k: draw(model_arrays(v, edits, k)) if k != "metadata" else v for k, v in base.items()}
+    if draw(st.integers(0, 19)) == 19:  # (hypothesis favours small values: the rare cases are the large ones)
+        edits.append(f"dropped {arrays.pop(draw(st.sampled_from(sorted(arrays)))).shape}")
+    if draw(st.integers(0, 19)) == 19:
+        arrays[draw(st.sampled_from(["extra", "weights"]))] = np.zeros(3)
+        edits.append("an extra array")
+    meta_kind = draw(st.sampled_from(["edit"] * 8 + ["json", "array"]))
+    meta = json.loads(str(base["metadata"]))
+    if meta_kind == "edit":
+        keys = sorted(meta) + ["calibration.a", "calibration.b", "calibration.prior", "note"]
+        for key in draw(st.lists(st.sampled_from(keys), max_size=3, unique=True)):
+            value = draw(json_values)
+            edits.append(f"metadata {key} = {repr(value)[:60]}")
+            if key.startswith("calibration."):
+                cal = meta.get("calibration")
+                meta["calibration"] = dict(cal if isinstance(cal, dict) else {}, **{key.split(".")[1]: value})
+            else:
+                meta[key] = value
+        if draw(st.integers(0, 7)) < 7:  # mostly a file written by someone else: a valid digest
+            edits.append("valid digest")
+            try:
+                meta["sha256"] = SVMModel._digest({k: v for k, v in arrays.items() if k != "metadata"},
+                                                  meta.get("calibration"))
+            except Exception:  # arrays missing or not numeric: leave the old digest
+                pass
+        arrays["metadata"] = np.array(json.dumps(meta))
+    elif meta_kind == "json":
+        arrays["metadata"] = np.array(draw(st.sampled_from(["", "[]", "{}", "null", "{\"format\": 1}", "[" * 5000,
+                                                            json.dumps(draw(json_values))])))
+        edits.append(f"metadata {str(arrays['metadata'])[:60]!r}")
+    else:
+        arrays["metadata"] = draw(model_arrays(np.zeros(3), edits, "metadata"))
+    buf = io.BytesIO()
+    np.savez(buf, **arrays)
+    return CraftedModel(buf.getvalue(), edits)
+
+
+@target(model_files(), st.integers(0, 2**32 - 1), max_examples=150)
+def test_fuzz_model_files(data, seed):
+    """Every load either gives a model whose decision values (and probabilities) on random features are
+    finite, or raises ModelError naming the file; never another exception, warning or a non-finite score."""
+    global _MODEL_DIR
+    import tempfile
+
+    from textloc.model import ModelError, SVMModel
+
+    CASES["SVMModel.load"] += 1
+    if _MODEL_DIR is None:
+        _MODEL_DIR = tempfile.TemporaryDirectory(prefix="textloc-fuzz-")
+    path = os.path.join(_MODEL_DIR.name, "fuzzed.npz")
+    with open(path, "wb") as f:
+        f.write(data)
+    try:
+        model = SVMModel.load(path)
+    except ModelError as exc:
+        assert "fuzzed.npz" in str(exc)
+        return
+    rng = np.random.default_rng(seed)
+    d = model.n_features
+    X = rng.normal(size=(40, d)) * 10.0 ** rng.uniform(-3, 300, size=(40, 1))
+    X[:4] = [np.zeros(d), np.full(d, 1.7e308), np.full(d, -1.7e308), np.full(d, 5e-324)]
+    scores = model.decision_function(X)
+    assert scores.shape == (40,) and np.isfinite(scores).all(), scores
+    if model.calibrated:
+        p = model.probability(scores)
+        assert np.isfinite(p).all() and ((p >= 0) & (p <= 1)).all()
