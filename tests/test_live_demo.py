@@ -519,3 +519,12 @@ def test_a_trickling_client_cannot_hold_a_connection_open(monkeypatch):
         assert r.status == 200 and json.loads(r.read())["running"] is True
     finally:
         srv.close()
+
+
+def test_demo_names_its_input_on_one_line(tmp_path, capsys):
+    folder = tmp_path / "a\nb\x1b[31m"
+    folder.mkdir()
+    cv2.imwrite(str(folder / "x.png"), SynthSource(160, 120).read()[1])
+    assert main(["--input", str(folder), "--frames", "1", "--quiet", "--max-side", "160"]) == 0
+    err = capsys.readouterr().err
+    assert f"input: {tmp_path}/a\\nb\\x1b[31m\n" in err and "\x1b" not in err

@@ -8,7 +8,7 @@ import signal
 import sys
 import threading
 
-from .._cmdline import EXIT_BROKEN_PIPE, keep_fd1_taken, max_side_arg, silence_stdout, stdout_reserved
+from .._cmdline import EXIT_BROKEN_PIPE, keep_fd1_taken, max_side_arg, printable, silence_stdout, stdout_reserved
 from ..presets import PRESET_NAMES
 
 __all__ = ["build_parser", "main", "make_localizer"]
@@ -160,7 +160,7 @@ def _main(args) -> int:
             if not server.loopback_only:
                 print("textloc demo: warning: the live view is open to the network (no authentication)",
                       file=sys.stderr, flush=True)
-        print(f"input: {source.name}", file=sys.stderr, flush=True)
+        print(f"input: {printable(source.name)}", file=sys.stderr, flush=True)
         localizer = make_localizer(args.preset, max_side=args.max_side,
                                    score_threshold=args.score_threshold).warmup()
         localizer.detect(SynthSource(320, 240).read()[1])  # also compiles what only frames with text reach
