@@ -374,3 +374,157 @@ def test_mjpeg_stream_delivers_frames(server):
         time.sleep(0.01)
     assert server.viewers == 0
     conn.close()
+
+
+def test_folder_source_reports_unreadable_folders(tmp_path, monkeypatch, capsys):
+    """A subfolder that cannot be listed is named on stderr (it used to vanish); the folder itself unreadable
+    is "cannot read folder", not "no images" (listing simulated to fail with EACCES: runs as root too)."""
+    (tmp_path / "locked").mkdir()
+    cv2.imwrite(str(tmp_path / "a.png"), np.full((20, 30, 3), 7, np.uint8))
+    cv2.imwrite(str(tmp_path / "locked" / "b.png"), np.full((20, 30, 3), 9, np.uint8))
+    real = os.scandir
+
+    def scandir(path="."):
+        if os.path.basename(os.fspath(path)) in ("locked", "alsolocked"):
+            raise PermissionError(13, "Permission denied", os.fspath(path))
+        return real(path)
+
+    monkeypatch.setattr(os, "scandir", scandir)
+    src = open_source(str(tmp_path))
+    assert [int(src.read()[1][0, 0, 0]), src.read()[0]] == [7, False]
+    assert capsys.readouterr().err == f"textloc demo: skipping unreadable folder {tmp_path / 'locked'}: Permission denied\n"
+    (tmp_path / "alsolocked").mkdir()
+    with pytest.raises(OSError, match=r"cannot read folder '.*alsolocked': Permission denied"):
+        open_source(str(tmp_path / "alsolocked"))
+
+
+def _png_claiming(width, height):
+    """A 100-byte PNG whose header claims ``width`` x ``height`` grey pixels (a decompression bomb)."""
+    import struct
+    import zlib
+
+    def chunk(kind, payload):
+        return struct.pack(">I", len(payload)) + kind + payload + struct.pack(">I", zlib.crc32(kind + payload))
+
+    ihdr = struct.pack(">IIBBBBB", width, height, 8, 0, 0, 0, 0)
+    return b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", ihdr) + chunk(b"IDAT", zlib.compress(b"\x00" * 64)) + chunk(b"IEND", b"")
+
+
+def test_folder_source_refuses_decompression_bombs_before_decoding(tmp_path, monkeypatch, capsys):
+    """``--input FOLDER`` reads with the guarded reader of ``textloc detect`` (a 389 KB PNG declaring
+    20000 x 20000 took the demo to 2.5 GB through cv2.imread): the bomb is skipped with one line on stderr
+    and never reaches a decoder; grey and BGRA images become BGR frames."""
+    bomb = tmp_path / "b_bomb.png"
+    bomb.write_bytes(_png_claiming(20000, 20000))
+    cv2.imwrite(str(tmp_path / "a.png"), np.full((20, 30, 3), 7, np.uint8))
+    grey = np.arange(600, dtype=np.uint8).reshape(20, 30)
+    cv2.imwrite(str(tmp_path / "c_grey.png"), grey)
+    bgra = np.dstack([np.full((20, 30), v, np.uint8) for v in (1, 2, 3, 200)])
+    cv2.imwrite(str(tmp_path / "d_bgra.png"), bgra)
+    imread, imdecode = cv2.imread, cv2.imdecode
+
+    def guarded_imread(path, *args):
+        assert os.path.basename(str(path)) != bomb.name, "cv2.imread was given the bomb"
+        return imread(path, *args)
+
+    def guarded_imdecode(buf, *args):
+        assert bytes(buf[:33]) != bomb.read_bytes()[:33], "the bomb reached cv2.imdecode"
+        return imdecode(buf, *args)
+
+    monkeypatch.setattr(cv2, "imread", guarded_imread)
+    monkeypatch.setattr(cv2, "imdecode", guarded_imdecode)
+    src = open_source(str(tmp_path))
+    frames = []
+    while (got := src.read())[0]:
+        frames.append(got[1])
+    assert [f.shape for f in frames] == [(20, 30, 3)] * 3
+    assert int(frames[0][0, 0, 0]) == 7
+    np.testing.assert_array_equal(frames[1], cv2.cvtColor(grey, cv2.COLOR_GRAY2BGR))
+    np.testing.assert_array_equal(frames[2], bgra[:, :, :3])
+    assert capsys.readouterr().err == (f"textloc demo: skipping unreadable image {bomb}: PNG header says 20000 x "
+                                       "20000 = 400000000 pixels, more than max_pixels = 67108864\n")
+
+
+def test_jsonl_stdout_closed_or_broken(tmp_path):
+    """``--jsonl -`` with stdout closed: exit 2 (the demo's I/O error) with one line, no traceback (it was
+    70, AttributeError); with the reader gone (``| head -c 10``): exit 141 with the demo's stop line."""
+    cmd, env = demo_cmd("--input", "synth:160x120", "--frames", "3", "--jsonl", "-", "--quiet")
+    p = subprocess.run(cmd, env=env, stderr=subprocess.PIPE, text=True, timeout=120, preexec_fn=lambda: os.close(1))
+    assert p.returncode == 2, p.stderr
+    assert p.stderr.splitlines()[-1] == ("textloc demo: error: stdout is closed: cannot write --jsonl - there; "
+                                         "give --jsonl FILE")
+    assert "Traceback" not in p.stderr
+    cmd, env = demo_cmd("--input", "synth:160x120", "--jsonl", "-", "--quiet")  # no frame limit: ends on EPIPE
+    p = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    try:
+        assert len(p.stdout.read(10)) == 10
+        p.stdout.close()
+        stderr = p.stderr.read().decode()
+        p.stderr.close()
+        rc = p.wait(timeout=120)
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.wait()
+    assert rc == 141, stderr
+    assert stderr.splitlines()[-1] == "textloc demo: stopped: the JSON Lines reader closed the pipe", stderr
+    assert "Traceback" not in stderr and "Exception ignored" not in stderr
+
+
+def test_demo_jsonl_never_holds_nan_or_infinity(tmp_path):
+    from textloc.localizer import TextRegion
+
+    class Broken:
+        def detect(self, image):
+            return [TextRegion(1, 2, 3, 4, float("nan"), ((1.0, 2.0), (4.0, 2.0), (4.0, 6.0), (1.0, 6.0)))]
+
+    path = tmp_path / "out.jsonl"
+    with open(path, "w") as jsonl:
+        with pytest.raises(ValueError, match=r"frame 0: the result holds a number that is not finite \(NaN or "
+                                             r"infinity\), which JSON cannot hold"):
+            run(SynthSource(64, 48, frames=3), Broken(), jsonl=jsonl)
+    assert "NaN" not in path.read_text()
+
+
+def test_a_trickling_client_cannot_hold_a_connection_open(monkeypatch):
+    """One byte every 0.25 s kept a connection open forever: the per-read timeout restarts with each byte.
+    The request line and headers now have a total deadline (``header_timeout``, 10 s; 1 s here, with
+    2 s of silence allowed per read so that only the deadline can end it)."""
+    import socket
+
+    from textloc.live import _server
+
+    monkeypatch.setattr(_server._Handler, "timeout", 2)
+    monkeypatch.setattr(_server._Handler, "header_timeout", 1.0, raising=False)
+    srv = LiveServer(port=0).start()
+    try:
+        port = srv._httpd.server_address[1]
+        with socket.create_connection(("127.0.0.1", port), timeout=5) as s:
+            s.sendall(b"GET /stats HTTP/1.1\r\nHost: 127.0.0.1\r\n")
+            t0 = time.monotonic()
+            ended = None
+            while ended is None and time.monotonic() - t0 < 8:
+                try:
+                    s.sendall(b"X")
+                    s.settimeout(0.25)
+                    if s.recv(1024) == b"":  # closed by the server
+                        ended = time.monotonic() - t0
+                except socket.timeout:
+                    continue
+                except OSError:  # reset by the server
+                    ended = time.monotonic() - t0
+            assert ended is not None, "the connection was still open after 8 s"
+            assert ended < 6
+        r, _ = request(srv, "/stats")  # the server still serves others
+        assert r.status == 200 and json.loads(r.read())["running"] is True
+    finally:
+        srv.close()
+
+
+def test_demo_names_its_input_on_one_line(tmp_path, capsys):
+    folder = tmp_path / "a\nb\x1b[31m"
+    folder.mkdir()
+    cv2.imwrite(str(folder / "x.png"), SynthSource(160, 120).read()[1])
+    assert main(["--input", str(folder), "--frames", "1", "--quiet", "--max-side", "160"]) == 0
+    err = capsys.readouterr().err
+    assert f"input: {tmp_path}/a\\nb\\x1b[31m\n" in err and "\x1b" not in err

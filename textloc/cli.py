@@ -31,18 +31,19 @@ import os
 import sys
 import time
 
-from ._cmdline import fraction, int_at_least, max_side_arg, stdout_reserved
+from ._cmdline import (EXIT_BROKEN_PIPE, fraction, int_at_least, keep_fd1_taken, max_side_arg, printable,
+                       silence_stdout, stdout_closed, stdout_reserved)
 from .errors import ImageFileError, TextlocError
 from .presets import PRESET_NAMES
 
 __all__ = ["main", "expand_paths", "EXIT_OK", "EXIT_INPUTS_FAILED", "EXIT_USAGE", "EXIT_MODEL", "EXIT_DATA",
-           "EXIT_INTERNAL", "EXIT_INTERRUPTED"]
+           "EXIT_INTERNAL", "EXIT_INTERRUPTED", "EXIT_BROKEN_PIPE"]
 
 EXIT_OK = 0  #: every input was processed
 EXIT_INPUTS_FAILED = 1  #: detect: some inputs could not be read, decoded or drawn (the others were processed)
 EXIT_USAGE = 2  #: bad command line or option value (also argparse's own errors)
 EXIT_MODEL = 3  #: the model file is missing, not a textloc model, corrupt, tampered or incompatible
-EXIT_DATA = 4  #: a dataset, ground-truth, detections or output path cannot be read or written
+EXIT_DATA = 4  #: a dataset, ground-truth, detections or output path (a closed stdout too) cannot be read or written
 EXIT_INTERNAL = 70  #: an unexpected error (a bug: please report it with the --debug traceback)
 EXIT_INTERRUPTED = 130  #: interrupted (Ctrl-C)
 
@@ -52,10 +53,16 @@ EXIT_CODES = """\
   2    usage error: bad command line or option value
   3    model error: the model file is missing, invalid or incompatible
   4    data error: a dataset, ground-truth, detections or output path cannot be read or written
+       (also stdout closed, 1>&-, when the results go there)
   70   internal error (a bug: rerun with --debug and report the traceback)
-  130  interrupted"""
+  130  interrupted
+  141  stdout is a pipe whose reader went away (| head): the run stops quietly, as on SIGPIPE"""
 __doc__ = __doc__.replace("{EXIT_CODES}", EXIT_CODES)
 
+
+#: why a result cannot be written as JSON (SVMModel.load refuses models that could give such scores)
+JSON_NOT_FINITE = ("the result holds a number that is not finite (NaN or infinity), which JSON cannot hold; "
+                   "the model is unusable")
 
 #: --preset's help, for every command that takes it
 PRESET_HELP = ("configuration and model: 'default' (best measured), 'paper' (the paper's method) or 'fast' "
@@ -66,23 +73,72 @@ def expand_paths(paths):
     """Files, folders (their images, recursively, sorted) and globs -> list of ``(shown, path)``.
 
     A pattern or path that matches nothing is kept, so that it is reported as
-    an error in the output rather than silently dropped.
+    an error in the output rather than silently dropped; so is a folder that
+    cannot be listed.  Neither a folder nor ``**`` in a pattern descends into
+    symbolic links to folders (a link to ``..`` would repeat the same files
+    without end); a link to a file is taken like a file.
     """
     from ._image import list_images
 
     out = []
     for p in paths:
+        problems = []
         if os.path.isdir(p):
-            found = list_images(p)
+            found = sorted(list_images(p, errors=problems) + [path for path, _ in problems])
             out.extend((f, f) for f in found) if found else out.append((p, p))  # an empty folder is reported
         elif os.path.exists(p):
             out.append((p, p))
         elif glob.has_magic(p):
-            found = sorted(glob.glob(p, recursive=True))
-            out.extend((f, f) for f in found if os.path.isfile(f)) if found else out.append((p, p))
+            found = sorted(set(_glob(p, problems)))
+            matched = [f for f in found if not os.path.isdir(f)] + [path for path, _ in problems]
+            out.extend((f, f) for f in sorted(matched)) if found else out.append((p, p))
         else:
             out.append((p, p))
     return out
+
+
+def _glob(pattern: str, problems: list) -> "list[str]":
+    """``glob.glob(pattern, recursive=True)``, except that ``**`` does not descend into symbolic links to
+    folders (``glob`` follows them, into cycles); folders ``**`` cannot list go to ``problems`` as
+    ``(path, OSError)``."""
+    import re
+
+    seps = re.escape(os.sep + (os.altsep or ""))
+    parts = re.split(f"[{seps}]", pattern)
+    if "**" not in parts:
+        return glob.glob(pattern)  # each component lists one folder: no recursion
+    i = parts.index("**")
+    head, rest = os.sep.join(parts[:i]), os.sep.join(parts[i + 1 :])
+    if i == 1 and parts[0] == "":  # "/**/..."
+        head = os.sep
+    bases = glob.glob(head) if glob.has_magic(head) else [head]
+    out = []
+    for base in bases:
+        if not os.path.isdir(base or os.curdir):
+            continue
+        errors = []
+        for top, dirs, _files in os.walk(base or os.curdir, onerror=errors.append):  # (followlinks=False)
+            dirs[:] = [d for d in dirs if not d.startswith(".")]  # as glob: "**" skips hidden folders
+            if not base:  # a relative "**/...": names without "./", as glob gives them
+                top = "" if top == os.curdir else top[len(os.curdir + os.sep) :]
+            if rest:
+                out.extend(_glob(os.path.join(glob.escape(top), rest), problems))
+            else:  # "x/**": the folders and everything in them
+                out.extend([top] * bool(top) + glob.glob(os.path.join(glob.escape(top), "*")))
+        problems.extend((e.filename if base else os.path.normpath(e.filename), e) for e in errors)
+    return out
+
+
+def _folder_error(path) -> ImageFileError:
+    """Why a folder gives no image: it cannot be listed, or it holds none."""
+    try:
+        with os.scandir(path):
+            pass
+    except OSError as exc:
+        return ImageFileError(f"cannot read folder: {exc.strerror or exc}")
+    from ._image import IMAGE_EXTENSIONS
+
+    return ImageFileError(f"a folder with no image files ({', '.join(IMAGE_EXTENSIONS)})")
 
 
 @contextlib.contextmanager
@@ -165,12 +221,21 @@ def _write_inside(path_out, data: bytes) -> None:
     """Write ``data`` to ``path_out`` through a temporary file in the same folder, then rename.
 
     The rename replaces whatever ``path_out`` was (a symbolic link too) instead
-    of writing through it, so nothing outside the folder is touched.
+    of writing through it, so nothing outside the folder is touched.  The file
+    is created as ``open()`` creates one (mode 0o666 less the umask; mkstemp's
+    0600 made drawings unreadable to the group when the JSON file was not).
     """
-    import tempfile
+    import secrets
 
     folder = os.path.dirname(os.path.abspath(path_out))
-    fd, tmp = tempfile.mkstemp(dir=folder, prefix=".textloc-", suffix=".tmp")
+    flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_BINARY", 0)
+    while True:  # a fresh name (O_EXCL: never an existing file or link)
+        tmp = os.path.join(folder, f".textloc-{secrets.token_hex(8)}.tmp")
+        try:
+            fd = os.open(tmp, flags, 0o666)
+            break
+        except FileExistsError:
+            continue
     try:
         with os.fdopen(fd, "wb") as f:
             f.write(data)
@@ -182,10 +247,12 @@ def _write_inside(path_out, data: bytes) -> None:
 
 
 def _cmd_detect(args) -> int:
-    from ._image import IMAGE_EXTENSIONS
     from .localizer import TextLocalizer
     from .presets import config_for
 
+    if stdout_closed() and (args.json == "-" or not args.json):  # before any work: it would be lost
+        what = "--json -" if args.json == "-" else "the results (one line per image)"
+        raise OSError(f"stdout is closed: cannot write {what} there; give --json OUT.jsonl")
     loc = TextLocalizer(config_for(args.preset, args.max_side), model=args.model, preset=args.preset)
     items = expand_paths(args.paths)
     # compile (or load from the offline cache) before the first image, so that "ms" is the
@@ -205,40 +272,49 @@ def _cmd_detect(args) -> int:
             json_file = stack.enter_context(open(args.json, "w", encoding="utf-8"))
         for shown, path in items:
             try:
-                if os.path.isdir(path):  # a folder in which expand_paths found no image
-                    raise ImageFileError(f"a folder with no image files ({', '.join(IMAGE_EXTENSIONS)})")
+                if os.path.isdir(path):  # a folder in which expand_paths found no image, or cannot list
+                    raise _folder_error(path)
                 img = _read_image(path, quiet=not args.debug)
                 t0 = time.perf_counter()
                 regions = loc.detect(img)
                 ms = (time.perf_counter() - t0) * 1e3
+                rec = {"image": shown, "width": int(img.shape[1]), "height": int(img.shape[0]), "ms": round(ms, 3),
+                       "regions": [r.to_dict() for r in regions]}
+                line = _json_line(rec) if json_file is not None else None
             except Exception as exc:  # one bad file must not stop the others
                 status = 1
-                msg = _one_line(exc)
-                msg = msg[len(repr(path)) + 2 :] if msg.startswith(f"{path!r}: ") else msg  # named by `shown`
+                msg = str(exc)
+                msg = _one_line(msg[len(repr(path)) + 2 :] if msg.startswith(f"{path!r}: ") else msg)  # named by `shown`
                 if not isinstance(exc, TextlocError):  # not a documented refusal: say so
                     msg = f"{type(exc).__name__}: {msg}"
                 if args.debug:
                     import traceback
 
                     traceback.print_exc()
-                print(f"textloc: error: {shown}: {msg}", file=sys.stderr)
+                print(f"textloc: error: {printable(shown)}: {msg}", file=sys.stderr)
                 if json_file is not None:
                     json_file.write(json.dumps({"image": shown, "error": msg}) + "\n")
                 continue
-            rec = {"image": shown, "width": int(img.shape[1]), "height": int(img.shape[0]), "ms": round(ms, 3),
-                   "regions": [r.to_dict() for r in regions]}
             if json_file is not None:
-                json_file.write(json.dumps(rec) + "\n")
+                json_file.write(line)
             if args.json != "-":
-                print(f"{shown}: {len(regions)} region(s) in {ms:.1f} ms")
+                print(f"{printable(shown)}: {len(regions)} region(s) in {ms:.1f} ms")
             if args.draw:
                 name = _draw_name(path, used_names)
                 try:
                     _draw(img, regions, os.path.join(args.draw, name))
                 except Exception as exc:
                     status = 1
-                    print(f"textloc: error: {shown}: drawing failed: {_one_line(exc)}", file=sys.stderr)
+                    print(f"textloc: error: {printable(shown)}: drawing failed: {_one_line(exc)}", file=sys.stderr)
     return status
+
+
+def _json_line(rec) -> str:
+    """``rec`` as one line of JSON; a NaN or infinity (not JSON, though json.dumps writes it) is refused."""
+    try:
+        return json.dumps(rec, allow_nan=False) + "\n"
+    except ValueError:
+        raise TextlocError(JSON_NOT_FINITE) from None
 
 
 def _cmd_train(args) -> int:
@@ -374,7 +450,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _one_line(exc) -> str:
-    msg = " ".join(str(exc).split()) or type(exc).__name__
+    msg = printable(" ".join(str(exc).split())) or type(exc).__name__
     return msg if len(msg) <= 1000 else msg[:997] + "..."
 
 
@@ -391,6 +467,15 @@ def _add_debug_to_commands(ap) -> None:
 
 def main(argv=None) -> int:
     """Run the ``textloc`` command; returns the exit status (see the module docstring)."""
+    keep_fd1_taken()
+    try:
+        return _main(argv)
+    except BrokenPipeError:  # `textloc detect ... | head`: the reader went away; nothing more to say
+        silence_stdout()
+        return EXIT_BROKEN_PIPE
+
+
+def _main(argv) -> int:
     ap = build_parser()
     _add_debug_to_commands(ap)
     args = ap.parse_args(argv)
@@ -398,6 +483,8 @@ def main(argv=None) -> int:
     args.debug = debug
     try:
         return args.func(args)
+    except BrokenPipeError:
+        raise
     except KeyboardInterrupt:
         print("textloc: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
