@@ -6,7 +6,7 @@ import cv2
 import numpy as np
 import pytest
 
-from textloc.extract import extract
+from textloc.extraction import extract
 
 
 def _line(text="ROOM 214", scale=1.2, thick=2):

@@ -21,7 +21,7 @@ LAYERS = {
     "errors": 0, "config": 0, "_progress": 0,
     "_image": 1, "features": 1, "boxes": 1, "datasets": 1, "layout": 1,
     "candidates": 2, "model": 2, "classifier": 2, "_ops": 2,
-    "localizer": 3, "presets": 3, "extract": 3, "recognizers": 3,
+    "localizer": 3, "presets": 3, "extraction": 3, "recognizers": 3,
     "reader": 4,
     "training": 4, "evaluate": 4, "tracking": 4, "report": 4, "evalrun": 4,
     "_cmdline": 5, "live": 5,

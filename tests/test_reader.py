@@ -12,7 +12,7 @@ from conftest import REPO
 
 from textloc import TextLocalizer
 from textloc import recognizers as R
-from textloc.extract import TextCrop
+from textloc.extraction import TextCrop
 from textloc.reader import TextReader
 
 DOORPLATE = REPO / "examples" / "doorplate.png"
@@ -85,7 +85,7 @@ def test_ppocr_batches_give_the_unbatched_result():
     if "ppocr" not in R.available_recognizers():
         pytest.skip(f"ppocr is not installed ({R.INSTALL})")
     img = cv2.imread(str(DOORPLATE))
-    from textloc.extract import extract
+    from textloc.extraction import extract
 
     rec = R.get_recognizer("ppocr")
     crops = [extract(img, r, height=rec.height) for r in TextLocalizer().detect(img)]

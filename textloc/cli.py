@@ -185,16 +185,40 @@ def _draw(img, regions, path_out):
     vis = vis.copy()
     t = max(1, round(max(vis.shape[:2]) / 640))
     for r in regions:
+        for x, y, w, h in r.words:
+            cv2.rectangle(vis, (x, y), (x + w - 1, y + h - 1), (255, 160, 0), t)
         cv2.rectangle(vis, (r.x, r.y), (r.x + r.w - 1, r.y + r.h - 1), (0, 0, 255), t)
         cv2.polylines(vis, [np.round(np.array(r.polygon)).astype(np.int32)], True, (0, 255, 0), t)
+        if r.text:  # (textloc read) the text above the line, ASCII only: OpenCV's fonts have no others
+            label = r.text.encode("ascii", "replace").decode()
+            cv2.putText(vis, label, (r.x, max(12 * t, r.y - 3 * t)), cv2.FONT_HERSHEY_SIMPLEX, 0.5 * t,
+                        (0, 0, 255), t, cv2.LINE_AA)
+    _write_image(path_out, vis, "the drawing")
+
+
+def _write_image(path_out, img, what):
+    import cv2
+
     ext = os.path.splitext(path_out)[1].lower()
     try:
-        ok, buf = cv2.imencode(ext, vis)
+        ok, buf = cv2.imencode(ext, img)
     except cv2.error:
         ok = False
     if not ok:
-        raise OSError(f"cannot encode the drawing as {ext or 'an image'}")
+        raise OSError(f"cannot encode {what} as {ext or 'an image'}")
     _write_inside(path_out, buf.tobytes())
+
+
+def _write_crops(img, regions, folder, stem, height) -> int:
+    """``--crops``: each line upright (:func:`textloc.extract.extract`) as ``<stem>_<k>.png`` and its
+    binarisation as ``<stem>_<k>_bin.png``, k from 0 in reading order; returns the files written."""
+    from .extraction import extract
+
+    for k, r in enumerate(regions):
+        crop = extract(img, r, height=height)
+        _write_image(os.path.join(folder, f"{stem}_{k}.png"), crop.image, "a crop")
+        _write_image(os.path.join(folder, f"{stem}_{k}_bin.png"), crop.binary, "a crop")
+    return 2 * len(regions)
 
 
 _DRAW_EXTENSIONS = (".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff", ".webp")
@@ -247,24 +271,32 @@ def _write_inside(path_out, data: bytes) -> None:
 
 
 def _cmd_detect(args) -> int:
+    """``textloc detect`` and ``textloc read`` (``args.recognizer`` set): one loop over the images."""
     from .localizer import TextLocalizer
     from .presets import config_for
 
+    reading = args.command == "read"
     if stdout_closed() and (args.json == "-" or not args.json):  # before any work: it would be lost
         what = "--json -" if args.json == "-" else "the results (one line per image)"
         raise OSError(f"stdout is closed: cannot write {what} there; give --json OUT.jsonl")
     loc = TextLocalizer(config_for(args.preset, args.max_side), model=args.model, preset=args.preset)
+    reader = None
+    if reading:
+        from .reader import TextReader
+
+        reader = TextReader(loc, recognizer=args.recognizer)  # (a missing recognizer: exit 2, naming the install)
     items = expand_paths(args.paths)
     # compile (or load from the offline cache) before the first image, so that "ms" is the
     # detection time of every image, the first included
     t0 = time.perf_counter()
-    loc.warmup()
+    (reader or loc).warmup()
     print(f"textloc: kernels ready in {time.perf_counter() - t0:.1f} s", file=sys.stderr)
-    if args.draw:
-        os.makedirs(args.draw, exist_ok=True)
+    for folder in (args.draw, args.crops):
+        if folder:
+            os.makedirs(folder, exist_ok=True)
     status = 0
     json_file = None
-    used_names = set()
+    used_names, used_crops = set(), set()
     with contextlib.ExitStack() as stack:
         if args.json == "-":
             json_file = stack.enter_context(stdout_reserved())
@@ -275,11 +307,17 @@ def _cmd_detect(args) -> int:
                 if os.path.isdir(path):  # a folder in which expand_paths found no image, or cannot list
                     raise _folder_error(path)
                 img = _read_image(path, quiet=not args.debug)
-                t0 = time.perf_counter()
-                regions = loc.detect(img)
-                ms = (time.perf_counter() - t0) * 1e3
+                if reader is not None:
+                    res = reader.read(img)
+                    regions, ms = list(res.regions), res.detect_ms
+                else:
+                    t0 = time.perf_counter()
+                    regions = loc.detect(img)
+                    ms = (time.perf_counter() - t0) * 1e3
                 rec = {"image": shown, "width": int(img.shape[1]), "height": int(img.shape[0]), "ms": round(ms, 3),
                        "regions": [r.to_dict() for r in regions]}
+                if reader is not None:
+                    rec["read_ms"] = round(res.read_ms, 3)
                 line = _json_line(rec) if json_file is not None else None
             except Exception as exc:  # one bad file must not stop the others
                 status = 1
@@ -298,7 +336,20 @@ def _cmd_detect(args) -> int:
             if json_file is not None:
                 json_file.write(line)
             if args.json != "-":
-                print(f"{printable(shown)}: {len(regions)} region(s) in {ms:.1f} ms")
+                if reader is not None:
+                    texts = " | ".join(printable(r.text) for r in regions if r.text)
+                    print(f"{printable(shown)}: {len(regions)} line(s) in {res.read_ms:.1f} ms" + (
+                        f": {texts}" if texts else ""))
+                else:
+                    print(f"{printable(shown)}: {len(regions)} region(s) in {ms:.1f} ms")
+            if args.crops:
+                stem = os.path.splitext(_draw_name(path, used_crops))[0]
+                try:
+                    _write_crops(img, regions, args.crops, stem, args.crop_height)
+                except Exception as exc:
+                    status = 1
+                    print(f"textloc: error: {printable(shown)}: writing crops failed: {_one_line(exc)}",
+                          file=sys.stderr)
             if args.draw:
                 name = _draw_name(path, used_names)
                 try:
@@ -379,6 +430,13 @@ def _cmd_demo(args) -> int:
     return demo_main(args.demo_args)
 
 
+def _crop_options(p):
+    p.add_argument("--crops", metavar="DIR",
+                   help="write each line upright as DIR/<image>_<k>.png and its binarisation as <image>_<k>_bin.png")
+    p.add_argument("--crop-height", type=int_at_least(8), default=32, metavar="H",
+                   help="height of the --crops images in pixels (default 32)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="textloc", description="Real-time scene-text localization (arXiv 1709.09634).",
                                  epilog="exit status:\n" + EXIT_CODES, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -395,7 +453,24 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--model", metavar="MODEL.npz", help="SVM model file (default: the preset's shipped model)")
     d.add_argument("--preset", default="default", choices=PRESET_NAMES,
                    help=PRESET_HELP)
+    _crop_options(d)
     d.set_defaults(func=_cmd_detect)
+
+    rd = sub.add_parser("read", help="read the text of images: detect, extract each line, recognize it")
+    rd.add_argument("paths", nargs="+", metavar="PATH", help="image files, folders or glob patterns")
+    rd.add_argument("--json", metavar="OUT.jsonl",
+                    help="write JSON Lines (detect's, plus text / text_score per line and read_ms); '-' = stdout")
+    rd.add_argument("--draw", metavar="DIR", help="write each image with its lines, words and text into DIR")
+    rd.add_argument("--recognizer", default="auto", choices=("auto", "ppocr", "tesseract"),
+                    help="text recognizer (pip install '.[ocr]'): PP-OCRv5 recognition on ONNX Runtime or Tesseract; "
+                         "default auto: ppocr when installed")
+    rd.add_argument("--max-side", type=max_side_arg, metavar="N",
+                    help="downscale for detection so the longest side is <= N (default: the preset's; 0 = never); "
+                         "lines are cut from the full image")
+    rd.add_argument("--model", metavar="MODEL.npz", help="SVM model file (default: the preset's shipped model)")
+    rd.add_argument("--preset", default="default", choices=PRESET_NAMES, help=PRESET_HELP)
+    _crop_options(rd)
+    rd.set_defaults(func=_cmd_detect)
 
     t = sub.add_parser("train", help="train the verification SVM on annotated datasets")
     t.add_argument("--data", nargs="+", required=True, metavar="DIR", help="dataset folders (images/ beside gt/)")
@@ -490,8 +565,11 @@ def _main(argv) -> int:
         return EXIT_INTERRUPTED
     except Exception as exc:
         from .errors import ConfigError, ModelError
+        from .recognizers import RecognizerUnavailable
 
-        if isinstance(exc, ModelError):
+        if isinstance(exc, RecognizerUnavailable):  # an optional extra not installed: a usage error
+            code = EXIT_USAGE
+        elif isinstance(exc, ModelError):
             code = EXIT_MODEL
         elif isinstance(exc, ConfigError):
             code = EXIT_USAGE

@@ -60,6 +60,13 @@ def format_summary(result, title: str) -> str:
     return "\n".join(lines)
 
 
+def _at_level(samples, dets, level):
+    """Each record at ``level`` (``"auto"``: its sample's ground-truth level), for scoring and the report alike."""
+    fmt = {s.name: s.format for s in samples}
+    return [d.at_level(level if level != "auto" else level_for(fmt[d.name]) if fmt.get(d.name) else "line")
+            for d in dets]
+
+
 def run_eval(data, *, detections=None, preset: str = "default", max_side=None, model=None, level: str = "auto",
              report=None, json_out=None, quiet: bool = False) -> int:
     """``textloc eval``: score textloc (or another detector's JSON Lines) on the dataset ``data``.
@@ -89,7 +96,8 @@ def run_eval(data, *, detections=None, preset: str = "default", max_side=None, m
     if detections:
         dets = load_detections_jsonl(detections)
         name = Path(detections).stem
-        result = evaluate(samples, dets, missing="empty", rotated=True, level=level)
+        dets = _at_level(samples, dets, level)
+        result = evaluate(samples, dets, missing="empty", rotated=True)
         limit = max_side  # (what the user says the detections were made at)
     else:
         from .localizer import TextLocalizer
@@ -100,7 +108,8 @@ def run_eval(data, *, detections=None, preset: str = "default", max_side=None, m
         loc.warmup()
         dets = detect_dataset(samples, loc, show_progress=not quiet)
         name = "textloc"
-        result = evaluate(samples, dets, rotated=True, level=level)
+        dets = _at_level(samples, dets, level)
+        result = evaluate(samples, dets, rotated=True)
         limit = config.max_side
     side = f"longest side {limit}" if limit else "native resolution"
     levels = sorted({level_for(s.format) if s.format else "line" for s in samples}) if level == "auto" else [level]

@@ -15,7 +15,7 @@ from __future__ import annotations
 import dataclasses
 import time
 
-from .extract import extract
+from .extraction import extract
 from .localizer import TextLocalizer
 from .recognizers import Recognizer, get_recognizer
 

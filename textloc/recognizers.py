@@ -178,8 +178,9 @@ def available_recognizers() -> "list[str]":
 
 
 @functools.lru_cache(maxsize=None)
-def get_recognizer(name: str = "auto") -> Recognizer:
-    """The recognizer ``name`` (``"auto"``: PP-OCRv5 when installed, else Tesseract), made once per process.
+def get_recognizer(name: str = "auto", *, threads: "int | None" = None) -> Recognizer:
+    """The recognizer ``name`` (``"auto"``: PP-OCRv5 when installed, else Tesseract), made once per process
+    and ``threads`` (PP-OCRv5's ONNX Runtime threads; default its own, the CPU count).
 
     Raises :class:`RecognizerUnavailable` (naming the install command) when it is not installed and
     ``ValueError`` for an unknown name.
@@ -192,4 +193,4 @@ def get_recognizer(name: str = "auto") -> Recognizer:
     if name not in RECOGNIZERS:
         raise ValueError(f"unsupported recognizer, got {name!r} (accepted: 'auto', "
                          f"{', '.join(map(repr, RECOGNIZERS))})")
-    return RECOGNIZERS[name]()
+    return PPOCRRecognizer(threads=threads) if name == "ppocr" else RECOGNIZERS[name]()

@@ -20,7 +20,7 @@ Usage:
     textloc demo [--input 0 | video.mp4 | folder/ | synth:[WxH][@FPS]]
                  [--preset default|paper|fast] [--max-side 640] [--score-threshold X]
                  [--output annotated.mp4] [--jsonl FILE|-] [--serve [HOST:]PORT]
-                 [--frames N] [--no-tracking] [--quiet]
+                 [--frames N] [--no-tracking] [--read [RECOGNIZER]] [--quiet]
 
     textloc demo --input synth: --serve 8000     # then open http://127.0.0.1:8000/
     textloc demo --input 0 --output run.mp4 --jsonl run.jsonl
@@ -92,6 +92,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--confirm", type=_kn, default=(3, 5), metavar="K/N",
                     help="a track is shown once seen in K of the last N frames (default 3/5)")
     ap.add_argument("--no-tracking", action="store_true", help="show raw detections, no track ids")
+    ap.add_argument("--read", nargs="?", const="auto", choices=("auto", "ppocr", "tesseract"), metavar="RECOGNIZER",
+                    help="read each track's text once it is confirmed, on a worker thread (pip install '.[ocr]'; "
+                         "RECOGNIZER: auto, ppocr or tesseract)")
     ap.add_argument("--quiet", action="store_true", help="no per-second numbers")
     return ap
 
@@ -121,6 +124,8 @@ def main(argv=None) -> int:
 def _main(args) -> int:
     if args.frames < 0:
         raise ValueError(f"--frames must be >= 0, got {args.frames}")
+    if args.read and args.no_tracking:
+        raise ValueError("--read reads tracks: it needs tracking (drop --no-tracking)")
     from ..tracking import Tracker
     from ._loop import VideoOutput, run
     from ._server import LiveServer, parse_serve
@@ -161,12 +166,23 @@ def _main(args) -> int:
                 print("textloc demo: warning: the live view is open to the network (no authentication)",
                       file=sys.stderr, flush=True)
         print(f"input: {printable(source.name)}", file=sys.stderr, flush=True)
+        reader = None
+        if args.read:
+            from ..recognizers import RecognizerUnavailable, get_recognizer
+            from ._reading import TrackReader
+
+            try:
+                recognizer = get_recognizer(args.read, threads=1)  # (detection keeps the other core)
+            except RecognizerUnavailable as exc:
+                raise ValueError(str(exc)) from None
+            reader = TrackReader(recognizer)
+            stack.callback(reader.close)
         localizer = make_localizer(args.preset, max_side=args.max_side,
                                    score_threshold=args.score_threshold).warmup()
         localizer.detect(SynthSource(320, 240).read()[1])  # also compiles what only frames with text reach
         summary = run(source, localizer, tracker=tracker, video=video, jsonl=jsonl, server=server,
                       max_frames=args.frames, stop=stop, stream_fps=args.stream_fps, jpeg_quality=args.jpeg_quality,
-                      report=None if args.quiet else _report)
+                      report=None if args.quiet else _report, reader=reader)
     names = {"SIGINT": "Ctrl-C", "SIGTERM": "SIGTERM"}
     reason = summary.end_reason
     if reason == "stopped" and signals:
@@ -174,5 +190,6 @@ def _main(args) -> int:
     print(f"textloc demo: {reason}: {summary.frames} frames in {summary.seconds:.1f} s ({summary.fps:.1f} fps), "
           f"median latency {summary.latency_ms:.1f} ms, detect {summary.detect_ms:.1f} ms, "
           f"dropped {summary.dropped} of {summary.captured} captured"
+          + (f"; {summary.reads} lines read" if args.read else "")
           + (f"; wrote {args.output}" if args.output else ""), file=sys.stderr)
     return 1 if summary.end_reason.startswith("input failed") else 0

@@ -71,6 +71,7 @@ class RunSummary:
     latency_ms: float
     detect_ms: float
     end_reason: str
+    reads: int = 0
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -124,8 +125,10 @@ def _label(img, text, x, y, color):
     cv2.putText(img, text, (x + 2, y - base), font, scale, (0, 0, 0), 1, cv2.LINE_AA)
 
 
-def draw_frame(img, regions, tracks, *, fps: float = 0.0, latency_ms: float = 0.0, copy: bool = True):
-    """The annotated frame: detections (thin orange), confirmed tracks (green, ``#id``), numbers on top.
+def draw_frame(img, regions, tracks, *, fps: float = 0.0, latency_ms: float = 0.0, copy: bool = True,
+               texts=None):
+    """The annotated frame: detections (thin orange), confirmed tracks (green, ``#id`` and the text
+    read in them, ``texts``: track id -> (text, score)), numbers on top.
 
     Examples
     --------
@@ -146,7 +149,9 @@ def draw_frame(img, regions, tracks, *, fps: float = 0.0, latency_ms: float = 0.
         x1, y1 = int(round(t.x + t.w)) - 1, int(round(t.y + t.h)) - 1
         color = (60, 220, 60) if t.missed == 0 else (60, 160, 60)
         cv2.rectangle(vis, (x0, y0), (x1, y1), color, 2)
-        _label(vis, f"#{t.track_id}", x0, y0 - 2, color)
+        text = (texts or {}).get(t.track_id, ("", 0.0))[0]
+        label = f"#{t.track_id} {text}".encode("ascii", "replace").decode() if text else f"#{t.track_id}"
+        _label(vis, label, x0, y0 - 2, color)
     text = f"{fps:5.1f} fps  {latency_ms:4.1f} ms  {len(regions)} regions  {len(tracks)} tracks"
     cv2.rectangle(vis, (0, 0), (min(vis.shape[1], 10 + 8 * len(text)), 22), (0, 0, 0), -1)
     cv2.putText(vis, text, (6, 16), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (255, 255, 255), 1, cv2.LINE_AA)
@@ -181,6 +186,7 @@ class _Result:
     fps: float
     dropped: int
     processed: int
+    texts: "dict | None" = None
 
 
 class _Outputs(threading.Thread):
@@ -218,7 +224,7 @@ class _Outputs(threading.Thread):
                 self._next_stream = max(now, self._next_stream + self.stream_dt) if self.stream_dt else now
         if self.video is not None or want_stream:
             vis = draw_frame(res.frame.image, res.regions, res.tracks, fps=res.fps, latency_ms=res.latency_ms,
-                             copy=False)
+                             copy=False, texts=res.texts)
             if self.video is not None:
                 self.video.write(vis)
             if want_stream:
@@ -229,13 +235,16 @@ class _Outputs(threading.Thread):
             self.server.publish_stats({
                 "running": True, "source": self.source_name, "frame": res.frame.index, "processed": res.processed,
                 "fps": round(res.fps, 2), "latency_ms": round(res.latency_ms, 2), "detect_ms": round(res.detect_ms, 2),
-                "regions": len(res.regions), "tracks": len(res.tracks), "dropped": res.dropped})
+                "regions": len(res.regions), "tracks": len(res.tracks), "dropped": res.dropped,
+                **({"texts": {str(k): t for k, (t, _) in sorted(res.texts.items())}} if res.texts else {})})
         if self.jsonl is not None:
             track_of = {t.detection: t.track_id for t in res.tracks if t.detection is not None}
             regions = []
             for i, r in enumerate(res.regions):
                 d = r.to_dict()
                 d["track"] = track_of.get(i)
+                if res.texts is not None and d["track"] in res.texts:  # (--read) what was read in its track
+                    d["text"], d["text_score"] = res.texts[d["track"]]
                 regions.append(d)
             rec = {"frame": res.frame.index, "t": round(res.frame.t_capture - self.t0, 4),
                    "latency_ms": round(res.latency_ms, 3), "detect_ms": round(res.detect_ms, 3),
@@ -253,7 +262,7 @@ class _Outputs(threading.Thread):
 
 def run(source, localizer, *, tracker=None, video=None, jsonl=None, server=None, max_frames: int = 0,
         stop: "threading.Event | None" = None, stream_fps: float = 30.0, jpeg_quality: int = 75,
-        report=None, report_every: float = 1.0) -> RunSummary:
+        report=None, report_every: float = 1.0, reader=None) -> RunSummary:
     """Run the live loop on ``source`` until it ends, ``max_frames`` are done or ``stop`` is set.
 
     Parameters
@@ -274,6 +283,9 @@ def run(source, localizer, *, tracker=None, video=None, jsonl=None, server=None,
     report : callable, optional
         Called about every ``report_every`` seconds with a dict of numbers
         (``fps``, ``latency_ms``, ``detect_ms``, ``dropped``, ...).
+    reader : TrackReader, optional
+        Reads the confirmed tracks (:class:`~textloc.live._reading.TrackReader`, on its own thread;
+        the loop only hands it crops): their text reaches the overlay, the live view and the JSON.
 
     Returns
     -------
@@ -314,6 +326,12 @@ def run(source, localizer, *, tracker=None, video=None, jsonl=None, server=None,
             regions = localizer.detect(frame.gray if frame.gray is not None else frame.image)
             t2 = time.perf_counter()
             tracks = tracker.update(regions) if tracker is not None else []
+            texts = None
+            if reader is not None:
+                if reader.error is not None:
+                    raise reader.error
+                reader.submit(frame.image, regions, tracks)
+                texts = reader.texts()
             t3 = time.perf_counter()
             n += 1
             if t_first is None:
@@ -327,7 +345,7 @@ def run(source, localizer, *, tracker=None, video=None, jsonl=None, server=None,
                 win.popleft()
             span = t3 - win[0][0]
             fps = (len(win) - 1) / span if span > 0 else 0.0
-            outputs.put(_Result(frame, regions, tracks, det, lat, t3, fps, grabber.dropped, n))
+            outputs.put(_Result(frame, regions, tracks, det, lat, t3, fps, grabber.dropped, n, texts))
             if report is not None and t3 >= next_report:
                 next_report = t3 + report_every
                 report({"fps": fps, "latency_ms": statistics.median(w[1] for w in win),
@@ -361,4 +379,4 @@ def run(source, localizer, *, tracker=None, video=None, jsonl=None, server=None,
                       fps=round((n - 1) / seconds, 2) if n > 1 and seconds > 0 else 0.0,
                       latency_ms=round(float(np.median(lat_all)), 3) if lat_all else 0.0,
                       detect_ms=round(float(np.median(det_all)), 3) if det_all else 0.0,
-                      end_reason=end or "stopped")
+                      end_reason=end or "stopped", reads=0 if reader is None else reader.reads)

@@ -1,7 +1,8 @@
 """Reading in the live demo (``textloc demo --read``): each track read once, on a worker thread.
 
 The detect loop never waits for recognition: when a track is first confirmed (or its box has
-moved on from the one read, IoU < ``reread_iou``), its line is extracted on the loop thread (a
+grown by more than ``reread_scale`` in width or height since it was read: the sign came nearer, or
+a word became its whole line; a smaller box is a piece, never read again), its line is extracted on the loop thread (a
 fraction of a millisecond, and before the output thread draws on the frame) and queued; one
 worker thread recognizes the queued crops and stores each track's latest text.  The queue is
 bounded: when recognition falls behind, the oldest requests are dropped (a track still unread is
@@ -14,8 +15,7 @@ import collections
 import threading
 import time
 
-from ..boxes import iou_matrix
-from ..extract import extract
+from ..extraction import extract
 
 __all__ = ["TrackReader"]
 
@@ -26,15 +26,16 @@ class TrackReader:
     Parameters
     ----------
     recognizer : Recognizer
-    reread_iou : float
-        A track is read again when its box overlaps the box it was read at by less than this (0.5).
+    reread_scale : float
+        A track is read again when its box's width or height is more than this factor larger than
+        when it was read (1.3); moving across the image or shrinking is not a change.
     max_pending : int
         At most this many crops wait for the worker (8).
     """
 
-    def __init__(self, recognizer, *, reread_iou: float = 0.5, max_pending: int = 8):
+    def __init__(self, recognizer, *, reread_scale: float = 1.3, max_pending: int = 8):
         self.recognizer = recognizer
-        self.reread_iou = float(reread_iou)
+        self.reread_scale = float(reread_scale)
         self._pending = collections.OrderedDict()  # track id -> (crop, box), oldest first
         self._max_pending = int(max_pending)
         self._texts = {}  # track id -> (text, score)
@@ -55,7 +56,7 @@ class TrackReader:
                 continue
             box = (t.x, t.y, t.w, t.h)
             last = self._asked.get(t.track_id)
-            if last is not None and iou_matrix([box], [last])[0, 0] >= self.reread_iou:
+            if last is not None and t.w <= self.reread_scale * last[2] and t.h <= self.reread_scale * last[3]:
                 continue
             crop = extract(image, regions[t.detection], height=self.recognizer.height)
             with self._cond:
@@ -73,6 +74,9 @@ class TrackReader:
             return dict(self._texts)
 
     def _work(self):
+        from ._loop import _lower_priority
+
+        _lower_priority()  # (recognition fills the gaps between frames; detection goes first)
         while True:
             with self._cond:
                 while not self._pending and not self._stop:

@@ -49,7 +49,8 @@ td.v{text-align:right;font-variant-numeric:tabular-nums;min-width:5em}
 <tr><td>frame</td><td class="v" id="frame">-</td></tr>
 <tr><td>processed</td><td class="v" id="processed">-</td></tr>
 <tr><td>dropped</td><td class="v" id="dropped">-</td></tr>
-</table></div>
+</table>
+<table id="texts"><tr><td colspan="2">read (textloc demo --read)</td></tr></table></div>
 <script>
 const keys = ["fps", "latency_ms", "detect_ms", "regions", "tracks", "frame", "processed", "dropped"];
 const st = document.getElementById("status");
@@ -60,6 +61,11 @@ async function tick() {
     const s = await r.json();
     for (const k of keys) if (k in s) document.getElementById(k).textContent = show(s[k]);
     document.getElementById("source").textContent = s.source || "";
+    const t = document.getElementById("texts");
+    while (t.rows.length > 1) t.deleteRow(1);
+    for (const [id, text] of Object.entries(s.texts || {})) {
+      const row = t.insertRow(); row.insertCell().textContent = "#" + id; row.insertCell().textContent = text;
+    }
     st.textContent = s.running ? "live" : "ended"; st.className = s.running ? "" : "off";
   } catch (e) { st.textContent = "disconnected"; st.className = "off"; }
   setTimeout(tick, 250);

@@ -31,7 +31,8 @@ class TextCrop:
     gray : (height, w) uint8
         The line in grey, dark text on light (inverted when the text was light on dark).
     binary : (height, w) uint8
-        Otsu binarisation of ``gray``: 0 ink, 255 background.
+        Otsu binarisation of ``gray``: 0 ink, 255 background; ink touching the crop's left or
+        right edge and lines along its top or bottom edge (a sign's frame) are cleared.
     inverted : bool
         Whether the text was light on dark (``gray`` is then the inverse of the input's grey).
     transform : (2, 3) float64
@@ -129,4 +130,23 @@ def extract(image, region, *, height: int = 32, pad: float = 0.1) -> TextCrop:
     if inverted:
         g = 255 - g
     binary = dark_low if not inverted else 255 - dark_low  # 0 ink, 255 background
-    return TextCrop(image=crop, gray=g, binary=binary, inverted=bool(inverted), transform=M)
+    return TextCrop(image=crop, gray=g, binary=_without_frames(binary), inverted=bool(inverted), transform=M)
+
+
+def _without_frames(binary: np.ndarray) -> np.ndarray:
+    """``binary`` (0 ink) without the ink that is not text: components touching the crop's left or
+    right edge (a sign's frame, the wall beside it, a cut neighbour) and lines along its top or
+    bottom edge (wider than half the crop).  The padding keeps the text itself off the edges."""
+    n, labels, stats, _ = cv2.connectedComponentsWithStats((binary == 0).view(np.uint8), connectivity=8)
+    if n <= 1:
+        return binary
+    h, w = binary.shape
+    x, y, bw, bh = stats[1:, 0], stats[1:, 1], stats[1:, 2], stats[1:, 3]
+    side = (x == 0) | (x + bw == w)
+    rule = ((y == 0) | (y + bh == h)) & (bw > w / 2)
+    drop = np.flatnonzero(side | rule) + 1
+    if drop.size == 0:
+        return binary
+    out = binary.copy()
+    out[np.isin(labels, drop)] = 255
+    return out
