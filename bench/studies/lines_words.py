@@ -45,6 +45,11 @@ def rows():
             for g, m in ((1.5, 0.1), (3.0, 0.1), (2.0, 0.2), (2.0, 0.05), (0.0, 0.2), (0.0, 0.3))]
     out += [(f"word padding {a:g} along, {c:g} across", r(D, word_pad=(a, c)), "auto")
             for a, c in ((0.0, 0.0), (0.25, 0.05), (0.1, 0.1))]
+    # the output settings chosen when regions nested (docs/studies/output-stage.md), again with lines
+    out += [(f"lines, box padding {a:g} along, {c:g} across", r(D, box_pad=(a, c)), "auto")
+            for a, c in ((0.2, 0.05), (0.3, 0.05), (0.25, 0.0), (0.25, 0.1))]
+    out += [(f"lines, NMS IoU {v:g}", r(D, nms_iou=v), "auto") for v in (0.4, 0.6)]
+    out += [(f"lines, score > {v:g}", r(D, score_threshold=v), "auto") for v in (-0.15, 0.15)]
     return out
 
 
