@@ -445,3 +445,33 @@ def test_candidates_equal_the_level_by_level_rules(changes):
         np.testing.assert_array_equal(got.boxes, np.array(boxes))
         np.testing.assert_array_equal(got.stats, np.array(stats))
         np.testing.assert_array_equal(got.features[:, :9], ops.dwt_moments(gray, pixel_rects(got.boxes, *gray.shape[::-1])))
+
+
+def test_auto_backend_switch_is_invisible():
+    """backend='auto' answers with the reference calls, then (loaded) with the kernels: the same regions
+    before, during and after the switch, for every preset's kernel set."""
+    from _synth import text_scene
+
+    scenes = [text_scene(seed, dark_text=bool(seed % 2))[0] for seed in range(4)]
+    for preset in ("default", "paper"):
+        auto = TextLocalizer(preset=preset, backend="auto")
+        ref = TextLocalizer(preset=preset, backend="reference")
+        first = [auto.detect(img) for img in scenes]  # (at once: before or while the kernels load)
+        assert auto.warmup()._ops.name == "taichi" and auto._loader.ready.is_set()
+        after = [auto.detect(img) for img in scenes]
+        want = [ref.detect(img) for img in scenes]
+
+        def geometry(rs):  # (scores: the float features' last bits differ, as between the two backends)
+            return [[(r.x, r.y, r.w, r.h, r.polygon, r.words) for r in regions] for regions in rs]
+
+        assert geometry(first) == geometry(want) == geometry(after), preset
+        for a, b in zip(after, want):
+            np.testing.assert_allclose([r.score for r in a], [r.score for r in b], rtol=1e-9)
+        assert any(want)
+    # one loader per kernel set, shared by every localizer that needs it
+    assert TextLocalizer(backend="auto")._loader is TextLocalizer(preset="default")._loader
+
+
+def test_backend_errors():
+    with pytest.raises(ValueError, match=r"unsupported backend, got 'gpu' \(accepted: 'auto', 'taichi', 'reference'\)"):
+        TextLocalizer(backend="gpu")

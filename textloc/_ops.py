@@ -1,24 +1,30 @@
-"""The kernel calls the localizer makes, from Taichi or from the references.
+"""The kernel calls the localizer makes, from Taichi or from the references, and the switch between them.
 
-``TAICHI`` (the default) runs :mod:`tikernels`; ``REFERENCE`` runs the same
-steps as OpenCV / NumPy / PyWavelets calls (:mod:`tikernels.reference`) and
-exists for comparison: ``bench/speed/pipeline.py`` times the two on the same images
-and the tests check that they give the same regions.
+``"taichi"`` runs :mod:`tikernels`; ``"reference"`` runs the same steps as OpenCV / NumPy /
+PyWavelets calls (:mod:`tikernels.reference`), bit for bit the same results
+(``bench/speed/pipeline.py`` times the two on the same images and the tests compare them).
+``"auto"`` (the default) answers at once with the references while the Taichi kernels a
+configuration needs are compiled, or loaded from the offline cache, on a thread of their own
+(:class:`KernelLoader`), then switches to them: loading them takes seconds (three with a warm cache
+on a 2-core machine, twenty and more with an empty one), the reference path ~15 ms per image.
 """
 
 from __future__ import annotations
 
 import functools
+import threading
+import time
 import types
 
-__all__ = ["get_ops", "BACKENDS"]
+__all__ = ["get_ops", "BACKENDS", "KernelLoader", "loader_for"]
 
-BACKENDS = ("taichi", "reference")
+BACKENDS = ("auto", "taichi", "reference")
 
 
+@functools.lru_cache(maxsize=None)
 def get_ops(backend: str):
     """A namespace with ``candidate_map``, ``candidate_regions``, ``label``, ``dwt_moments`` and ``stroke_stats``
-    for ``backend``."""
+    for ``backend`` (``"taichi"`` or ``"reference"``)."""
     if backend == "taichi":
         import tikernels as k
 
@@ -33,3 +39,64 @@ def get_ops(backend: str):
         raise ValueError(f"unsupported backend, got {backend!r} (accepted: {', '.join(map(repr, BACKENDS))})")
     return types.SimpleNamespace(name=backend, candidate_map=k.candidate_map, candidate_regions=regions,
                                  label=k.label, dwt_moments=k.dwt_moments, stroke_stats=k.stroke_stats)
+
+
+#: Seconds a new loader waits for the first call before it starts (:class:`KernelLoader`).
+START_DELAY = 0.3
+
+
+class KernelLoader:
+    """Run ``warm(get_ops("taichi"))`` once on a daemon thread; :attr:`ready` is set when it succeeded.
+
+    The thread starts loading when :meth:`go` is called (the localizer calls it when its first
+    ``detect()`` returns) or ``START_DELAY`` seconds after it was made, whichever is first: Taichi's
+    compiler holds the GIL for up to seconds at a time, so a first call made at once is answered
+    before the loading begins, and a process that idles after making its localizer loads meanwhile.
+    ``error`` holds what loading raised (the references then keep answering); ``seconds`` how long
+    it took from its start.
+    """
+
+    def __init__(self, warm):
+        self.ready = threading.Event()
+        self.done = threading.Event()
+        self._go = threading.Event()
+        self.error: "BaseException | None" = None
+        self.seconds: "float | None" = None
+        self._thread = threading.Thread(target=self._run, args=(warm,), name="textloc-kernel-loader", daemon=True)
+        self._thread.start()
+
+    def go(self) -> None:
+        """Start loading now (if not started yet)."""
+        self._go.set()
+
+    def _run(self, warm):
+        self._go.wait(START_DELAY)
+        t0 = time.perf_counter()
+        try:
+            warm(get_ops("taichi"))
+            self.ready.set()
+        except BaseException as exc:  # (reported by wait(); detection goes on with the references)
+            self.error = exc
+        finally:
+            self.seconds = time.perf_counter() - t0
+            self.done.set()
+
+    def wait(self, timeout: "float | None" = None) -> bool:
+        """Start loading, block until it ended (at most ``timeout`` s); re-raise its error; whether it is ready."""
+        self.go()
+        self.done.wait(timeout)
+        if self.error is not None:
+            raise self.error
+        return self.ready.is_set()
+
+
+_LOADERS: dict = {}
+_LOADERS_LOCK = threading.Lock()
+
+
+def loader_for(key, warm) -> KernelLoader:
+    """The one :class:`KernelLoader` of the kernel set ``key`` in this process, started at the first call."""
+    with _LOADERS_LOCK:
+        if key not in _LOADERS:
+            _LOADERS[key] = KernelLoader(warm)
+        return _LOADERS[key]

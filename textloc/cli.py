@@ -69,6 +69,15 @@ PRESET_HELP = ("configuration and model: 'default' (best measured), 'paper' (the
                "('default' without the stroke statistics: a little faster, a little less accurate)")
 
 
+#: Runs of at most this many images use the reference calls only with ``--backend auto``: loading
+#: Taichi's kernels takes ~3 s with a warm cache, the time of ~150 images by the reference calls.
+SMALL_RUN = 100
+
+BACKEND_HELP = ("auto (default): the OpenCV reference calls until Taichi's kernels have loaded in the background, "
+                f"then the kernels (runs of at most {SMALL_RUN} images: the reference calls only); taichi: load "
+                "the kernels first; reference: never load them")
+
+
 def expand_paths(paths):
     """Files, folders (their images, recursively, sorted) and globs -> list of ``(shown, path)``.
 
@@ -279,18 +288,21 @@ def _cmd_detect(args) -> int:
     if stdout_closed() and (args.json == "-" or not args.json):  # before any work: it would be lost
         what = "--json -" if args.json == "-" else "the results (one line per image)"
         raise OSError(f"stdout is closed: cannot write {what} there; give --json OUT.jsonl")
-    loc = TextLocalizer(config_for(args.preset, args.max_side), model=args.model, preset=args.preset)
+    items = expand_paths(args.paths)
+    # a few images are done with the reference calls before Taichi's kernels would have loaded
+    backend = "reference" if args.backend == "auto" and len(items) <= SMALL_RUN else args.backend
+    loc = TextLocalizer(config_for(args.preset, args.max_side), model=args.model, preset=args.preset,
+                        backend=backend)
     reader = None
     if reading:
         from .reader import TextReader
 
         reader = TextReader(loc, recognizer=args.recognizer)  # (a missing recognizer: exit 2, naming the install)
-    items = expand_paths(args.paths)
-    # compile (or load from the offline cache) before the first image, so that "ms" is the
-    # detection time of every image, the first included
-    t0 = time.perf_counter()
-    (reader or loc).warmup()
-    print(f"textloc: kernels ready in {time.perf_counter() - t0:.1f} s", file=sys.stderr)
+        reader.warmup(kernels=False)
+    if backend == "taichi":  # asked for: compile (or load) before the first image, so that "ms" is the kernels'
+        t0 = time.perf_counter()
+        loc.warmup()
+        print(f"textloc: kernels ready in {time.perf_counter() - t0:.1f} s", file=sys.stderr)
     for folder in (args.draw, args.crops):
         if folder:
             os.makedirs(folder, exist_ok=True)
@@ -453,6 +465,7 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--model", metavar="MODEL.npz", help="SVM model file (default: the preset's shipped model)")
     d.add_argument("--preset", default="default", choices=PRESET_NAMES,
                    help=PRESET_HELP)
+    d.add_argument("--backend", default="auto", choices=("auto", "taichi", "reference"), help=BACKEND_HELP)
     _crop_options(d)
     d.set_defaults(func=_cmd_detect)
 
@@ -469,6 +482,7 @@ def build_parser() -> argparse.ArgumentParser:
                          "lines are cut from the full image")
     rd.add_argument("--model", metavar="MODEL.npz", help="SVM model file (default: the preset's shipped model)")
     rd.add_argument("--preset", default="default", choices=PRESET_NAMES, help=PRESET_HELP)
+    rd.add_argument("--backend", default="auto", choices=("auto", "taichi", "reference"), help=BACKEND_HELP)
     _crop_options(rd)
     rd.set_defaults(func=_cmd_detect)
 

@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 
 import numpy as np
 
 from ._image import fit_max_side, to_gray
-from ._ops import get_ops
+from ._ops import BACKENDS, get_ops, loader_for
 from .boxes import enclosing_rect, group_lines, nesting_mask, nms, pad_corners, pad_quad
 from .candidates import extract_candidates, oriented_box, oriented_corners
 from .config import Config
@@ -96,9 +97,13 @@ class TextLocalizer:
     preset : {"default", "paper", "fast"}
         Supplies ``config`` and/or ``model`` when they are not given
         (:mod:`textloc.presets`; default ``"default"``).
-    backend : {"taichi", "reference"}
+    backend : {"auto", "taichi", "reference"}
         ``"taichi"`` runs the tikernels kernels; ``"reference"`` the same
-        pipeline as OpenCV / NumPy / PyWavelets calls (for comparison).
+        pipeline as OpenCV / NumPy / PyWavelets calls, with the same results;
+        ``"auto"`` (default) answers with the reference calls while the
+        kernels this configuration needs load on a thread of their own
+        (started here, once per process and kernel set), then with the
+        kernels (:mod:`textloc._ops`): no call waits for Taichi.
 
     Notes
     -----
@@ -127,7 +132,7 @@ class TextLocalizer:
     """
 
     def __init__(self, config: "Config | None" = None, model=None, *, preset: str = "default",
-                 backend: str = "taichi"):
+                 backend: str = "auto"):
         from .presets import get_preset, load_preset_model
 
         if config is None or model is None:
@@ -143,10 +148,27 @@ class TextLocalizer:
         if model.feature_set != config.features:
             raise ModelError(f"the model was trained on features {model.feature_set!r} but config.features is "
                              f"{config.features!r}; use a model trained with this config")
+        if backend not in BACKENDS:
+            raise ValueError(f"unsupported backend, got {backend!r} (accepted: {', '.join(map(repr, BACKENDS))})")
         self.config = config
         self.model = model
         self.backend = backend
-        self._ops = get_ops(backend)
+        self._loader = None
+        if backend == "auto":
+            self._loader = loader_for(_kernel_key(config), functools.partial(_warm_kernels, config=config))
+        self._fixed = get_ops("reference" if backend == "auto" else backend)
+
+    @property
+    def _ops(self):
+        """The kernel calls of this call: Taichi's once loaded (``"auto"``), else the fixed backend's."""
+        if self._loader is not None and self._loader.ready.is_set():
+            return get_ops("taichi")
+        return self._fixed
+
+    def _called(self) -> None:
+        """A call returned: an ``"auto"`` loader waiting for it may start (:class:`textloc._ops.KernelLoader`)."""
+        if self._loader is not None and not self._loader.ready.is_set():
+            self._loader.go()
 
     def _working_gray(self, image) -> np.ndarray:
         """``image`` in grey at the size detection works at (``Config.max_side``)."""
@@ -165,6 +187,7 @@ class TextLocalizer:
         gray = fit_max_side(gray0, self.config.max_side)
         cands, scores, groups = self.verified(gray)
         if not groups:
+            self._called()
             return []
         Hw, Ww = gray.shape
         fx, fy = W0 / Ww, H0 / Hw
@@ -207,6 +230,7 @@ class TextLocalizer:
             (x, y, w, h), poly, b = boxes[k], polys[k], best[k]
             p = math.nan if prob is None else float(prob[b])
             out.append(TextRegion(x, y, w, h, float(scores[b]), tuple(map(tuple, poly)), p, words=words[k]))
+        self._called()
         return out
 
     def _words(self, gray, corners, f, line) -> tuple:
@@ -264,16 +288,39 @@ class TextLocalizer:
         ``detect`` returns one region per group of :meth:`verified`, so this is
         ``bool(detect(image))`` without the boxes and polygons.
         """
-        return bool(self.verified(self._working_gray(image))[2])
+        found = bool(self.verified(self._working_gray(image))[2])
+        self._called()
+        return found
 
     def warmup(self) -> "TextLocalizer":
-        """Compile (or load from the offline cache) every kernel once."""
-        rng = np.random.default_rng(0)
-        img = rng.integers(0, 256, (64, 96), dtype=np.uint8)
-        self.detect(img)
-        # a random image may give no candidate: run the feature kernel anyway
-        self._ops.dwt_moments(img, np.array([[0, 0, 8, 4]], np.int32))
+        """Compile (or load from the offline cache) every kernel this configuration uses, and return
+        once they are ready (``"auto"``: wait for its loader; an error loading them is raised)."""
+        if self._loader is not None:
+            self._loader.wait()
+        elif self.backend == "taichi":
+            _warm_kernels(self._fixed, config=self.config)
         return self
+
+
+def _kernel_key(config: Config):
+    """What decides which Taichi kernels (and variants) a configuration compiles."""
+    return (config.smooth, config.threshold_mode, config.features, config.connectivity)
+
+
+def _warm_kernels(ops, *, config: Config) -> None:
+    """Run every kernel ``config`` uses once, on a small image: candidate maps and labelling of all its
+    passes, the feature kernels of its feature set (whether or not the image gives a candidate)."""
+    rng = np.random.default_rng(0)
+    img = rng.integers(0, 256, (64, 96), dtype=np.uint8)
+    img[20:30, 10:80:6] = 0  # (strokes, so that candidates and the feature path run too)
+    extract_candidates(img, config, ops)
+    rects = np.array([[0, 0, 16, 8], [10, 20, 40, 12]], np.int32)
+    if config.features == "paper":
+        ops.dwt_moments(img, rects)
+    else:
+        ops.dwt_moments(img, rects, magnitudes=True)
+    if config.features == "stroke":
+        ops.stroke_stats(img, rects)
 
 
 #: ``(x, y, w, h) @ _XYWH_TO_XYXY`` = ``(x0, y0, x1, y1)``

@@ -92,11 +92,13 @@ class TextReader:
             out.append(dataclasses.replace(r, text=text, text_score=float(score), word_texts=words))
         return ReadResult(tuple(out), (t1 - t0) * 1e3, (t2 - t1) * 1e3, (t3 - t2) * 1e3)
 
-    def warmup(self) -> "TextReader":
-        """Compile the localizer's kernels and run the recognizer once."""
+    def warmup(self, *, kernels: bool = True) -> "TextReader":
+        """Run the recognizer once (it loads its model), and with ``kernels`` the localizer's
+        :meth:`~textloc.TextLocalizer.warmup`."""
         import numpy as np
 
-        self.localizer.warmup()
+        if kernels:
+            self.localizer.warmup()
         img = np.full((48, 160), 230, np.uint8)
         img[16:32, 20:140:8] = 20
         self.recognizer.recognize([extract(img, [(10, 8), (150, 8), (150, 40), (10, 40)],

@@ -9,13 +9,15 @@ filled by one run before) and with an **empty** one (``TEXTLOC_CACHE_DIR`` point
 folder every run):
 
 * ``import``: ``python -c "import textloc"``, from before the import to after it;
-* ``first result``: ``import textloc``, ``TextLocalizer()``, ``detect(image)`` returned (the image
-  read before the clock starts);
+* ``first result``: ``import textloc``, ``cv2.imread(image)``, ``TextLocalizer()``, ``detect(image)``
+  returned;
 * ``textloc detect``: the wall time of ``python -m textloc detect IMAGE --json /dev/null``, as a
   shell loop over images pays it.
 
-Each row gives the median, min and max over the runs and the peak RSS (``ru_maxrss`` of the
-process, from ``os.wait4``).
+Each row gives the median, min and max over the runs, the median wall time of the whole process
+(start to exit) and the peak RSS of the measured process
+(``ru_maxrss`` of its children, reported by a small wrapper process that starts it: a child forked
+from this script would count the pages of this script's own process).
 """
 
 from __future__ import annotations
@@ -27,31 +29,28 @@ import statistics
 import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 from bench._repo import REPO
 from bench.speed._harness import machine_info
 
 IMPORT = "import time; t0 = time.perf_counter(); import textloc; print(time.perf_counter() - t0)"
-FIRST = ("import sys, time, cv2; img = cv2.imread(sys.argv[1]); t0 = time.perf_counter(); import textloc; "
+FIRST = ("import sys, time; t0 = time.perf_counter(); import textloc, cv2; img = cv2.imread(sys.argv[1]); "
          "r = textloc.TextLocalizer().detect(img); print(time.perf_counter() - t0, len(r))")
+# runs argv[1:], prints its wall seconds, its peak RSS (KiB) and then its own stdout
+WRAP = ("import resource, subprocess, sys, time; t = time.perf_counter(); "
+        "p = subprocess.run(sys.argv[1:], capture_output=True, text=True); w = time.perf_counter() - t; "
+        "print(w, resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss); print(p.stdout); "
+        "sys.stderr.write(p.stderr); sys.exit(p.returncode)")
 
 
 def _run(cmd, env):
     """``(seconds printed or wall seconds, peak RSS MiB)`` of one fresh process."""
-    t0 = time.perf_counter()
-    p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env, cwd=REPO)
-    _, status, usage = os.wait4(p.pid, 0)
-    wall = time.perf_counter() - t0
-    out, err = p.stdout.read().decode(), p.stderr.read().decode()
-    p.stdout.close()
-    p.stderr.close()
-    p.returncode = os.waitstatus_to_exitcode(status)
+    p = subprocess.run([sys.executable, "-c", WRAP, *cmd], capture_output=True, text=True, env=env, cwd=REPO)
     if p.returncode != 0:
-        raise RuntimeError(f"{cmd} failed ({p.returncode}): {err.strip()[-400:]}")
-    printed = out.split()
-    return (float(printed[0]) if printed and cmd[1] == "-c" else wall), usage.ru_maxrss / 1024.0
+        raise RuntimeError(f"{cmd} failed ({p.returncode}): {p.stderr.strip()[-400:]}")
+    wall, rss, *printed = p.stdout.split()
+    return (float(printed[0]) if printed and cmd[1] == "-c" else float(wall)), float(wall), int(rss) / 1024.0
 
 
 def measure(runs: int, image: Path) -> list:
@@ -66,16 +65,19 @@ def measure(runs: int, image: Path) -> list:
         _run(kinds[2][1], env)  # fill the warm cache
         for cache in ("warm", "empty"):
             for name, cmd in kinds:
-                secs, rss = [], []
+                secs, walls, rss = [], [], []
                 for k in range(runs):
                     c = warm if cache == "warm" else os.path.join(tmp, f"empty-{name[:5]}-{k}")
-                    s, m = _run(cmd, dict(env, TEXTLOC_CACHE_DIR=c))
+                    s, w, m = _run(cmd, dict(env, TEXTLOC_CACHE_DIR=c))
                     secs.append(s)
+                    walls.append(w)
                     rss.append(m)
                 rows.append({"measure": name, "cache": cache, "runs": runs, "median_s": statistics.median(secs),
-                             "min_s": min(secs), "max_s": max(secs), "peak_rss_mib": max(rss), "seconds": secs})
+                             "min_s": min(secs), "max_s": max(secs), "process_wall_median_s": statistics.median(walls),
+                             "peak_rss_mib": max(rss), "seconds": secs})
                 print(f"{name:<52} {cache:<5} median {statistics.median(secs):6.2f} s  ({min(secs):.2f}-"
-                      f"{max(secs):.2f})  peak RSS {max(rss):5.0f} MiB", flush=True)
+                      f"{max(secs):.2f})  process wall {statistics.median(walls):5.2f} s  peak RSS {max(rss):5.0f} MiB",
+                      flush=True)
     return rows
 
 

@@ -129,7 +129,7 @@ def _main(args) -> int:
     from ..tracking import Tracker
     from ._loop import VideoOutput, run
     from ._server import LiveServer, parse_serve
-    from ._sources import SynthSource, open_source
+    from ._sources import open_source
 
     serve = parse_serve(args.serve) if args.serve else None
     stop = threading.Event()
@@ -177,9 +177,8 @@ def _main(args) -> int:
                 raise ValueError(str(exc)) from None
             reader = TrackReader(recognizer)
             stack.callback(reader.close)
-        localizer = make_localizer(args.preset, max_side=args.max_side,
-                                   score_threshold=args.score_threshold).warmup()
-        localizer.detect(SynthSource(320, 240).read()[1])  # also compiles what only frames with text reach
+        # (backend "auto": the first frames are answered by the reference calls while the kernels load)
+        localizer = make_localizer(args.preset, max_side=args.max_side, score_threshold=args.score_threshold)
         summary = run(source, localizer, tracker=tracker, video=video, jsonl=jsonl, server=server,
                       max_frames=args.frames, stop=stop, stream_fps=args.stream_fps, jpeg_quality=args.jpeg_quality,
                       report=None if args.quiet else _report, reader=reader)
