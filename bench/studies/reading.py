@@ -354,7 +354,7 @@ def datasets(n_signs, seed, n_icdar, tmp):
         write_set(d, n=n_signs, seed=seed)
         labels = load_labels(d)
         out.append(("signs", [(s, [{"scheme": lab["plates"][lab["lines"][w["line"]]["plate"]]["scheme"],
-                                    "kind": lab["plates"][lab["lines"][w["line"]]["plate"]]["kind"]}
+                                    "kind": lab["plates"][lab["lines"][w["line"]]["plate"]]["kind"], "line": w["line"]}
                                    for w in lab["words"]]) for s, lab in zip(load_set(d), labels)]))
     if n_icdar:
         from textloc.datasets import read_dataset
@@ -493,6 +493,14 @@ def report(results, ceilings, info, args, n_sets):
                      + ", ".join(f"{c} {n} ({_pct(n, total)})" for c, n in counts.items()))
         L.append("")
         if ds == "signs":
+            for s in SYSTEMS:
+                if s in per:
+                    n = [c for r in per[s] for c in r.get("gt_lines", [])]
+                    L.append(f"- {LABELS[s]}: {len(n)} lines (boxes) output; {sum(c >= 2 for c in n)} of them cover "
+                             f"words of 2 or more ground-truth lines, {sum(c == 0 for c in n)} no care word "
+                             f"(ground truth: {sum(len(set(w['line'] for w in r['score']['words'])) for r in per[s])} "
+                             "lines)")
+            L.append("")
             L += ["Words read by colour scheme:", "",
                   "| scheme | words | " + " | ".join(LABELS[s] for s in SYSTEMS if s in per) + " |",
                   "|---|---|" + "---|" * sum(s in per for s in SYSTEMS)]
@@ -546,6 +554,8 @@ def main(argv=None) -> int:
     ap.add_argument("--warmup", type=int, default=3, help="untimed warm-up images per set and system (default 3)")
     ap.add_argument("--systems", nargs="*", default=list(SYSTEMS), choices=SYSTEMS)
     ap.add_argument("--examples", type=int, default=4, help="misses shown per cause (default 4)")
+    ap.add_argument("--cost-repeats", type=int, default=15,
+                    help="timed calls of each TextReader recognizer on 1 and 4 fixed crops (default 15; 0: skip)")
     ap.add_argument("--out", default=str(OUT / "reading.md"))
     ap.add_argument("--json", default=str(OUT / "reading.json"), help="per-image records")
     ap.add_argument("--crops", default=str(OUT / "reading_crops"),
@@ -606,6 +616,9 @@ def main(argv=None) -> int:
                 rec = {"dataset": ds, "image": Path(sample.image).name, "system": s, "shape": list(img.shape[:2]),
                        "ms": o["ms"], "detect": o["detect"], "extract": o["extract"], "recognize": o["recognize"],
                        "lines": [[t, [float(v) for v in b]] for t, b in o["lines"]], "score": score}
+                if meta is not None and o["lines"] and care:  # ground-truth lines under each line read
+                    cv = cover([b for _, b in o["lines"]], gt_boxes[care])
+                    rec["gt_lines"] = [len({meta[care[j]]["line"] for j in np.flatnonzero(row >= COVER)}) for row in cv]
                 per[s].append(rec)
                 records.append(rec)
             if (i + 1) % 20 == 0:
@@ -614,16 +627,54 @@ def main(argv=None) -> int:
         ceilings[ds] = {s: tuple(v) for s, v in ceil.items()}
         if args.crops and "tr_ppocr" in per:
             save_crops(Path(args.crops), ds, per["tr_ppocr"], items, imgs, systems["tr_ppocr"].recognizer, args.examples)
+    cost = recognizer_cost(systems, sets, args.cost_repeats) if args.cost_repeats else []
     info["load_start"], info["load_end"] = load_start, os.getloadavg()
     info["run_s"] = time.perf_counter() - t_run
     n_sets = ", ".join(f"{ds} {len(items)} images" for ds, items in sets)
-    emit(report(results, ceilings, info, args, n_sets), args.out)
+    emit(report(results, ceilings, info, args, n_sets) + cost, args.out)
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         with open(args.json, "w") as f:
             json.dump({"machine": {k: (list(v) if isinstance(v, tuple) else v) for k, v in info.items()},
                        "records": records}, f, default=float)
     return 0
+
+
+def recognizer_cost(systems, sets, repeats):
+    """Report lines: each TextReader recognizer's time on one and on four copies of a fixed line-like crop
+    (the first ground-truth word of the first image, widened to the 320:48 shape of PP-OCRv5's input)."""
+    from textloc.extract import extract
+
+    sample = sets[0][1][0][0]
+    img = load_bgr(sample.image)
+    out = ["## Recognizer cost per crop", "",
+           f"The ground-truth box of the first word of `{Path(sample.image).name}`, widened to 320:48 (the shape "
+           "of PP-OCRv5's input, a line-like crop), extracted at each recognizer's height; "
+           f"{repeats} timed calls after 2 untimed, median [p10, p90] ms:", ""]
+    x, y, w, h = sample.boxes[0]
+    w = max(w, h * 320 / 48 * (1 + 2 * 0.1) - 2 * 0.1 * h)  # (extract pads 0.1 h on every side)
+    quad = [(x, y), (x + w, y), (x + w, y + h), (x, y + h)]
+    from textloc.recognizers import PPOCRRecognizer
+
+    recs = [(LABELS[s].split(" + ")[1] + " (as in TextReader)", systems[s].recognizer)
+            for s in ("tr_ppocr", "tr_tess") if s in systems]
+    if "tr_ppocr" in systems:  # ONNX Runtime's default is one thread per CPU; on a busy machine one may do better
+        recs.insert(1, ("PP-OCRv5 rec, ONNX Runtime intra-op threads = 1", PPOCRRecognizer(threads=1)))
+    for label, rec in recs:
+        crop = extract(img, quad, height=rec.height)
+        cells = []
+        for n in (1, 4):
+            for _ in range(2):
+                rec.recognize([crop] * n)
+            t = []
+            for _ in range(repeats):
+                t0 = time.perf_counter()
+                rec.recognize([crop] * n)
+                t.append((time.perf_counter() - t0) * 1e3)
+            cells.append(f"{n} crop{'s' if n > 1 else ''}: {np.median(t):.1f} [{_q(t, 10):.1f}, {_q(t, 90):.1f}]")
+        out.append(f"- {label}, {crop.image.shape[0]} x {crop.image.shape[1]} px: "
+                   + "; ".join(cells))
+    return out + [""]
 
 
 def save_crops(folder, ds, recs, items, imgs, recognizer, n):
