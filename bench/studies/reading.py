@@ -82,6 +82,7 @@ import contextlib
 import json
 import math
 import os
+import shutil
 import sys
 import tempfile
 import time
@@ -346,16 +347,19 @@ def load_bgr(path) -> np.ndarray:
     return np.ascontiguousarray(img)
 
 
-def datasets(n_signs, seed, n_icdar, tmp):
-    """``[(name, [(sample, meta per word or None)])]``."""
+def datasets(n_signs, seed, n_icdar, signs_dir):
+    """``[(name, [(sample, meta or None)])]``; a sign's meta: ``{"words": [{scheme, kind, line}], "lines": [quad]}``."""
     out = []
     if n_signs:
-        d = Path(tmp) / "signs"
+        d = Path(signs_dir)
         write_set(d, n=n_signs, seed=seed)
-        labels = load_labels(d)
-        out.append(("signs", [(s, [{"scheme": lab["plates"][lab["lines"][w["line"]]["plate"]]["scheme"],
-                                    "kind": lab["plates"][lab["lines"][w["line"]]["plate"]]["kind"], "line": w["line"]}
-                                   for w in lab["words"]]) for s, lab in zip(load_set(d), labels)]))
+        items = []
+        for s, lab in zip(load_set(d), load_labels(d)):
+            plate = lambda w: lab["plates"][lab["lines"][w["line"]]["plate"]]  # noqa: E731
+            items.append((s, {"words": [{"scheme": plate(w)["scheme"], "kind": plate(w)["kind"], "line": w["line"]}
+                                        for w in lab["words"]],
+                              "lines": [np.asarray(li["quad"], np.float64) for li in lab["lines"]]}))
+        out.append(("signs", items))
     if n_icdar:
         from textloc.datasets import read_dataset
 
@@ -396,6 +400,28 @@ def cause_of(word, gt_boxes, gt_norm, dont_care, regions, own):
     if word["joined"]:
         return "spaces dropped", best
     return ("line crop" if norm(own.get(k, "")) == gt_norm[k] else "recognizer"), best
+
+
+def line_geometry(regions, gt_boxes, care, meta):
+    """``[(tilt difference in degrees, thickness ratio, length ratio)]`` of each region over exactly one
+    ground-truth line: its polygon's long side against the line quad's top side, its short side against
+    the line's height, its long side against the line's length."""
+    out = []
+    for r in regions:
+        cv = cover([(r.x, r.y, r.x + r.w, r.y + r.h)], gt_boxes[care])[0]
+        lines = {meta["words"][care[j]]["line"] for j in np.flatnonzero(cv >= COVER)}
+        if len(lines) != 1:
+            continue
+        q = meta["lines"][lines.pop()]
+        p = np.asarray(r.polygon, np.float64)
+        e1, e2 = p[1] - p[0], p[3] - p[0]
+        (along, across) = (e1, e2) if np.hypot(*e1) >= np.hypot(*e2) else (e2, e1)
+        if along[0] < 0:
+            along = -along
+        gl = q[1] - q[0]
+        tilt = abs(math.degrees(math.atan2(along[1], along[0]) - math.atan2(gl[1], gl[0])))
+        out.append((tilt, float(np.hypot(*across) / np.hypot(*(q[3] - q[0]))), float(np.hypot(*along) / np.hypot(*gl))))
+    return out
 
 
 # -- report -----------------------------------------------------------------------------------------
@@ -500,6 +526,14 @@ def report(results, ceilings, info, args, n_sets):
                              f"words of 2 or more ground-truth lines, {sum(c == 0 for c in n)} no care word "
                              f"(ground truth: {sum(len(set(w['line'] for w in r['score']['words'])) for r in per[s])} "
                              "lines)")
+            g = np.array([x for r in per.get("tr_ppocr", per.get("tr_tess", [])) for x in r.get("geometry", [])])
+            if len(g):
+                L.append(f"- TextReader's lines over exactly one ground-truth line ({len(g)}): polygon tilt off the "
+                         f"line's by median {np.median(g[:, 0]):.1f} deg, p90 {_q(g[:, 0], 90):.1f}, max "
+                         f"{g[:, 0].max():.1f} (> 3 deg: {int((g[:, 0] > 3).sum())}); thickness / line height median "
+                         f"{np.median(g[:, 1]):.2f}, p90 {_q(g[:, 1], 90):.2f} (> 1.6: {int((g[:, 1] > 1.6).sum())}); "
+                         f"length / line length p10 {_q(g[:, 2], 10):.2f}, median {np.median(g[:, 2]):.2f} "
+                         f"(< 0.9: {int((g[:, 2] < 0.9).sum())}: a line found in pieces or cut)")
             L.append("")
             L += ["Words read by colour scheme:", "",
                   "| scheme | words | " + " | ".join(LABELS[s] for s in SYSTEMS if s in per) + " |",
@@ -550,6 +584,8 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--signs", type=int, default=120, help="synthetic sign images (default 120; 0: none)")
     ap.add_argument("--seed", type=int, default=0, help="the sign set's seed (default 0)")
+    ap.add_argument("--signs-dir", default="", help="write the sign set here and keep it (default: a temporary "
+                    "folder, removed at the end)")
     ap.add_argument("--icdar", type=int, default=100, help="first ICDAR 2013 born-digital images (default 100; 0: none)")
     ap.add_argument("--warmup", type=int, default=3, help="untimed warm-up images per set and system (default 3)")
     ap.add_argument("--systems", nargs="*", default=list(SYSTEMS), choices=SYSTEMS)
@@ -572,12 +608,19 @@ def main(argv=None) -> int:
     info["onnxruntime"] = onnxruntime.__version__
     info["tesseract"] = str(pytesseract.get_tesseract_version()).split()[0]
     work = tempfile.mkdtemp(prefix="textloc-reading-")
+    try:
+        return _run(args, info, work, t_run, load_start)
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+
+
+def _run(args, info, work, t_run, load_start):
     systems = {}
     for s in args.systems:
         systems[s] = (TextReaderSystem("ppocr") if s == "tr_ppocr" else TextReaderSystem("tesseract") if s == "tr_tess"
                       else TesseractPage() if s == "tess_page" else PPOCRFull(work))
         systems[s].warmup()
-    sets = datasets(args.signs, args.seed, args.icdar, work)
+    sets = datasets(args.signs, args.seed, args.icdar, args.signs_dir or Path(work) / "signs")
     results, ceilings, records = {}, {}, []
     for ds, items in sets:
         imgs = [load_bgr(s.image) for s, _ in items]
@@ -601,7 +644,7 @@ def main(argv=None) -> int:
                     k = w["k"]
                     w.update(gt=gt_norm[k], text=sample.texts[k], h=float(gt_boxes[k, 3] - gt_boxes[k, 1]))
                     if meta is not None:
-                        w.update(meta[k])
+                        w.update(meta["words"][k])
                 if s in ceil:
                     own = own_crop_reads(systems[s].recognizer, img, sample, care)
                     ceil[s][0] += len(care)
@@ -618,7 +661,10 @@ def main(argv=None) -> int:
                        "lines": [[t, [float(v) for v in b]] for t, b in o["lines"]], "score": score}
                 if meta is not None and o["lines"] and care:  # ground-truth lines under each line read
                     cv = cover([b for _, b in o["lines"]], gt_boxes[care])
-                    rec["gt_lines"] = [len({meta[care[j]]["line"] for j in np.flatnonzero(row >= COVER)}) for row in cv]
+                    rec["gt_lines"] = [len({meta["words"][care[j]]["line"] for j in np.flatnonzero(row >= COVER)})
+                                       for row in cv]
+                if meta is not None and s in ceil:
+                    rec["geometry"] = line_geometry(o["regions"], gt_boxes, care, meta)
                 per[s].append(rec)
                 records.append(rec)
             if (i + 1) % 20 == 0:
