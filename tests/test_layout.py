@@ -10,7 +10,12 @@ from hypothesis import strategies as st
 
 from textloc import TextLocalizer
 from textloc.boxes import nesting_mask
-from textloc.layout import reading_order, resolve_lines, rows, split_words
+from textloc.layout import reading_order, rows, split_words
+from textloc.layout import resolve_lines as _resolve
+
+
+def resolve_lines(boxes, **kw):
+    return [list(line.members) for line in _resolve(boxes, **kw)]
 
 
 def _xywh(b):
@@ -31,7 +36,11 @@ def test_resolve_lines_by_hand():
     # a block of two rows each spanning >= 0.5 of it: its lines; a row of 0.3: the block stays whole
     block = [0, 0, 100, 50]
     assert resolve_lines(np.array([block, [0, 0, 90, 20], [5, 28, 100, 48]], float)) == [[1], [2]]
-    assert resolve_lines(np.array([block, [0, 0, 90, 20], [5, 28, 35, 48]], float)) == [[0]]
+    assert resolve_lines(np.array([block, [0, 0, 90, 20], [5, 28, 35, 48]], float), bands=False) == [[0]]
+    # ... or, by default, cut into bands as wide as the block at each row's height
+    cut = _resolve(np.array([block, [0, 0, 90, 20], [5, 28, 35, 48]], float))
+    assert [(line.members, line.box, line.band) for line in cut] == [((0, 1), (0.0, 0.0, 100.0, 20.0), True),
+                                                                     ((0, 2), (0.0, 28.0, 100.0, 48.0), True)]
     # disjoint regions are lines each; nothing in, nothing out
     assert resolve_lines(np.array([[0, 0, 10, 5], [20, 0, 30, 5]], float)) == [[0], [1]]
     assert resolve_lines(np.zeros((0, 4))) == []
@@ -44,7 +53,7 @@ def test_resolve_lines_by_hand():
                 min_size=1, max_size=10))
 def test_lines_never_nest_and_use_each_region_once(raw):
     b = np.array([(x, y, x + w, y + h) for x, y, w, h in raw], float)
-    lines = resolve_lines(b)
+    lines = resolve_lines(b, bands=False)
     assert lines and all(lines)
     flat = [i for line in lines for i in line]
     assert len(flat) == len(set(flat)) and set(flat) <= set(range(len(b)))
@@ -140,3 +149,19 @@ def test_detect_contract_on_real_photos(data_dir):
         _check_contract(regions)
         n += len(regions)
     assert n > 20
+
+
+@settings(max_examples=150, deadline=None)
+@given(st.lists(st.tuples(st.integers(0, 60), st.integers(0, 60), st.integers(1, 50), st.integers(1, 30)),
+                min_size=1, max_size=10))
+def test_bands_never_nest_and_lie_in_their_block(raw):
+    b = np.array([(x, y, x + w, y + h) for x, y, w, h in raw], float)
+    lines = _resolve(b)
+    boxes = np.array([line.box for line in lines])
+    assert not nesting_mask(_xywh(boxes)).any()
+    for line in lines:
+        if line.band:  # inside its block, at its row's height
+            x0, y0, x1, y1 = line.box
+            block, row = b[line.members[0]], b[list(line.members[1:])]
+            assert (x0, x1) == (block[0], block[2]) and block[1] <= y0 < y1 <= block[3]
+            assert (y0, y1) == (row[:, 1].min(), row[:, 3].max())

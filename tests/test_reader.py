@@ -79,6 +79,9 @@ def test_real_recognizers_read_the_bundled_door_plates(name):
     read = {_norm(r.text) for r in res.regions}
     assert {"EXITSTAIRS", "R00M214", "R0B0TICSLAB"} <= read, read  # (O and 0 count as one)
     assert all(0.0 <= r.text_score <= 1.0 for r in res.regions)
+    # each line's text split at its two word boxes (PP-OCRv5 runs "ROOM 214" together: the space is put
+    # back where the word boxes have their gap)
+    assert all(len(r.word_texts) == len(r.words) == 2 for r in res.regions), [(r.text, r.words) for r in res.regions]
 
 
 def test_ppocr_batches_give_the_unbatched_result():

@@ -23,7 +23,7 @@ __all__ = ["Config", "OUTPUT_FIELDS"]
 #: lines and words) or before the whole pipeline (``max_side``): they do not change what the SVM
 #: is trained on, so a model trained under one value serves any other.
 OUTPUT_FIELDS = ("score_threshold", "nms", "nms_iou", "nms_contain", "group_lines", "group_gap", "box_pad",
-                 "lines", "line_plate_ratio", "line_plate_cover", "line_block_cover", "word_gap", "word_min_gap", "word_pad",
+                 "lines", "line_plate_ratio", "line_plate_cover", "line_block_cover", "line_bands", "word_gap", "word_min_gap", "word_pad",
                  "max_side")
 
 _SMOOTH = ("box", "morph", "none")
@@ -180,6 +180,11 @@ class Config:
         that line; a region holding two or more rows that each span
         ``line_block_cover`` of its width is a block of lines.  Default 1.5,
         0.6, 0.5.  Chosen by docs/studies/lines-and-words.md.
+    line_bands : bool
+        A block whose rows do not all span ``line_block_cover`` of it (a door
+        plate's lines of unequal length) is cut into rows, each as wide as the
+        ink of its words, instead of being one line that a recognizer cannot
+        read.  Default True.  Chosen by docs/studies/lines-and-words.md.
     word_gap, word_min_gap : float
         A line's words (:func:`textloc.layout.split_words`) are cut at gaps
         of its binarised column profile wider than ``word_gap`` times the
@@ -238,6 +243,7 @@ class Config:
     line_plate_ratio: float = 1.5
     line_plate_cover: float = 0.6
     line_block_cover: float = 0.5
+    line_bands: bool = True
     word_gap: float = 2.0
     word_min_gap: float = 0.1
     word_pad: tuple = (0.1, 0.05)
@@ -306,6 +312,8 @@ class Config:
         _number(self.line_plate_ratio, "line_plate_ratio", 1.0, 100.0)
         _number(self.line_plate_cover, "line_plate_cover", 0.0, 1.0)
         _number(self.line_block_cover, "line_block_cover", 0.0, 2.0)
+        if not isinstance(self.line_bands, bool):
+            raise ConfigError(f"line_bands must be a bool, got {self.line_bands!r}")
         _number(self.word_gap, "word_gap", 0.0, 100.0)
         _number(self.word_min_gap, "word_min_gap", 0.0, 100.0)
         if not isinstance(self.word_pad, tuple) or len(self.word_pad) != 2:

@@ -53,7 +53,9 @@ nesting rate is the fraction of detections that lie for ``>= nesting_inside``
 reported beside its own line, a line beside the plate around it.  Both
 protocols forgive nesting (IoU matching lets one of the nested boxes match,
 DetEval credits the pieces of a split), a reader does not: it reads the same
-text twice.
+text twice.  The merge rate is the fraction of detections that DetEval credits
+as a merge (one detection over two or more boxes: at line level, a block of
+lines given as one line, which a line recognizer cannot read).
 
 **Levels.**  A record's regions may carry word boxes (``"words"``, the
 ``textloc detect`` contract): :meth:`ImageDetections.at_level` gives its
@@ -751,11 +753,17 @@ class ImageResult:
     rotated: IoUMatch | None = None  # IoU matching of the oriented polygons
     nested: int = 0  # detections >= nesting_inside inside a larger one
 
+    @property
+    def merged(self) -> int:
+        """Detections DetEval credited as a merge (one detection over several boxes)."""
+        return sum(len(d) for kind, _, d in self.deteval.matches if kind == "many-to-one")
+
     def to_dict(self) -> dict:
         return {"image": self.image, "n_dont_care": self.n_dont_care, "n_det": self.n_det,
                 "iou": self.iou.to_dict(), "deteval": self.deteval.to_dict(),
                 "rotated": None if self.rotated is None else self.rotated.to_dict(),
-                "duplicates": self.duplicates, "nested": self.nested, "ms": self.ms, "error": self.error}
+                "duplicates": self.duplicates, "nested": self.nested, "merged": self.merged, "ms": self.ms,
+                "error": self.error}
 
 
 class _PooledPRF:
@@ -859,6 +867,15 @@ class EvaluationResult:
         """Share of detections lying >= ``config.nesting_inside`` inside a larger one of their image."""
         return _ratio(self.n_nested, self.n_det, 0.0)
 
+    @property
+    def n_merged(self) -> int:
+        return sum(r.merged for r in self.images)
+
+    @property
+    def merge_rate(self) -> float:
+        """Share of DetEval's counted detections credited as a merge (one detection over several boxes)."""
+        return _ratio(self.n_merged, self.deteval.n_det, 0.0)
+
     def to_dict(self, *, images: bool = False) -> dict:
         out = {"iou": self.iou.to_dict(), "deteval": self.deteval.to_dict(),
                "rotated": None if self.rotated is None else self.rotated.to_dict(),
@@ -868,6 +885,7 @@ class EvaluationResult:
                "n_images": self.n_images, "n_dont_care": self.n_dont_care, "n_det": self.n_det,
                "n_duplicates": self.n_duplicates, "duplicate_rate": self.duplicate_rate,
                "n_nested": self.n_nested, "nesting_rate": self.nesting_rate,
+               "n_merged": self.n_merged, "merge_rate": self.merge_rate,
                "n_errors": self.n_errors, "score_threshold": self.score_threshold,
                "config": self.config.to_dict()}
         if images:

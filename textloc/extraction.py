@@ -38,6 +38,9 @@ class TextCrop:
     transform : (2, 3) float64
         Affine map from the input to the crop, in continuous coordinates (a pixel is a unit
         square, as for the region's polygon): ``crop_xy = transform @ (x, y, 1)``.
+    words : tuple of (float, float)
+        The region's word boxes as column spans ``(x0, x1)`` of the crop, left to right (empty
+        when the region has no words): where a recognizer's text may be cut into words.
     """
 
     image: np.ndarray
@@ -45,6 +48,7 @@ class TextCrop:
     binary: np.ndarray
     inverted: bool
     transform: np.ndarray
+    words: tuple = ()
 
     def to_dict(self) -> dict:
         """JSON-ready summary (the arrays are not included)."""
@@ -130,7 +134,12 @@ def extract(image, region, *, height: int = 32, pad: float = 0.1) -> TextCrop:
     if inverted:
         g = 255 - g
     binary = dark_low if not inverted else 255 - dark_low  # 0 ink, 255 background
-    return TextCrop(image=crop, gray=g, binary=_without_frames(binary), inverted=bool(inverted), transform=M)
+    spans = []
+    for x, y, w, h in getattr(region, "words", ()):  # (a TextRegion's words, in input pixels)
+        xs = (M @ np.array([[x, y, 1.0], [x + w, y, 1.0], [x, y + h, 1.0], [x + w, y + h, 1.0]]).T)[0]
+        spans.append((float(max(0.0, xs.min())), float(min(width, xs.max()))))
+    return TextCrop(image=crop, gray=g, binary=_without_frames(binary), inverted=bool(inverted), transform=M,
+                    words=tuple(sorted(spans)))
 
 
 def _without_frames(binary: np.ndarray) -> np.ndarray:

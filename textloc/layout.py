@@ -10,12 +10,14 @@ thresholds were chosen on the training data (docs/studies/lines-and-words.md).
 
 from __future__ import annotations
 
+import dataclasses
+
 import cv2
 import numpy as np
 
 from .boxes import cyclic_clockwise
 
-__all__ = ["resolve_lines", "reading_order", "split_words", "rows"]
+__all__ = ["Line", "resolve_lines", "reading_order", "split_words", "rows"]
 
 
 def _inside_matrix(boxes: np.ndarray, inside: float) -> np.ndarray:
@@ -63,17 +65,38 @@ def _union(boxes: np.ndarray) -> np.ndarray:
     return np.concatenate([boxes[:, :2].min(axis=0), boxes[:, 2:].max(axis=0)])
 
 
+@dataclasses.dataclass(frozen=True)
+class Line:
+    """One text line of :func:`resolve_lines`.
+
+    Attributes
+    ----------
+    members : tuple of int
+        The regions it is made of: its own region, or the regions whose union it is, or (a band)
+        the block it was cut from followed by the regions of its row.
+    box : tuple of 4 floats
+        ``x0, y0, x1, y1``: the region's box, the union of the members', or (a band) the block's
+        columns at the row's height.
+    band : bool
+        Cut out of a block (its box is no region's box).
+    """
+
+    members: tuple
+    box: tuple
+    band: bool = False
+
+
 def resolve_lines(boxes, *, inside: float = 0.8, blob_ratio: float = 1.5, cover: float = 0.6,
-                  block_cover: float = 0.5) -> "list[list[int]]":
-    """Text lines of nested regions ``x0, y0, x1, y1``: per line, the indices of the regions it is
-    made of (one region, or several whose union box is the line); no line lies inside another.
+                  block_cover: float = 0.5, bands: bool = True) -> "list[Line]":
+    """Text lines of nested regions ``x0, y0, x1, y1`` (:class:`Line` each); no line lies inside another.
 
     Each outermost region is resolved with the regions inside it (>= ``inside`` of their area):
 
     * nothing inside: the region is a line;
-    * the outermost regions inside it lie in two or more rows: a block of lines when every row
-      spans >= ``block_cover`` of its width (each inner region is then resolved in turn), else
-      one region (the rows are pieces: the block is kept whole);
+    * the outermost regions inside it lie in two or more rows: a block of lines.  When every row
+      spans >= ``block_cover`` of its width, each inner region is resolved in turn; else (the rows
+      are pieces of lines) with ``bands`` each row becomes a line as wide as the block (a band),
+      without, the block is kept as one line;
     * they lie in one row that spans >= ``cover`` of its width while the region is more than
       ``blob_ratio`` times as tall as the row: the region is a plate, frame or blob around a
       line, and the row is the line (one inner region: resolved in turn; several: their union);
@@ -81,19 +104,26 @@ def resolve_lines(boxes, *, inside: float = 0.8, blob_ratio: float = 1.5, cover:
 
     Examples
     --------
+    >>> def members(lines):
+    ...     return [list(line.members) for line in lines]
     >>> line, word = [0, 0, 100, 20], [5, 2, 40, 18]           # a word inside its line: the line
-    >>> resolve_lines(np.array([line, word], float))
+    >>> members(resolve_lines(np.array([line, word], float)))
     [[0]]
     >>> plate = [0, 0, 100, 60]                                 # a plate around the line: the line
-    >>> resolve_lines(np.array([plate, [5, 20, 95, 36]], float))
+    >>> members(resolve_lines(np.array([plate, [5, 20, 95, 36]], float)))
     [[1]]
     >>> block = [0, 0, 100, 50]                                 # two full rows: two lines
-    >>> resolve_lines(np.array([block, [0, 0, 90, 20], [5, 28, 100, 48]], float))
+    >>> members(resolve_lines(np.array([block, [0, 0, 90, 20], [5, 28, 100, 48]], float)))
     [[1], [2]]
+    >>> [line.box for line in resolve_lines(np.array([block, [0, 0, 40, 20], [5, 28, 30, 48]], float))]
+    [(0.0, 0.0, 100.0, 20.0), (0.0, 28.0, 100.0, 48.0)]
     """
     b = np.asarray(boxes, np.float64).reshape(-1, 4)
     ins = _inside_matrix(b, inside)
     lines = []
+
+    def box(v):
+        return tuple(float(x) for x in v)
 
     def maximal(pool):
         return [i for i in pool if not ins[i, pool].any()]
@@ -104,7 +134,7 @@ def resolve_lines(boxes, *, inside: float = 0.8, blob_ratio: float = 1.5, cover:
     def resolve(node, pool):
         kids = maximal(pool)
         if not kids:
-            lines.append([node])
+            lines.append(Line((node,), box(b[node])))
             return
         width = b[node, 2] - b[node, 0]
         groups = rows(b[kids])
@@ -113,27 +143,33 @@ def resolve_lines(boxes, *, inside: float = 0.8, blob_ratio: float = 1.5, cover:
             if min(spans) >= block_cover * width:
                 for k in kids:
                     resolve(k, within(k, pool))
+            elif bands:
+                for g in groups:
+                    row = sorted(kids[k] for k in g)
+                    u = _union(b[row])
+                    lines.append(Line((node, *row), (float(b[node, 0]), float(u[1]), float(b[node, 2]), float(u[3])),
+                                      band=True))
             else:
-                lines.append([node])
+                lines.append(Line((node,), box(b[node])))
             return
         u = _union(b[kids])
         if b[node, 3] - b[node, 1] > blob_ratio * (u[3] - u[1]) and u[2] - u[0] >= cover * width:
             if len(kids) == 1:
                 resolve(kids[0], within(kids[0], pool))
             else:
-                lines.append(sorted(kids))
+                lines.append(Line(tuple(sorted(kids)), box(u)))
             return
-        lines.append([node])
+        lines.append(Line((node,), box(b[node])))
 
     every = list(range(len(b)))
     for root in maximal(every):
         resolve(root, within(root, every))
     # a region inside two overlapping outer ones is resolved twice: keep each line once, and no
     # line inside another
-    lines = [list(t) for t in dict.fromkeys(tuple(line) for line in lines)]
+    lines = list(dict.fromkeys(lines))
     if len(lines) > 1:
-        ub = np.array([_union(b[line]) for line in lines])
-        lines = [line for line, nested in zip(lines, _inside_matrix(ub, inside).any(axis=1)) if not nested]
+        nested = _inside_matrix(np.array([line.box for line in lines]), inside).any(axis=1)
+        lines = [line for line, n in zip(lines, nested) if not n]
     return lines
 
 

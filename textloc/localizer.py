@@ -185,7 +185,7 @@ class TextLocalizer:
         gray0 = to_gray(image)
         H0, W0 = gray0.shape
         gray = fit_max_side(gray0, self.config.max_side)
-        cands, scores, groups = self.verified(gray)
+        cands, scores, groups, bands = self._lines(gray)
         if not groups:
             self._called()
             return []
@@ -194,12 +194,25 @@ class TextLocalizer:
         along, across = self.config.box_pad
         prob = self.model.probability(scores) if self.model.calibrated else None
         boxes, polys, best, words = [], [], [], []
-        for members in groups:
-            if len(members) == 1:
+        for members, band in zip(groups, bands):
+            if band is not None:  # a row cut out of a block: as wide as the ink of its words
+                x0, y0, x1, y1 = band
+                quads = split_words(gray, [(x0, y0), (x1, y0), (x1, y1), (x0, y1)], gap=self.config.word_gap,
+                                    min_gap=self.config.word_min_gap)
+                x0 = max(x0, min(px for q in quads for px, _ in q))
+                x1 = min(x1, max(px for q in quads for px, _ in q))
+                corners = [(x0, y0), (x1, y0), (x1, y1), (x0, y1)]
+                row = members[1:]  # (members[0] is the block)
+                best.append(row[int(np.argmax(scores[row]))])
+            elif len(members) == 1:
                 x0, y0, x1, y1 = cands.boxes[members[0]].tolist()
+                corners = oriented_corners(cands, int(members[0]))
+                best.append(members[0])
             else:
                 x0, y0 = cands.boxes[members, :2].min(axis=0).tolist()
                 x1, y1 = cands.boxes[members, 2:].max(axis=0).tolist()
+                corners = enclosing_rect(np.concatenate([oriented_box(cands, int(i)) for i in members])).tolist()
+                best.append(members[int(np.argmax(scores[members]))])
             if along or across:  # Config.box_pad
                 h = y1 - y0
                 x0, x1 = max(0.0, x0 - along * h), min(float(Ww), x1 + along * h)
@@ -207,12 +220,6 @@ class TextLocalizer:
             x = max(0, math.floor(x0 * fx + 1e-9))
             y = max(0, math.floor(y0 * fy + 1e-9))
             boxes.append((x, y, min(W0, math.ceil(x1 * fx - 1e-9)) - x, min(H0, math.ceil(y1 * fy - 1e-9)) - y))
-            if len(members) == 1:
-                corners = oriented_corners(cands, int(members[0]))
-                best.append(members[0])
-            else:
-                corners = enclosing_rect(np.concatenate([oriented_box(cands, int(i)) for i in members])).tolist()
-                best.append(members[int(np.argmax(scores[members]))])
             if along or across:  # (pad_corners clips to the image)
                 polys.append(pad_corners(corners, along, across, Ww, Hw))
             else:  # a rotated rectangle around a component at the border pokes out of the image: clip it too
@@ -252,9 +259,9 @@ class TextLocalizer:
         """Steps 1 and 2 on a grey image already at its working size: ``(candidates, scores, groups)``.
 
         ``scores`` holds the SVM decision value of every candidate; ``groups``
-        the candidate indices (an int array) of each region ``detect``
-        returns, best first: one candidate each, or a text line's candidates
-        with ``Config.group_lines``, then the text lines of ``Config.lines``.
+        the candidate indices (an int array) of each verified region, best
+        first: one candidate each, or a text line's candidates with
+        ``Config.group_lines`` (:meth:`detect` then resolves them into lines).
         """
         cands = extract_candidates(gray, self.config, self._ops)
         if len(cands) == 0:
@@ -272,15 +279,23 @@ class TextLocalizer:
         else:
             groups = [keep[g] for g in group_lines(cands.boxes[keep], gap=self.config.group_gap)]
             groups.sort(key=lambda g: -scores[g].max())
-        if self.config.lines and len(groups) > 1:  # nested regions -> text lines (textloc.layout)
-            union = np.array([np.concatenate([cands.boxes[g, :2].min(axis=0), cands.boxes[g, 2:].max(axis=0)])
-                              for g in groups])
-            cfg = self.config
-            lines = resolve_lines(union, blob_ratio=cfg.line_plate_ratio, cover=cfg.line_plate_cover,
-                                  block_cover=cfg.line_block_cover)
-            groups = [np.concatenate([groups[k] for k in line]) for line in lines]
-            groups.sort(key=lambda g: -scores[g].max())
         return cands, scores, groups
+
+    def _lines(self, gray: np.ndarray):
+        """:meth:`verified`, its groups resolved into text lines (``Config.lines``, :mod:`textloc.layout`):
+        ``(candidates, scores, groups, bands)``, ``bands[k]`` the box ``x0, y0, x1, y1`` of line ``k`` when it
+        is a row cut out of a block (its group: the block's candidates, then the row's), else None."""
+        cands, scores, groups = self.verified(gray)
+        cfg = self.config
+        if not cfg.lines or len(groups) < 2:
+            return cands, scores, groups, [None] * len(groups)
+        union = np.array([np.concatenate([cands.boxes[g, :2].min(axis=0), cands.boxes[g, 2:].max(axis=0)])
+                          for g in groups])
+        lines = resolve_lines(union, blob_ratio=cfg.line_plate_ratio, cover=cfg.line_plate_cover,
+                              block_cover=cfg.line_block_cover, bands=cfg.line_bands)
+        out = [(np.concatenate([groups[k] for k in line.members]), line.box if line.band else None) for line in lines]
+        out.sort(key=lambda gb: -scores[gb[0]].max())
+        return cands, scores, [g for g, _ in out], [b for _, b in out]
 
     def contains_text(self, image) -> bool:
         """Whether any text region is found (the paper's detection step, Fig. 5).
@@ -288,7 +303,7 @@ class TextLocalizer:
         ``detect`` returns one region per group of :meth:`verified`, so this is
         ``bool(detect(image))`` without the boxes and polygons.
         """
-        found = bool(self.verified(self._working_gray(image))[2])
+        found = bool(self.verified(self._working_gray(image))[2])  # (lines are made of these: none iff no line)
         self._called()
         return found
 

@@ -100,15 +100,31 @@ class PPOCRRecognizer(Recognizer):
             out[k, :, :, :w] = (x.transpose(2, 0, 1) / 255.0 - 0.5) / 0.5
         return out
 
-    def _decode(self, probs: np.ndarray) -> "list[tuple[str, float]]":
+    def _decode(self, probs: np.ndarray, crops, width: int) -> "list[tuple[str, float]]":
+        """CTC decoding (collapse repeats, drop blanks); a space is put where the crop's word boxes
+        (:attr:`TextCrop.words`) have a gap between two characters that the network ran together."""
         idx, conf = probs.argmax(axis=2), probs.max(axis=2)
         out = []
-        for ids, cs in zip(idx, conf):
+        for ids, cs, crop in zip(idx, conf, crops):
             keep = np.ones(len(ids), bool)
-            keep[1:] = ids[1:] != ids[:-1]  # CTC: collapse repeats, then drop blanks
+            keep[1:] = ids[1:] != ids[:-1]
             keep &= ids != 0
-            text = "".join(self._chars[i] if i < len(self._chars) else "" for i in ids[keep])
-            out.append((text.strip(), float(cs[keep].mean()) if keep.any() else 0.0))
+            frames = np.flatnonzero(keep)
+            chars = [self._chars[i] if i < len(self._chars) else "" for i in ids[keep]]
+            if len(crop.words) > 1 and len(chars) > 1:
+                # frame t covers input columns around (t + 0.5) * width / T; the crop was resized to the
+                # input height (its columns scale by the same factor)
+                scale = self.height / crop.image.shape[0]
+                x = (frames + 0.5) * (width / len(ids)) / scale
+                gaps = [(a[1] + b[0]) / 2 for a, b in zip(crop.words[:-1], crop.words[1:])]
+                spaced = [chars[0]]
+                for k in range(1, len(chars)):
+                    if chars[k] != " " and chars[k - 1] != " " and any(x[k - 1] < g < x[k] for g in gaps):
+                        spaced.append(" ")
+                    spaced.append(chars[k])
+                chars = spaced
+            text = "".join(chars)
+            out.append((" ".join(text.split()), float(cs[keep].mean()) if keep.any() else 0.0))
         return out
 
     def recognize(self, crops):
@@ -118,8 +134,9 @@ class PPOCRRecognizer(Recognizer):
         for s in range(0, len(order), self.batch):
             part = [crops[k] for k in order[s : s + self.batch]]
             ratio = max(320 / 48, max(c.image.shape[1] / c.image.shape[0] for c in part))
-            probs = self._session.run(None, {self._input: self._tensor(part, int(math.ceil(self.height * ratio)))})[0]
-            for k, r in zip(order[s : s + self.batch], self._decode(probs)):
+            width = int(math.ceil(self.height * ratio))
+            probs = self._session.run(None, {self._input: self._tensor(part, width)})[0]
+            for k, r in zip(order[s : s + self.batch], self._decode(probs, part, width)):
                 result[k] = r
         return result
 

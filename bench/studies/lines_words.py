@@ -9,7 +9,9 @@ other folds and ICDAR 2013) detect on their held-out MSRA-TD500 and AU-MSTR trai
 longest side 640; each row changes only output fields (:data:`textloc.config.OUTPUT_FIELDS`), so
 all rows share those five SVMs.  MSRA-TD500 is scored at line level (its ground truth are lines),
 AU-MSTR at word level (each region's words), both with the nesting rate beside the score: the
-share of detections lying >= 0.8 inside a larger one of the same image and level.  The row
+share of detections lying >= 0.8 inside a larger one of the same image and level; and, for
+MSRA-TD500, the merge rate: the share of detections DetEval credits as covering two or more lines
+(a block given as one line, which DetEval pays in full and a line recognizer cannot read).  The row
 "nested regions" is what ``detect()`` returned before lines (``lines=False``, every region its own
 word).  MSRA-TD500 ``test`` is never read.
 """
@@ -37,7 +39,8 @@ def rows():
     D = Config()
     out = [("nested regions (lines off; a region is its own word)", r(D, lines=False), None),
            ("lines off, words split", r(D, lines=False), "auto"),
-           ("lines (shipped)", D, "auto")]
+           ("lines (shipped)", D, "auto"),
+           ("lines, blocks of unequal rows kept whole (bands off)", r(D, line_bands=False), "auto")]
     out += [(f"plate ratio {v:g}", r(D, line_plate_ratio=v), "auto") for v in (1.2, 1.8, 2.5)]
     out += [(f"plate cover {v:g}", r(D, line_plate_cover=v), "auto") for v in (0.4, 0.8)]
     out += [(f"block cover {v:g}", r(D, line_block_cover=v), "auto") for v in (0.0, 0.3, 0.7, 2.0)]
@@ -72,8 +75,8 @@ def run(config, level, items, fold, source, models):
     return m, a, a_line
 
 
-HEADER = ("| change | MSRA line DetEval F | MSRA line IoU F | MSRA nested | AU word DetEval F | AU word IoU F "
-          "| AU words nested | AU lines nested | lines/img | words/img |")
+HEADER = ("| change | MSRA line DetEval F | MSRA line IoU F | MSRA nested | MSRA merged | AU word DetEval F "
+          "| AU word IoU F | AU words nested | AU lines nested | lines/img | words/img |")
 
 
 def main(argv=None) -> int:
@@ -92,7 +95,8 @@ def main(argv=None) -> int:
             continue
         t0 = time.monotonic()
         m, a, al = run(config, level, items, fold, source, models)
-        row = (f"| {name} | {m.deteval.f:.3f} | {m.iou.f:.3f} | {100 * m.nesting_rate:.1f}% | {a.deteval.f:.3f} | "
+        row = (f"| {name} | {m.deteval.f:.3f} | {m.iou.f:.3f} | {100 * m.nesting_rate:.1f}% | "
+               f"{100 * m.merge_rate:.1f}% | {a.deteval.f:.3f} | "
                f"{a.iou.f:.3f} | {100 * a.nesting_rate:.1f}% | {100 * al.nesting_rate:.1f}% | "
                f"{(m.n_det + al.n_det) / (m.n_images + al.n_images):.1f} | {a.n_det / a.n_images:.1f} |")
         print(row, f"({time.monotonic() - t0:.0f} s)", file=sys.stderr, flush=True)
