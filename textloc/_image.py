@@ -30,7 +30,7 @@ from tikernels._validate import MAX_WIDTH
 
 from .errors import ImageError, ImageFileError, ImageTooLargeError, ImageTypeError
 
-__all__ = ["to_gray", "resize_to", "fit_max_side", "read_image", "image_size", "list_images", "IMAGE_EXTENSIONS",
+__all__ = ["to_gray", "resize_to", "fit_max_side", "read_image", "read_reduced", "reduction_factor", "image_size", "list_images", "IMAGE_EXTENSIONS",
            "MAX_FILE_PIXELS", "MAX_ARRAY_PIXELS", "MAX_SIDE"]
 
 ACCEPTED = "a uint8 array of shape (H, W) grey, (H, W, 3) BGR or (H, W, 4) BGRA"
@@ -142,6 +142,57 @@ def fit_max_side(gray: np.ndarray, max_side: "int | None") -> np.ndarray:
 
 
 # ------------------------------------------------------------------------------------ files
+#: libjpeg's scaled decoding (the IDCT computes 1/k of the pixels directly), by factor k
+_REDUCED = {2: cv2.IMREAD_REDUCED_GRAYSCALE_2, 4: cv2.IMREAD_REDUCED_GRAYSCALE_4, 8: cv2.IMREAD_REDUCED_GRAYSCALE_8}
+
+
+def reduction_factor(fmt: str, width: int, height: int, max_side: "int | None") -> int:
+    """The factor :func:`read_reduced` decodes a ``fmt`` image of ``width x height`` at: the largest k
+    of 8, 4, 2 whose 1/k image (libjpeg rounds its sides up) keeps a side of at least ``max_side``, for
+    JPEG only (the other decoders decode in full, then resize: no faster); else 1.
+
+    Examples
+    --------
+    >>> reduction_factor("JPEG", 1600, 1200, 800), reduction_factor("JPEG", 1296, 864, 800)
+    (2, 1)
+    >>> reduction_factor("JPEG", 4000, 3000, 800), reduction_factor("PNG", 4000, 3000, 800)
+    (4, 1)
+    """
+    if fmt != "JPEG" or not max_side:
+        return 1
+    side = max(width, height)
+    for k in (8, 4, 2):
+        if -(-side // k) >= max_side:
+            return k
+    return 1
+
+
+def read_reduced(path, max_side: "int | None", *, max_pixels: int = MAX_FILE_PIXELS):
+    """``(image, (width, height))``: a file read for detection at longest side ``max_side``.
+
+    A JPEG of at least twice that side is decoded in grey at 1/2, 1/4 or 1/8 of its size
+    (:func:`reduction_factor`; ``cv2.IMREAD_REDUCED_GRAYSCALE_k``, EXIF orientation ignored), never
+    below ``max_side``; any other file as :func:`read_image` reads it.  ``(width, height)`` is the
+    stored image's size (the header's for a reduced JPEG, else the decoded image's), the pixels a
+    detection's coordinates are given in (:meth:`textloc.TextLocalizer.detect_reduced`).  The
+    checks, limits and errors are :func:`read_image`'s.
+
+    Examples
+    --------
+    >>> import tempfile, os
+    >>> p = os.path.join(tempfile.mkdtemp(), "x.jpg")
+    >>> cv2.imwrite(p, np.full((1200, 1600, 3), 90, np.uint8))
+    True
+    >>> img, size = read_reduced(p, 800)
+    >>> img.shape, size
+    ((600, 800), (1600, 1200))
+    """
+    data, where = _read_file(path, max_pixels)
+    img, w, h = _decode(data, max_pixels, where, max_side)
+    if img.shape[:2] == (h, w) or reduction_factor("JPEG" if data[:2] == b"\xff\xd8" else "", w, h, max_side) == 1:
+        return img, (int(img.shape[1]), int(img.shape[0]))  # decoded in full: its own size, as read_image gives it
+    return img, (w, h)
+
 FORMATS = ("PNG", "JPEG", "GIF", "BMP", "TIFF", "WebP", "PNM")
 _JPEG_SOF = {0xC0, 0xC1, 0xC2, 0xC3, 0xC5, 0xC6, 0xC7, 0xC9, 0xCA, 0xCB, 0xCD, 0xCE, 0xCF}
 
@@ -361,6 +412,12 @@ def read_image(path, *, max_pixels: int = MAX_FILE_PIXELS) -> np.ndarray:
     ...
     textloc.errors.ImageTooLargeError: ...x.png': PNG header says 6 x 4 = 24 pixels, more than max_pixels = 10
     """
+    data, where = _read_file(path, max_pixels)
+    return _decode(data, max_pixels, where, None)[0]
+
+
+def _read_file(path, max_pixels):
+    """The bytes of the image file ``path`` and its name for messages, after :func:`read_image`'s checks."""
     if isinstance(max_pixels, bool) or not isinstance(max_pixels, (int, np.integer)) or max_pixels < 1:
         raise ValueError(f"max_pixels must be an int >= 1, got {max_pixels!r}")
     path = os.fspath(path)
@@ -382,11 +439,17 @@ def read_image(path, *, max_pixels: int = MAX_FILE_PIXELS) -> np.ndarray:
             data = f.read(limit + 1)
     except OSError as exc:
         raise ImageFileError(f"{where}: cannot read: {exc.strerror or exc}") from None
-    return decode_image(data, max_pixels=max_pixels, name=where)
+    return data, where
 
 
 def decode_image(data: bytes, *, max_pixels: int = MAX_FILE_PIXELS, name: str = "image data") -> np.ndarray:
     """:func:`read_image` for bytes already in memory (same checks and result; ``name`` is used in messages)."""
+    return _decode(data, max_pixels, name, None)[0]
+
+
+def _decode(data, max_pixels, name, reduce_to):
+    """``(image, width, height)``: :func:`decode_image`, with the header's size; ``reduce_to``: see
+    :func:`read_reduced`."""
     if len(data) == 0:
         raise ImageFileError(f"{name}: empty (0 bytes); expected an image file")
     try:
@@ -399,8 +462,12 @@ def decode_image(data: bytes, *, max_pixels: int = MAX_FILE_PIXELS, name: str = 
         raise ImageTooLargeError(
             f"{name}: {fmt} header says {w} x {h} = {w * h} pixels, more than max_pixels = {max_pixels}"
         )
+    flags = cv2.IMREAD_UNCHANGED
+    k = reduction_factor(fmt, w, h, reduce_to)
+    if k > 1:  # (EXIF orientation ignored, as IMREAD_UNCHANGED ignores it)
+        flags = _REDUCED[k] | cv2.IMREAD_IGNORE_ORIENTATION
     try:
-        img = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
+        img = cv2.imdecode(np.frombuffer(data, np.uint8), flags)
     except cv2.error as exc:
         detail = str(exc).strip().splitlines()[-1] if str(exc).strip() else "decoder error"
         raise ImageFileError(f"{name}: cannot decode {fmt} data ({detail})") from None
@@ -418,4 +485,4 @@ def decode_image(data: bytes, *, max_pixels: int = MAX_FILE_PIXELS, name: str = 
         img = img[:, :, 0]
     if not (img.ndim == 2 or (img.ndim == 3 and img.shape[2] in (3, 4))):
         raise ImageFileError(f"{name}: decoded to unsupported shape {img.shape}")
-    return np.ascontiguousarray(img)
+    return np.ascontiguousarray(img), w, h

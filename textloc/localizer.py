@@ -162,7 +162,27 @@ class TextLocalizer:
         reading order (:func:`textloc.layout.reading_order`: top to bottom, then left to right)."""
         gray0 = to_gray(image)
         H0, W0 = gray0.shape
-        gray = fit_max_side(gray0, self.config.max_side)
+        return self._detect(fit_max_side(gray0, self.config.max_side), W0, H0)
+
+    def detect_reduced(self, image, size) -> "list[TextRegion]":
+        """:meth:`detect` of an image given as a smaller copy (``image``) of one of ``size = (width,
+        height)`` pixels, such as :func:`textloc._image.read_reduced` decodes: the regions are in the
+        pixels of the full image.  ``image`` is brought to ``Config.max_side`` as :meth:`detect` brings
+        its input (a copy at most that large is used as it is).
+
+        Examples
+        --------
+        >>> TextLocalizer().detect_reduced(np.zeros((48, 64), np.uint8), (128, 96))
+        []
+        """
+        gray = to_gray(image)
+        W0, H0 = (int(v) for v in size)
+        if W0 < gray.shape[1] or H0 < gray.shape[0]:
+            raise ValueError(f"size must be at least the image's, got {size!r} for an image of shape {gray.shape}")
+        return self._detect(fit_max_side(gray, self.config.max_side), W0, H0)
+
+    def _detect(self, gray, W0, H0) -> "list[TextRegion]":
+        """:meth:`detect` of ``gray`` at its working size, for an input of ``W0 x H0`` pixels."""
         cands, scores, groups = self.verified(gray)
         if not groups:
             return []
@@ -262,9 +282,17 @@ class TextLocalizer:
         """Whether any text region is found (the paper's detection step, Fig. 5).
 
         ``detect`` returns one region per group of :meth:`verified`, so this is
-        ``bool(detect(image))`` without the boxes and polygons.
+        ``bool(verified(...)[2])``, computed without the output stage: a group exists as soon as one
+        candidate scores above ``Config.score_threshold``, since NMS keeps the best of what scores
+        above it, line grouping puts every kept box in a group, and the text lines of
+        :func:`textloc.layout.resolve_lines` keep at least the outermost of their regions (the
+        "inside" relation asks for a strictly larger box, so one is outermost).  No boxes, polygons,
+        words, NMS or layout are computed.
         """
-        return bool(self.verified(self._working_gray(image))[2])
+        cands = extract_candidates(self._working_gray(image), self.config, self._ops)
+        if len(cands) == 0:
+            return False
+        return bool((self.model.decision_function(cands.features) > self.config.score_threshold).any())
 
     def warmup(self) -> "TextLocalizer":
         """Compile (or load from the offline cache) every kernel once."""
