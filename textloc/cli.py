@@ -24,11 +24,13 @@ Exit status (also in ``textloc --help``)::
 from __future__ import annotations
 
 import argparse
+import collections
 import contextlib
 import glob
 import json
 import os
 import sys
+import threading
 import time
 
 from ._cmdline import (EXIT_BROKEN_PIPE, fraction, int_at_least, keep_fd1_taken, max_side_arg, printable,
@@ -141,16 +143,31 @@ def _folder_error(path) -> ImageFileError:
     return ImageFileError(f"a folder with no image files ({', '.join(IMAGE_EXTENSIONS)})")
 
 
+#: Held while fd 2 is captured (:func:`_stderr_captured`) and while a message is written to stderr: the
+#: capture points the process's fd 2 at a file, so two at once (decoding threads) would restore the wrong
+#: descriptor, and a message written meanwhile would land in the file.
+STDERR_LOCK = threading.RLock()
+
+
+def say(*parts, file=None) -> None:
+    """``print(*parts, file=sys.stderr)`` while no decoder's output is being captured (:data:`STDERR_LOCK`)."""
+    with STDERR_LOCK:
+        print(*parts, file=file or sys.stderr)
+
+
 @contextlib.contextmanager
 def _stderr_captured(enabled=True):
-    """Send fd 2 to a temporary file (decoders such as libpng print there); yield a function returning it."""
+    """Send fd 2 to a temporary file (decoders such as libpng print there); yield a function returning it.
+
+    Holds :data:`STDERR_LOCK` meanwhile (one capture at a time in the process; a message written by
+    :func:`say` in another thread waits for its end)."""
     if not enabled:
         yield lambda: ""
         return
     import tempfile
 
-    sys.stderr.flush()
-    with tempfile.TemporaryFile(mode="w+b") as tmp:
+    with STDERR_LOCK, tempfile.TemporaryFile(mode="w+b") as tmp:
+        sys.stderr.flush()
         saved = os.dup(2)
         os.dup2(tmp.fileno(), 2)
         try:
@@ -161,13 +178,16 @@ def _stderr_captured(enabled=True):
             os.close(saved)
 
 
-def _read_image(path, *, quiet=True):
-    """:func:`textloc.read_image`, with a decoder's own complaint (if any) added to the error message."""
-    from ._image import read_image
+def _read_image(path, *, quiet=True, reduce_to=None):
+    """:func:`textloc.read_image`, with a decoder's own complaint (if any) added to the error message.
+
+    ``reduce_to``: read as :func:`textloc._image.read_reduced` reads for that working side, and
+    return ``(image, (width, height))``."""
+    from ._image import read_image, read_reduced
 
     with _stderr_captured(quiet) as captured:
         try:
-            return read_image(path)
+            return read_reduced(path, reduce_to) if reduce_to else read_image(path)
         except ImageFileError as exc:
             said = [ln.strip() for ln in captured().splitlines() if ln.strip()]
             if said and said[-1] not in str(exc):
@@ -270,94 +290,188 @@ def _write_inside(path_out, data: bytes) -> None:
         raise
 
 
+#: ``--workers auto``: one worker process per CPU for this many images or more (fewer: this process
+#: alone; each worker pays Taichi's start-up, bench/speed/batch.py).
+AUTO_WORKERS_FROM = 200
+#: Images decoded ahead, on threads, while the current one is detected (one process).
+DECODE_AHEAD = 3
+
+
+class UsageError(TextlocError, ValueError):
+    """Options that do not go together (exit 2)."""
+
+
+def workers_arg(text):
+    """``--workers``: ``auto`` (None) or an int >= 1.
+
+    >>> workers_arg("auto"), workers_arg("2")
+    (None, 2)
+    """
+    if text == "auto":
+        return None
+    try:
+        v = int(text)
+    except ValueError:
+        v = 0
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"expected 'auto' or an integer >= 1, got {text!r}")
+    return v
+
+
+def _workers_for(asked, n_items: int) -> int:
+    """The worker processes for ``n_items`` images: ``asked``, or with ``auto`` (None) one per CPU from
+    :data:`AUTO_WORKERS_FROM` images on, else 1; never more than there are images."""
+    if asked is None:
+        cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+        asked = cpus if n_items >= AUTO_WORKERS_FROM else 1
+    return max(1, min(asked, n_items))
+
+
+def _check_detect_options(args) -> None:
+    """Refuse option combinations that cannot work, before any work (exit 2)."""
+    resume, dask = getattr(args, "resume", False), getattr(args, "dask", None)
+    only_text = getattr(args, "only_text", False)
+    if resume and (not args.json or args.json == "-"):
+        raise UsageError(f"--resume takes up a JSON Lines file: give --json OUT.jsonl, got "
+                         f"{'--json -' if args.json == '-' else 'no --json'}")
+    if only_text and (args.draw or args.crops):
+        raise UsageError("--only-text gives no regions to draw or cut out: drop --draw / --crops")
+    if dask and (args.draw or args.crops):
+        raise UsageError("--dask writes no drawings or crops (they would land on the workers' disks): "
+                         "drop --draw / --crops")
+    if dask and getattr(args, "workers", None) is not None:
+        raise UsageError("--dask and --workers do not go together: the cluster's workers do the work")
+    if getattr(args, "decode", "full") == "reduced" and (args.draw or args.crops):
+        raise UsageError("--decode reduced gives no full image to draw on or cut from: drop --draw / --crops "
+                         "or use --decode full")
+
+
 def _cmd_detect(args) -> int:
-    """``textloc detect`` and ``textloc read`` (``args.recognizer`` set): one loop over the images."""
-    from .localizer import TextLocalizer
-    from .presets import config_for
+    """``textloc detect`` and ``textloc read`` (``args.recognizer`` set): one loop over the images, in
+    this process (decoding ahead on threads), in worker processes (``--workers``) or on a Dask cluster
+    (``--dask``); the results are written in input order whichever runs them."""
+    from .batch import JsonlWriter, Names, Options, Processor, finish_files, read_done, skip_done
 
     reading = args.command == "read"
     if stdout_closed() and (args.json == "-" or not args.json):  # before any work: it would be lost
         what = "--json -" if args.json == "-" else "the results (one line per image)"
         raise OSError(f"stdout is closed: cannot write {what} there; give --json OUT.jsonl")
-    loc = TextLocalizer(config_for(args.preset, args.max_side), model=args.model, preset=args.preset)
-    reader = None
-    if reading:
-        from .reader import TextReader
+    _check_detect_options(args)
+    dask = getattr(args, "dask", None)
+    if dask:
+        from .batch import _dask
 
-        reader = TextReader(loc, recognizer=args.recognizer)  # (a missing recognizer: exit 2, naming the install)
+        _dask()  # (not installed: exit 2, naming the install command)
+    options = Options(preset=args.preset, max_side=args.max_side, model=args.model,
+                      recognizer=args.recognizer if reading else None, only_text=getattr(args, "only_text", False),
+                      decode=getattr(args, "decode", "full"), draw=args.draw, crops=args.crops,
+                      crop_height=args.crop_height, debug=args.debug, json=bool(args.json), summary=args.json != "-")
     items = expand_paths(args.paths)
-    # compile (or load from the offline cache) before the first image, so that "ms" is the
-    # detection time of every image, the first included
-    t0 = time.perf_counter()
-    (reader or loc).warmup()
-    print(f"textloc: kernels ready in {time.perf_counter() - t0:.1f} s", file=sys.stderr)
+    names = Names()
+    resume = getattr(args, "resume", False)
+    if resume:
+        done, records, dropped = read_done(args.json)
+        items, skipped = skip_done(items, done)
+        if dropped:
+            say(f"textloc: --resume: cut an incomplete last line ({dropped} bytes) off {printable(args.json)}")
+        say(f"textloc: --resume: {len(skipped)} image(s) already in {printable(args.json)}, {len(items)} to do")
+        ok = collections.Counter(r["image"] for r in records if "error" not in r)
+        for shown, path in skipped:  # the names those images' drawings and crops took
+            if ok[shown] > 0:
+                ok[shown] -= 1
+                if args.draw:
+                    names.drawing(path)
+                if args.crops:
+                    names.crop_stem(path)
+    workers = 1 if dask else _workers_for(getattr(args, "workers", 1), len(items))
+    if workers == 1 and not dask:  # this process (also what checks the model and the recognizer)
+        proc = Processor(options)
+        # compile (or load from the offline cache) before the first image, so that "ms" is the
+        # detection time of every image, the first included
+        t0 = time.perf_counter()
+        proc.warmup()
+        say(f"textloc: kernels ready in {time.perf_counter() - t0:.1f} s")
+    else:  # the model is checked here, before any worker starts (no Taichi in this process)
+        from .localizer import TextLocalizer
+        from .presets import config_for
+
+        TextLocalizer(config_for(args.preset, args.max_side), model=args.model, preset=args.preset)
     for folder in (args.draw, args.crops):
         if folder:
             os.makedirs(folder, exist_ok=True)
     status = 0
-    json_file = None
-    used_names, used_crops = set(), set()
+    writer = None
+
+    def emit(outcome):
+        nonlocal status
+        if outcome.error is not None:
+            status = 1
+            if outcome.tb:
+                say(outcome.tb.rstrip("\n"))
+            say(f"textloc: error: {printable(outcome.image)}: {outcome.error}")
+            if writer is not None:
+                writer.write(outcome.line)
+            return
+        if outcome.record is None:  # --only-text: no text
+            return
+        if writer is not None:
+            writer.write(outcome.line)
+        if outcome.summary is not None:
+            print(outcome.summary)
+        if outcome.files:
+            finish_files(outcome, options, names)
+        for problem in outcome.problems:
+            status = 1
+            say(problem)
+
     with contextlib.ExitStack() as stack:
         if args.json == "-":
-            json_file = stack.enter_context(stdout_reserved())
+            writer = JsonlWriter(stack.enter_context(stdout_reserved()))
         elif args.json:
-            json_file = stack.enter_context(open(args.json, "w", encoding="utf-8"))
-        for shown, path in items:
-            try:
-                if os.path.isdir(path):  # a folder in which expand_paths found no image, or cannot list
-                    raise _folder_error(path)
-                img = _read_image(path, quiet=not args.debug)
-                if reader is not None:
-                    res = reader.read(img)
-                    regions, ms = list(res.regions), res.detect_ms
-                else:
-                    t0 = time.perf_counter()
-                    regions = loc.detect(img)
-                    ms = (time.perf_counter() - t0) * 1e3
-                rec = {"image": shown, "width": int(img.shape[1]), "height": int(img.shape[0]), "ms": round(ms, 3),
-                       "regions": [r.to_dict() for r in regions]}
-                if reader is not None:
-                    rec["read_ms"] = round(res.read_ms, 3)
-                line = _json_line(rec) if json_file is not None else None
-            except Exception as exc:  # one bad file must not stop the others
-                status = 1
-                msg = str(exc)
-                msg = _one_line(msg[len(repr(path)) + 2 :] if msg.startswith(f"{path!r}: ") else msg)  # named by `shown`
-                if not isinstance(exc, TextlocError):  # not a documented refusal: say so
-                    msg = f"{type(exc).__name__}: {msg}"
-                if args.debug:
-                    import traceback
+            writer = stack.enter_context(JsonlWriter(args.json, append=resume))
+        if dask:
+            from .batch import _dask_outcomes
 
-                    traceback.print_exc()
-                print(f"textloc: error: {printable(shown)}: {msg}", file=sys.stderr)
-                if json_file is not None:
-                    json_file.write(json.dumps({"image": shown, "error": msg}) + "\n")
-                continue
-            if json_file is not None:
-                json_file.write(line)
-            if args.json != "-":
-                if reader is not None:
-                    texts = " | ".join(printable(r.text) for r in regions if r.text)
-                    print(f"{printable(shown)}: {len(regions)} line(s) in {res.read_ms:.1f} ms" + (
-                        f": {texts}" if texts else ""))
-                else:
-                    print(f"{printable(shown)}: {len(regions)} region(s) in {ms:.1f} ms")
-            if args.crops:
-                stem = os.path.splitext(_draw_name(path, used_crops))[0]
-                try:
-                    _write_crops(img, regions, args.crops, stem, args.crop_height)
-                except Exception as exc:
-                    status = 1
-                    print(f"textloc: error: {printable(shown)}: writing crops failed: {_one_line(exc)}",
-                          file=sys.stderr)
-            if args.draw:
-                name = _draw_name(path, used_names)
-                try:
-                    _draw(img, regions, os.path.join(args.draw, name))
-                except Exception as exc:
-                    status = 1
-                    print(f"textloc: error: {printable(shown)}: drawing failed: {_one_line(exc)}", file=sys.stderr)
+            outcomes = _dask_outcomes(items, options, client=dask, show_progress=False)
+        elif workers > 1:
+            from . import _pool
+
+            outcomes = _pool.run(items, options, workers, on_ready=lambda n, secs: say(
+                f"textloc: {n} worker processes ready in {secs:.1f} s"))
+        else:
+            outcomes = _serial_outcomes(proc, items, names)
+        with contextlib.closing(outcomes):
+            for outcome in outcomes:
+                emit(outcome)
     return status
+
+
+def _serial_outcomes(proc, items, names):
+    """The outcomes of ``items`` in this process, the next :data:`DECODE_AHEAD` images decoded on two
+    threads while the current one is detected (OpenCV's decoders release the GIL)."""
+    if len(items) < 2:
+        for shown, path in items:
+            yield proc.process(shown, path, names=names)
+        return
+    from concurrent.futures import ThreadPoolExecutor
+
+    ahead = collections.deque()
+    todo = iter(items)
+    pool = ThreadPoolExecutor(max_workers=2, thread_name_prefix="textloc-decode")
+    try:
+        def more():
+            for shown, path in todo:
+                ahead.append((shown, path, pool.submit(proc.load, path)))
+                return
+
+        for _ in range(DECODE_AHEAD):
+            more()
+        while ahead:
+            shown, path, loaded = ahead.popleft()
+            more()
+            yield proc.process(shown, path, loaded=loaded, names=names)
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
 
 
 def _json_line(rec) -> str:
@@ -437,6 +551,15 @@ def _crop_options(p):
                    help="height of the --crops images in pixels (default 32)")
 
 
+def _batch_options(p):
+    p.add_argument("--workers", type=workers_arg, default=None, metavar="N",
+                   help=f"worker processes, each with its own Taichi runtime; results still in input order "
+                        f"(default auto: one per CPU from {AUTO_WORKERS_FROM} images on, else 1)")
+    p.add_argument("--resume", action="store_true",
+                   help="with --json OUT.jsonl: skip the images already in OUT (a run that was stopped or "
+                        "killed) and append the others")
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="textloc", description="Real-time scene-text localization (arXiv 1709.09634).",
                                  epilog="exit status:\n" + EXIT_CODES, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -454,6 +577,17 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--preset", default="default", choices=PRESET_NAMES,
                    help=PRESET_HELP)
     _crop_options(d)
+    _batch_options(d)
+    d.add_argument("--only-text", action="store_true",
+                   help="write only the images that contain text (their path; with --json, their record "
+                        "without regions), found as TextLocalizer.contains_text finds it")
+    d.add_argument("--decode", default="full", choices=("full", "reduced"),
+                   help="'reduced': decode JPEGs of at least twice the working side (--max-side) in grey at "
+                        "1/2, 1/4 or 1/8 size: faster, slightly different regions (docs/studies/batch.md); "
+                        "default 'full'")
+    d.add_argument("--dask", metavar="ADDRESS",
+                   help="run on the Dask cluster whose scheduler is at ADDRESS (tcp://host:8786; pip install "
+                        "'.[dask]'); the workers read the files themselves, by the same paths")
     d.set_defaults(func=_cmd_detect)
 
     rd = sub.add_parser("read", help="read the text of images: detect, extract each line, recognize it")
@@ -470,6 +604,7 @@ def build_parser() -> argparse.ArgumentParser:
     rd.add_argument("--model", metavar="MODEL.npz", help="SVM model file (default: the preset's shipped model)")
     rd.add_argument("--preset", default="default", choices=PRESET_NAMES, help=PRESET_HELP)
     _crop_options(rd)
+    _batch_options(rd)
     rd.set_defaults(func=_cmd_detect)
 
     t = sub.add_parser("train", help="train the verification SVM on annotated datasets")
@@ -567,7 +702,9 @@ def _main(argv) -> int:
         from .errors import ConfigError, ModelError
         from .recognizers import RecognizerUnavailable
 
-        if isinstance(exc, RecognizerUnavailable):  # an optional extra not installed: a usage error
+        from .batch import ExtraUnavailable
+
+        if isinstance(exc, (RecognizerUnavailable, ExtraUnavailable, UsageError)):  # (an extra not installed too)
             code = EXIT_USAGE
         elif isinstance(exc, ModelError):
             code = EXIT_MODEL
