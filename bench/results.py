@@ -176,6 +176,8 @@ EXTRA_SECTIONS = (
     ("demo_fps.md", "Live demo loop speed", "bench.speed.demo_fps"),
     ("fuzz.txt", "Fuzzing (outside CI)", "bench.fuzz"),
     ("soak.txt", "Soak: memory over long runs", "bench.speed.soak"),
+    ("batch.txt", "Batches: one process, --workers, Dask, --resume (`textloc detect` over folders)",
+     "bench.speed.batch"),
 )
 
 
