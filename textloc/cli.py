@@ -291,8 +291,9 @@ def _write_inside(path_out, data: bytes) -> None:
 
 
 #: ``--workers auto``: one worker process per CPU for this many images or more (fewer: this process
-#: alone; each worker pays Taichi's start-up, bench/speed/batch.py).
-AUTO_WORKERS_FROM = 200
+#: alone, which decodes ahead on threads and so keeps two cores busy already).  Measured on 2 cores
+#: (docs/studies/batch.md): 200 photos, 2 workers 0.65x one process (their start-up); 2,000, 1.18x.
+AUTO_WORKERS_FROM = 2000
 #: Images decoded ahead, on threads, while the current one is detected (one process).
 DECODE_AHEAD = 3
 
@@ -554,7 +555,8 @@ def _crop_options(p):
 def _batch_options(p):
     p.add_argument("--workers", type=workers_arg, default=None, metavar="N",
                    help=f"worker processes, each with its own Taichi runtime; results still in input order "
-                        f"(default auto: one per CPU from {AUTO_WORKERS_FROM} images on, else 1)")
+                        f"(default auto: one per CPU from {AUTO_WORKERS_FROM} images on, else 1: below that, "
+                        f"the workers' start-up costs more than they save, docs/studies/batch.md)")
     p.add_argument("--resume", action="store_true",
                    help="with --json OUT.jsonl: skip the images already in OUT (a run that was stopped or "
                         "killed) and append the others")
