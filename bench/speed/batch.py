@@ -42,14 +42,18 @@ MSRA = DATA / "msra-td500" / "test"
 
 
 def _descendants(pid) -> "list[int]":
+    """Every process below ``pid`` (the children of all its threads: a Dask nanny starts its worker
+    from its event-loop thread)."""
     out, todo = [], [pid]
     while todo:
         p = todo.pop()
+        kids = []
         try:
-            with open(f"/proc/{p}/task/{p}/children") as f:
-                kids = [int(c) for c in f.read().split()]
+            for tid in os.listdir(f"/proc/{p}/task"):
+                with open(f"/proc/{p}/task/{tid}/children") as f:
+                    kids += [int(c) for c in f.read().split()]
         except OSError:
-            kids = []
+            pass
         out += kids
         todo += kids
     return out
@@ -164,7 +168,7 @@ def _baseline_tree(rev: str, tmp: Path) -> Path:
 
 def _proc_summary(res) -> str:
     procs = sorted(res["processes"], key=lambda r: -r["peak_mib"])
-    return ", ".join(f"{r['peak_mib']:.0f}" + (f" (+{r['growth_mib']:.1f})" if r["growth_mib"] is not None else "")
+    return ", ".join(f"{r['peak_mib']:.0f}" + (f" ({r['growth_mib']:+.1f})" if r['growth_mib'] is not None else "")
                      for r in procs[:4])
 
 
