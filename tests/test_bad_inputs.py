@@ -24,6 +24,7 @@ import pytest
 import textloc
 from textloc import TextLocalizer, read_image
 from textloc._image import MAX_ARRAY_PIXELS, MAX_FILE_PIXELS, MAX_SIDE, decode_image, image_size
+from textloc import _files
 from textloc.errors import ImageError, ImageFileError, ImageTooLargeError, ImageTypeError, TextlocError
 from _synth import text_scene
 
@@ -726,6 +727,6 @@ def test_unreadable_folder_simulated(tmp_path, monkeypatch):
     items = cli.expand_paths([str(root), locked])
     assert [os.path.relpath(p, root) for _, p in items] == [".hidden/h.png", "a.png", "locked", "sub/.h.png",
                                                             "sub/b.png", "locked"]
-    assert str(cli._folder_error(locked)) == "cannot read folder: Permission denied"
+    assert str(_files.folder_error(locked)) == "cannot read folder: Permission denied"
     (tmp_path / "empty").mkdir()
-    assert str(cli._folder_error(str(tmp_path / "empty"))).startswith("a folder with no image files (.jpg, ")
+    assert str(_files.folder_error(str(tmp_path / "empty"))).startswith("a folder with no image files (.jpg, ")

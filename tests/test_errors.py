@@ -13,6 +13,7 @@ import pytest
 
 import textloc
 import textloc.cli as cli
+from textloc import _files
 from textloc import Config, TextLocalizer, errors
 from _synth import text_scene
 
@@ -196,12 +197,12 @@ def test_draw_never_writes_outside_its_folder(tmp_path):
      ("dir/", "dir.png"), ("a\\..\\..\\b.png", "b.png"), ("x\n.png", "x_.png"), ("/", "image.png")],
 )
 def test_draw_names_are_plain_file_names(path, expected):
-    assert cli._draw_name(path, set()) == expected
+    assert _files.output_name(path, set()) == expected
 
 
 def test_draw_names_are_unique_case_insensitively():
     used = set()
-    assert [cli._draw_name(p, used) for p in ("a/X.png", "b/x.png", "c/x.png")] == ["X.png", "x_1.png", "x_2.png"]
+    assert [_files.output_name(p, used) for p in ("a/X.png", "b/x.png", "c/x.png")] == ["X.png", "x_1.png", "x_2.png"]
 
 
 @pytest.mark.parametrize("umask", [0o022, 0o077, 0o002, 0o000])
@@ -216,8 +217,8 @@ def test_draw_files_get_the_mode_open_gives_under_the_umask(tmp_path, umask):
     try:
         with open(tmp_path / "ref.jsonl", "w"):  # how the --json file is created
             pass
-        cli._write_inside(str(tmp_path / "out" / "new.png"), b"new")
-        cli._write_inside(str(tmp_path / "out" / "linked.png"), b"replaced")
+        _files.write_inside(str(tmp_path / "out" / "new.png"), b"new")
+        _files.write_inside(str(tmp_path / "out" / "linked.png"), b"replaced")
     finally:
         os.umask(old)
     want = stat.S_IMODE((tmp_path / "ref.jsonl").stat().st_mode)

@@ -100,21 +100,21 @@ class Outcome:
 
 class Names:
     """``--draw`` / ``--crops`` file names, given in input order to the images that were detected, as
-    ``textloc detect`` has always named them (``cli._draw_name``: the input's base name, ``_1``... on a
+    ``textloc detect`` has always named them (``textloc._files.output_name``: the input's base name, ``_1``... on a
     clash)."""
 
     def __init__(self):
         self._draw, self._crops = set(), set()
 
     def drawing(self, path) -> str:
-        from .cli import _draw_name
+        from ._files import output_name
 
-        return _draw_name(path, self._draw)
+        return output_name(path, self._draw)
 
     def crop_stem(self, path) -> str:
-        from .cli import _draw_name
+        from ._files import output_name
 
-        return os.path.splitext(_draw_name(path, self._crops))[0]
+        return os.path.splitext(output_name(path, self._crops))[0]
 
 
 class Processor:
@@ -148,13 +148,13 @@ class Processor:
 
     def load(self, path):
         """The decoded image of ``path`` and the size its results are given in: ``(image, (w, h))``."""
-        from .cli import _folder_error, _read_image
+        from ._files import folder_error, read_image_file
 
         if os.path.isdir(path):  # a folder in which expand_paths found no image, or cannot list
-            raise _folder_error(path)
+            raise folder_error(path)
         if self._reduce_to:
-            return _read_image(path, quiet=not self.options.debug, reduce_to=self._reduce_to)
-        img = _read_image(path, quiet=not self.options.debug)
+            return read_image_file(path, quiet=not self.options.debug, reduce_to=self._reduce_to)
+        img = read_image_file(path, quiet=not self.options.debug)
         return img, (int(img.shape[1]), int(img.shape[0]))
 
     def process(self, shown: str, path: str, *, loaded=None, names: "Names | None" = None) -> Outcome:
@@ -165,7 +165,7 @@ class Processor:
         they are written under temporary names listed in ``Outcome.files``.
         """
         from ._cmdline import printable
-        from .cli import _json_line, _one_line
+        from ._files import json_line, one_line
 
         o = self.options
         try:
@@ -191,10 +191,10 @@ class Processor:
                        "regions": [r.to_dict() for r in regions]}
             if res is not None:
                 rec["read_ms"] = round(res.read_ms, 3)
-            line = _json_line(rec) if o.json else None
+            line = json_line(rec) if o.json else None
         except Exception as exc:  # one bad file must not stop the others
             msg = str(exc)
-            msg = _one_line(msg[len(repr(path)) + 2 :] if msg.startswith(f"{path!r}: ") else msg)  # named by `shown`
+            msg = one_line(msg[len(repr(path)) + 2 :] if msg.startswith(f"{path!r}: ") else msg)  # named by `shown`
             if not isinstance(exc, TextlocError):  # not a documented refusal: say so
                 msg = f"{type(exc).__name__}: {msg}"
             tb = None
@@ -216,7 +216,7 @@ class Processor:
                 summary = f"{printable(shown)}: {len(regions)} region(s) in {ms:.1f} ms"
         problems, files = [], []
         if o.crops:
-            from .cli import _write_crops
+            from ._files import write_crops
 
             if names is not None:
                 stem = names.crop_stem(path)
@@ -224,21 +224,21 @@ class Processor:
                 stem = f".textloc-{secrets.token_hex(6)}"
                 files.append(("crops", stem, len(regions)))
             try:
-                _write_crops(img, regions, o.crops, stem, o.crop_height)
+                write_crops(img, regions, o.crops, stem, o.crop_height)
             except Exception as exc:
-                problems.append(f"textloc: error: {printable(shown)}: writing crops failed: {_one_line(exc)}")
+                problems.append(f"textloc: error: {printable(shown)}: writing crops failed: {one_line(exc)}")
         if o.draw:
-            from .cli import _draw, _draw_name
+            from ._files import draw_regions, output_name
 
             if names is not None:
                 name = names.drawing(path)
             else:  # (the extension is the final name's: the format the drawing is encoded in)
-                name = f".textloc-{secrets.token_hex(6)}-{_draw_name(path, set())}"
+                name = f".textloc-{secrets.token_hex(6)}-{output_name(path, set())}"
                 files.append(("draw", name))
             try:
-                _draw(img, regions, os.path.join(o.draw, name))
+                draw_regions(img, regions, os.path.join(o.draw, name))
             except Exception as exc:
-                problems.append(f"textloc: error: {printable(shown)}: drawing failed: {_one_line(exc)}")
+                problems.append(f"textloc: error: {printable(shown)}: drawing failed: {one_line(exc)}")
         return Outcome(shown, path, rec, line, summary=summary, problems=tuple(problems), files=tuple(files))
 
 
@@ -419,7 +419,7 @@ def detect_many(paths, *, client=None, preset: str = "default", max_side=None, m
     ----------
     paths : iterable of str
         Image files, folders (their images, recursively) and glob patterns, as ``textloc detect`` takes
-        them (:func:`textloc.cli.expand_paths`).  The workers read the files themselves: the paths must
+        them (:func:`textloc._files.expand_paths`).  The workers read the files themselves: the paths must
         name the same files on every worker (a shared file system).
     client : distributed.Client or str, optional
         The cluster (a client, or a scheduler's address such as ``"tcp://10.0.0.5:8786"``).  Default:
@@ -450,7 +450,7 @@ def detect_many(paths, *, client=None, preset: str = "default", max_side=None, m
     keeps it for the following ones.  Raises :class:`ExtraUnavailable` without ``dask.distributed``
     (``pip install '.[dask]'``).
     """
-    from .cli import expand_paths
+    from ._files import expand_paths
 
     _dask()
     if isinstance(paths, (str, os.PathLike)):
