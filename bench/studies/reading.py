@@ -376,7 +376,7 @@ def xyxy(boxes):
 
 def own_crop_reads(recognizer, img, sample, care):
     """``{k: text}``: ``recognizer`` on ``textloc.extract`` of ground-truth word ``k``'s quad."""
-    from textloc.extract import extract
+    from textloc.extraction import extract
 
     crops = [extract(img, sample.quads[k], height=recognizer.height) for k in care]
     return dict(zip(care, (t for t, _ in recognizer.recognize(crops)))) if crops else {}
@@ -689,7 +689,7 @@ def _run(args, info, work, t_run, load_start):
 def recognizer_cost(systems, sets, repeats):
     """Report lines: each TextReader recognizer's time on one and on four copies of a fixed line-like crop
     (the first ground-truth word of the first image, widened to the 320:48 shape of PP-OCRv5's input)."""
-    from textloc.extract import extract
+    from textloc.extraction import extract
 
     sample = sets[0][1][0][0]
     img = load_bgr(sample.image)
@@ -726,7 +726,7 @@ def recognizer_cost(systems, sets, repeats):
 def save_crops(folder, ds, recs, items, imgs, recognizer, n):
     """The line crops (as TextReader extracted them; for a word not detected, the word in its surroundings) of the
     first ``n`` misses per cause, for looking at."""
-    from textloc.extract import extract
+    from textloc.extraction import extract
 
     folder.mkdir(parents=True, exist_ok=True)
     shown = {c: 0 for c in CAUSES}
