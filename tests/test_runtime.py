@@ -1,4 +1,5 @@
-"""The one owner of the Taichi runtime (tikernels/_runtime.py)."""
+"""The one owner of the Taichi runtime (tikernels/_runtime.py), its launch fast path (_launch.py),
+thread pinning (_pinning.py) and front-end patches (_frontend.py)."""
 
 import os
 import subprocess
@@ -101,7 +102,7 @@ def test_no_pinning_with_fewer_threads_than_cpus():
 
 
 def test_pinning_is_all_or_none(monkeypatch):
-    from tikernels import _runtime
+    from tikernels import _pinning
 
     cpus = sorted(os.sched_getaffinity(0))
     if len(cpus) < 2:
@@ -113,14 +114,14 @@ def test_pinning_is_all_or_none(monkeypatch):
         if len(calls) == 2:
             raise PermissionError("not allowed")
 
-    monkeypatch.setattr(_runtime.os, "sched_setaffinity", setaff)
+    monkeypatch.setattr(_pinning.os, "sched_setaffinity", setaff)
     threads = list(range(100, 100 + len(cpus) + 3))
-    assert _runtime._pin_workers(threads, len(cpus)) == ()
+    assert _pinning._pin_workers(threads, len(cpus)) == ()
     # the first pool thread was pinned, the second refused: the first is given all the CPUs back
     assert calls[:2] == [(threads[3], {cpus[0]}), (threads[4], {cpus[1]})]
     assert calls[2:] == [(threads[3], set(cpus))]
     calls.clear()
-    assert _runtime._pin_workers(threads, len(cpus) - 1) == () and calls == []  # not one thread per CPU
+    assert _pinning._pin_workers(threads, len(cpus) - 1) == () and calls == []  # not one thread per CPU
 
 
 def test_pinning_off_from_environment():
@@ -168,7 +169,7 @@ def _demo_kernel():
 def test_fast_launch_equals_taichi_path_and_falls_back():
     """After its first (Taichi) call a kernel launches through the fast path: same results as
     Taichi's own ``kernel(*args)``; arguments of another kind go through Taichi again."""
-    from tikernels._runtime import launch
+    from tikernels._launch import launch
 
     k = _demo_kernel()
 
@@ -207,7 +208,7 @@ def test_fast_launch_reuses_its_context_and_sets_what_changed():
     """The fast path keeps one launch context and sets only the arguments that differ from the
     previous launch: every launch must still see its own arrays (also one at the address of the
     previous, with another shape) and scalars."""
-    from tikernels._runtime import launch
+    from tikernels._launch import launch
 
     k = _demo_kernel()
 
@@ -232,7 +233,8 @@ def test_fast_launch_reuses_its_context_and_sets_what_changed():
 
 
 def test_kernels_the_fast_path_does_not_cover_go_through_taichi():
-    from tikernels._runtime import launch, ti_module
+    from tikernels._launch import launch
+    from tikernels._runtime import ti_module
 
     ti = ti_module()
     tikernels.init()
@@ -263,9 +265,10 @@ def _functions_in(module):
     return seen
 
 
-@pytest.mark.parametrize("name", ["_candidates", "_labeling", "_morphology", "_swar", "_wavelet", "_runtime"])
+@pytest.mark.parametrize("name", ["_candidates", "_labeling", "_morphology", "_swar", "_wavelet", "_runtime",
+                                  "_frontend"])
 def test_frontend_source_lookup_equals_inspect(name):
-    # the faster front end must hand Taichi the lines inspect would (tikernels._runtime._block_lines;
+    # the faster front end must hand Taichi the lines inspect would (tikernels._frontend._block_lines;
     # inspect may add comment lines after the last statement, which no parse sees) and the
     # textwrap.fill of each line (_fill)
     import ast
@@ -274,17 +277,17 @@ def test_frontend_source_lookup_equals_inspect(name):
     import textwrap
     import types
 
-    from tikernels import _runtime
+    from tikernels import _frontend
 
     module = importlib.import_module(f"tikernels.{name}")
     codes = [c for c in _functions_in(module) if c.co_name not in ("<lambda>", "<genexpr>", "<listcomp>")
              and not c.co_name.startswith("<")]
     assert len(codes) > 8
-    lookup = _runtime._block_lines(lambda obj: pytest.fail(f"fallback used for {obj}"))
+    lookup = _frontend._block_lines(lambda obj: pytest.fail(f"fallback used for {obj}"))
     for code in codes:
         # both ways of finding the last line (code positions on Python 3.11+, the syntax tree on 3.10)
-        last = _runtime._last_line(code)
-        assert last is None or last == _runtime._block_ends(code.co_filename)[code.co_firstlineno], code.co_name
+        last = _frontend._last_line(code)
+        assert last is None or last == _frontend._block_ends(code.co_filename)[code.co_firstlineno], code.co_name
         lines, first = lookup(types.SimpleNamespace(__code__=code))
         ref_lines, ref_first = inspect.getsourcelines(code)
         assert first == ref_first, code.co_name
@@ -293,4 +296,4 @@ def test_frontend_source_lookup_equals_inspect(name):
         assert ast.dump(ast.parse(textwrap.dedent("".join(lines)))) == ast.dump(
             ast.parse(textwrap.dedent("".join(ref_lines)))), code.co_name
         for line in ref_lines + ["\t x\n", "x\r\n", "  \n", "x" * 10000 + "\n"]:
-            assert _runtime._fill(line, tabsize=4, width=9999) == textwrap.fill(line, tabsize=4, width=9999)
+            assert _frontend._fill(line, tabsize=4, width=9999) == textwrap.fill(line, tabsize=4, width=9999)

@@ -8,17 +8,15 @@ Taichi keeps a single runtime per process; it is not thread-safe, and a second
   with compatible arguments return the same :class:`RuntimeInfo`).
 * :func:`ti_module` returns the imported ``taichi`` module, importing it on
   first use with its banner sent to stderr (it would corrupt piped stdout),
-  and with Taichi's network version check disabled.
+  with Taichi's network version check disabled, and with the front-end
+  patches of :mod:`tikernels._frontend` applied.
 * :data:`LOCK` serialises every kernel launch: callers from many threads get
   the serial results.
-* :func:`launch` runs a kernel's first call through Taichi and the later ones
-  through :class:`_FastLaunch` (the same C++ launch with the argument handling
-  done once): ~25 us a launch instead of ~130 us.
-* Taichi's pool threads are pinned one per CPU (:func:`_pin_workers`, on
+* :func:`launch` (from :mod:`tikernels._launch`, re-exported here) runs a
+  kernel's first call through Taichi and the later ones through the fast path.
+* Taichi's pool threads are pinned one per CPU (:mod:`tikernels._pinning`, on
   Linux; ``TEXTLOC_PIN_THREADS=0`` or ``init(pin_threads=False)`` turns it
-  off): the pool hands a loop's chunks to whichever worker asks first, and
-  unpinned the second worker often came too late for any chunk (both had last
-  run on one CPU), so one thread did all the work.
+  off; on by default, chosen by docs/studies/runtime-thread-pinning.md).
 * Taichi builds a field tree (``ti.init``, ``FieldsBuilder.finalize``) only on
   the thread that called ``ti.init``; on any other thread it raises and the
   next call crashes the process.  So the runtime lives on one daemon thread of
@@ -32,18 +30,15 @@ from __future__ import annotations
 
 import atexit
 import contextlib
-import ctypes
 import dataclasses
 import functools
-import linecache
 import queue
 import os
 import sys
-import textwrap
 import threading
-import types
 
-import numpy as np
+from ._frontend import _fast_getframeinfo, _faster_frontend
+from ._pinning import _pin_workers, _thread_ids
 
 __all__ = ["RuntimeInfo", "init", "is_initialized", "runtime_info", "ti_module", "launch", "LOCK",
            "on_runtime_thread"]
@@ -119,7 +114,7 @@ class RuntimeInfo:
         Version string of the imported taichi package.
     pinned_cpus : tuple of int
         CPU of each pool thread, in the pool's order, when they were pinned
-        (:func:`_pin_workers`); empty when not.
+        (:func:`tikernels._pinning._pin_workers`); empty when not.
     """
 
     num_threads: int
@@ -159,161 +154,6 @@ def ti_module():
     return _TI
 
 
-def _frame_line(frame) -> str:
-    """The source line a frame is executing ('' if unknown), as ``inspect.getframeinfo`` finds it."""
-    return linecache.getline(frame.f_code.co_filename, frame.f_lineno, frame.f_globals)
-
-
-@contextlib.contextmanager
-def _fast_getframeinfo():
-    """While taichi is imported: ``inspect.getframeinfo(frame)`` reads the frame's one line
-    through linecache.  Each ``@ti.kernel`` / ``@ti.func`` taichi defines at import asks it
-    for the decorating frame's line (``kernel_impl._inside_class``), and the standard one
-    scans ``sys.modules`` for the frame's module every time: import 0.21 s -> 0.13 s."""
-    import inspect
-
-    orig = inspect.getframeinfo
-
-    def getframeinfo(frame, context=1):
-        if context != 1 or not inspect.isframe(frame):
-            return orig(frame, context)
-        line = _frame_line(frame)
-        return inspect.Traceback(frame.f_code.co_filename, frame.f_lineno, frame.f_code.co_name,
-                                 [line] if line else None, 0 if line else None)
-
-    inspect.getframeinfo = getframeinfo
-    try:
-        yield
-    finally:
-        inspect.getframeinfo = orig
-
-
-def _faster_frontend():
-    """Make Taichi's Python front end cheaper; it runs at a process's first launch of each kernel
-    even when the offline cache holds the kernel's compiled code.
-
-    Measured on the first ``detect()`` of a 640x480 photo with a warm cache: 1.75 s -> 1.32 s.
-    Taichi 1.7.4 is its final release, so these patches of its internals stay valid.
-
-    * The debug string Taichi attaches to every AST node, used only in error messages, was a
-      caret-underlined, text-wrapped source excerpt; now file, line and function.
-    * Taichi looks up a ``ti.func``'s source again at each call site through ``inspect`` (which
-      scans ``sys.modules`` every time); the source of a code object does not change: memoised.
-      A function's lines end where its code positions (or its file's syntax tree) say
-      (:func:`_block_lines`) rather than where ``inspect``'s tokenizer finds, and each line's
-      ``textwrap.fill(line, tabsize=4, width=9999)`` is its right-stripped self when it is
-      shorter and holds no tab or other special whitespace (:func:`_fill`): ~40 ms less on the
-      first ``detect()``.
-    * Every ``@ti.kernel`` asks ``inspect.getframeinfo`` for the decorating frame's source line
-      (is it a class body?), which scans ``sys.modules`` too; the line is read directly.
-    """
-    from taichi.lang.ast import ast_transformer_utils as atu
-
-    def get_pos_info(self, node):
-        return f'File "{self.file}", line {node.lineno + self.lineno_offset}, in {self.func.func.__name__}:\n'
-
-    atu.ASTTransformerContext.get_pos_info = get_pos_info
-
-    from taichi.lang import kernel_impl
-
-    kernel_impl.getsourcelines = _memo_by_code(_block_lines(kernel_impl.getsourcelines))
-    kernel_impl.getsourcefile = _memo_by_code(kernel_impl.getsourcefile)
-    kernel_impl.textwrap = types.SimpleNamespace(fill=_fill, dedent=textwrap.dedent)
-
-    patterns = kernel_impl._KERNEL_CLASS_STACKFRAME_STMT_RES
-
-    def _inside_class(level_of_class_stackframe):
-        # what taichi's own does (is the decorated function's frame at a "class" / "@data_oriented"
-        # line?), reading that one line through linecache instead of inspect.getframeinfo, which
-        # scans sys.modules for the frame's module at every @ti.kernel
-        try:
-            line = _frame_line(sys._getframe(level_of_class_stackframe)).strip()
-        except ValueError:  # no frame that deep
-            return False
-        return any(p.match(line) for p in patterns)
-
-    kernel_impl._inside_class = _inside_class
-
-
-def _fill(text, **kw):
-    """``textwrap.fill(text, **kw)``; for Taichi's ``tabsize=4, width=9999`` on a source line shorter
-    than the width with no tab or other whitespace but spaces (and its final newline), that is the
-    line right-stripped."""
-    line = text[:-1] if text.endswith("\n") else text
-    if kw == _FILL_KW and len(line) < 9999 and not any(c in line for c in "\t\n\v\f\r"):
-        return line.rstrip(" ")
-    return textwrap.fill(text, **kw)
-
-
-_FILL_KW = {"tabsize": 4, "width": 9999}
-
-
-def _last_line(code) -> "int | None":
-    """Last source line of a function's code: the largest line any of its instructions (or of the
-    functions defined in it) spans (``co_positions``, Python 3.11+; None before)."""
-    positions = getattr(code, "co_positions", None)
-    if positions is None:
-        return None
-    ends = [end for _, end, _, _ in positions() if end is not None]
-    ends += [_last_line(c) or 0 for c in code.co_consts if isinstance(c, types.CodeType)]
-    return max(ends, default=None)
-
-
-@functools.lru_cache(maxsize=None)
-def _block_ends(filename: str) -> dict:
-    """First line (of its first decorator, as ``co_firstlineno``) -> last line of every function
-    defined in ``filename``, from its syntax tree; empty if the file cannot be read or parsed."""
-    import ast
-
-    try:
-        tree = ast.parse("".join(linecache.getlines(filename)))
-    except (SyntaxError, ValueError):
-        return {}
-    ends = {}
-    todo = list(tree.body)  # statements only (functions are statements): a tenth of ast.walk's nodes
-    while todo:
-        node = todo.pop()
-        if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
-            first = node.decorator_list[0].lineno if node.decorator_list else node.lineno
-            ends[first] = node.end_lineno
-        for field in ("body", "orelse", "finalbody", "handlers", "cases"):
-            todo.extend(getattr(node, field, ()))
-    return ends
-
-
-def _block_lines(fallback):
-    """``getsourcelines(function)`` as ``(lines, first line number)``, the last line from the code
-    object (:func:`_last_line`) or else the file's syntax tree (:func:`_block_ends`): the lines
-    ``inspect`` returns but for comment lines after the last statement, which Taichi does not
-    read (it parses the lines into a tree); ``fallback`` for anything else."""
-
-    def getsourcelines(obj):
-        code = getattr(obj, "__code__", None)
-        if code is not None:
-            end = _last_line(code) or _block_ends(code.co_filename).get(code.co_firstlineno)
-            lines = linecache.getlines(code.co_filename)
-            if end is not None and code.co_firstlineno <= end <= len(lines):
-                return lines[code.co_firstlineno - 1 : end], code.co_firstlineno
-        return fallback(obj)
-
-    return getsourcelines
-
-
-def _memo_by_code(fn):
-    cache = {}
-
-    @functools.wraps(fn)
-    def wrapper(obj):
-        key = getattr(obj, "__code__", None)
-        if key is None:
-            return fn(obj)
-        if key not in cache:
-            cache[key] = fn(obj)
-        return cache[key]
-
-    return wrapper
-
-
 def is_initialized() -> bool:
     """Whether :func:`init` has started the runtime in this process."""
     return _INFO is not None
@@ -322,59 +162,6 @@ def is_initialized() -> bool:
 def runtime_info() -> RuntimeInfo:
     """The :class:`RuntimeInfo` of the running runtime, starting it with defaults if needed."""
     return _INFO if _INFO is not None else init()
-
-
-def _thread_ids() -> "list[int]":
-    """Ids of this process's threads (Linux: ``/proc/self/task``; empty elsewhere)."""
-    try:
-        return [int(t) for t in os.listdir("/proc/self/task")]
-    except OSError:
-        return []
-
-
-def _pin_workers(new_threads, num_threads: int) -> tuple:
-    """Pin Taichi's CPU pool threads one per CPU; returns their CPUs, or ``()`` when not pinned.
-
-    ``new_threads`` are the threads ``ti.init`` started; the pool's are the
-    last ``num_threads`` of them (taichi 1.7.4 makes its pool last, after its
-    compilation threads).  Pool thread ``k`` goes to the ``k``-th CPU this
-    process may run on.  Nothing is pinned unless the pool has one thread per
-    such CPU (two or more): with fewer, every process would crowd the same
-    first CPUs (``TEXTLOC_NUM_THREADS=2`` in four processes on an 8-CPU
-    machine), and there are idle CPUs for a late worker anyway; nor where
-    ``os.sched_setaffinity`` is missing or fails.
-
-    Why: the pool gives a parallel loop's chunks to whichever worker asks
-    first (``ThreadPool::run``), and ``candidate_regions`` has one chunk per
-    thread.  Unpinned, the second worker often came too late for a chunk (after
-    200 ``detect()`` calls both had last run on CPU 0: woken on one CPU, as far
-    as we can tell) and one thread did all the work: on the 2-vCPU
-    machine of ``bench/RESULTS.md``, ``detect()`` medians over the 200
-    MSRA-TD500 test images at 640 px, 8 alternating rounds in one process,
-    unpinned 2.97-3.90 ms (median 3.36), pinned 2.89-2.99 ms (median 2.94);
-    a 1 ms busy host loop before each ``candidate_regions`` call made it 1.8
-    instead of 1.05 ms unpinned.
-    """
-    if num_threads < 2 or len(new_threads) < num_threads or not hasattr(os, "sched_setaffinity"):
-        return ()
-    try:
-        cpus = sorted(os.sched_getaffinity(0))
-        if num_threads != len(cpus):
-            return ()
-        workers = sorted(new_threads)[-num_threads:]
-    except OSError:
-        return ()
-    done = []
-    try:
-        for tid, cpu in zip(workers, cpus):
-            os.sched_setaffinity(tid, {cpu})
-            done.append(tid)
-    except OSError:  # all or none: free the threads already pinned
-        for tid in done:
-            with contextlib.suppress(OSError):
-                os.sched_setaffinity(tid, set(cpus))
-        return ()
-    return tuple(cpus)
 
 
 def init(*, num_threads: int | None = None, cache_dir: str | os.PathLike | None = None,
@@ -389,7 +176,7 @@ def init(*, num_threads: int | None = None, cache_dir: str | os.PathLike | None 
     cache_dir : path-like, optional
         Offline kernel-cache directory (default :func:`default_cache_dir`).
     pin_threads : bool, optional
-        Pin the pool's threads one per CPU (:func:`_pin_workers`; Linux).
+        Pin the pool's threads one per CPU (:func:`tikernels._pinning._pin_workers`; Linux).
         Default: on, unless ``$TEXTLOC_PIN_THREADS`` is ``0``.
 
     Returns
@@ -477,153 +264,6 @@ def init(*, num_threads: int | None = None, cache_dir: str | os.PathLike | None 
         return _INFO
 
 
-def launch(kernel, *args):
-    """Run a Taichi kernel under :data:`LOCK`, starting the runtime first if needed.
-
-    The first call goes through Taichi (which checks the arguments, compiles or
-    loads the kernel); it leaves a :class:`_FastLaunch` on the kernel that
-    later calls with arguments of the same kinds use instead: ~25 us a launch
-    rather than ~130 us (Taichi's Python-side argument handling).
-    """
-    with LOCK:
-        if _INFO is None:
-            init()
-        fast = getattr(kernel, "_tikernels_fast", None)  # None: not tried yet; False: not eligible
-        if fast and fast.accepts(args):
-            return fast(args)
-        ret = kernel(*args)
-        if fast is None:
-            kernel._tikernels_fast = _FastLaunch.build(kernel, args) or False
-        return ret
-
-
-def _address(a: np.ndarray) -> int:
-    """``a.ctypes.data`` in a third of its time (~1 instead of ~3 us); read-only arrays, which
-    ``from_buffer`` refuses, take the slow way."""
-    try:
-        return ctypes.addressof(ctypes.c_char.from_buffer(a))
-    except (TypeError, ValueError):
-        return a.ctypes.data
-
-
-class _FastLaunch:
-    """Launch one compiled instance of a Taichi kernel with what Taichi's ``Kernel.launch_kernel``
-    does for C-contiguous NumPy arrays and Python ints / floats, and nothing else.
-
-    :meth:`build` returns a plan only for kernels whose arguments are all such arrays and
-    scalars and whose return value is none or one int / float; :meth:`accepts` checks that
-    the arrays have the dtype, number of dimensions and element shape (the trailing
-    dimensions of a vector-typed array) of the call the plan was built from
-    (so the same compiled instance applies), are C-contiguous NumPy arrays, and that the
-    scalars are ints / floats: anything else goes through Taichi.  Values are not
-    range-checked here: every public function validates its inputs before launching.
-
-    One launch context is kept and reused (calls are serialised by :data:`LOCK`): an
-    argument equal to the one set at the previous launch (an array at the same address with
-    the same size and shape, a scalar of the same value) is not set again.  Setting an array
-    costs ~5 us, a scalar ~1 us; ``detect()`` makes two launches with 7 and 2 arguments, of
-    which the label scratch, the kernels' parameters and often the buffers repeat.
-    """
-
-    __slots__ = ("t_kernel", "kinds", "arrays", "ret", "compiled", "ctx", "last")
-
-    def __init__(self, t_kernel, kinds, arrays, ret):
-        self.t_kernel = t_kernel
-        self.kinds = kinds  # per argument: ("array", element_dims) or ("int" | "uint" | "float",)
-        self.arrays = arrays  # per argument: (dtype, ndim, element shape) or None
-        self.ret = ret  # None, "int" or "float"
-        self.compiled = None  # (program, its compiled kernel data), looked up at the first call
-        self.ctx = None  # the launch context, made at the first call and reused
-        self.last = [None] * len(kinds)  # per argument: what the context holds
-
-    @classmethod
-    def build(cls, kernel, args):
-        from taichi.lang.enums import Layout
-        from taichi.lang.util import cook_dtype
-        from taichi.types import ndarray_type, primitive_types
-        from taichi.types.utils import is_signed
-
-        primal = getattr(kernel, "_primal", None)
-        if primal is None or primal.has_print or len(args) != len(primal.arguments):
-            return None
-        kinds, arrays = [], []
-        for a, spec in zip(args, primal.arguments):
-            needed = spec.annotation
-            if isinstance(needed, ndarray_type.NdarrayType):
-                if type(a) is not np.ndarray or needed.layout != Layout.AOS:
-                    return None
-                dt = needed.dtype
-                kinds.append(("array", 0 if dt is None or id(dt) in primitive_types.type_ids else dt.ndim))
-                edim = kinds[-1][1]
-                arrays.append((a.dtype, a.ndim, a.shape[a.ndim - edim :]))
-            elif id(needed) in primitive_types.integer_type_ids:
-                kinds.append(("int" if is_signed(cook_dtype(needed)) else "uint",))
-                arrays.append(None)
-            elif id(needed) in primitive_types.real_type_ids:
-                kinds.append(("float",))
-                arrays.append(None)
-            else:
-                return None
-        ret = None
-        if primal.return_type is not None:
-            rt = primal.return_type
-            if len(rt) != 1:
-                return None
-            if rt[0] in primitive_types.integer_types and is_signed(cook_dtype(rt[0])):
-                ret = "int"
-            elif rt[0] in primitive_types.real_types:
-                ret = "float"
-            else:
-                return None
-        key = primal.ensure_compiled(*args)
-        return cls(primal.compiled_kernels[key], tuple(kinds), tuple(arrays), ret)
-
-    def accepts(self, args) -> bool:
-        if len(args) != len(self.kinds):
-            return False
-        for a, kind, arr in zip(args, self.kinds, self.arrays):
-            if arr is not None:
-                if (type(a) is not np.ndarray or a.dtype != arr[0] or a.ndim != arr[1]
-                        or not a.flags.c_contiguous or a.shape[a.ndim - len(arr[2]) :] != arr[2]):
-                    return False
-            elif kind[0] == "float":
-                if not isinstance(a, (int, float)) or isinstance(a, bool):
-                    return False
-            elif type(a) is not int:
-                return False
-        return True
-
-    def __call__(self, args):
-        if self.compiled is None:
-            from taichi.lang import impl
-
-            prog = impl.get_runtime().prog  # one program per process (see init): both stay valid
-            self.compiled = (prog, prog.compile_kernel(prog.config(), prog.get_device_caps(), self.t_kernel))
-        prog, compiled = self.compiled
-        if self.ctx is None:
-            self.ctx = self.t_kernel.make_launch_context()
-        ctx, last = self.ctx, self.last
-        for i, (a, kind) in enumerate(zip(args, self.kinds)):
-            k = kind[0]
-            if k == "array":
-                held = (_address(a), a.nbytes, a.shape)
-                if held != last[i]:
-                    ctx.set_arg_external_array_with_shape((i,), held[0], held[1],
-                                                          a.shape[: a.ndim - kind[1]] if kind[1] else a.shape, 0)
-                    last[i] = held
-            else:
-                held = (type(a), a)
-                if held != last[i]:
-                    if k == "int":
-                        ctx.set_arg_int((i,), a)
-                    elif k == "uint":
-                        ctx.set_arg_uint((i,), a)
-                    else:
-                        ctx.set_arg_float((i,), float(a))
-                    last[i] = held
-        prog.launch_kernel(compiled, ctx)
-        if self.ret is None:
-            return None
-        # (taichi's runtime_ops.sync() also re-materializes root fields: nothing to do after a launch)
-        prog.synchronize()
-        return ctx.get_struct_ret_int((0,)) if self.ret == "int" else ctx.get_struct_ret_float((0,))
+# The launch fast path lives in tikernels._launch, which takes LOCK and init from this module:
+# imported last, when they exist (tikernels/__init__ imports this module first).
+from ._launch import launch  # noqa: E402
