@@ -19,7 +19,7 @@ from numpy.testing import assert_array_equal
 
 import tikernels
 from tikernels import reference as ref
-from tikernels._candidates import _mean_table, otsu_level
+from tikernels._candidates_thresholds import _mean_table, otsu_level
 
 HYP = settings(deadline=None, max_examples=50, derandomize=True, suppress_health_check=[HealthCheck.too_slow])
 
@@ -311,7 +311,7 @@ def test_image_errors(gray, exc, match):
 def test_otsu_near_ties_fall_back_to_the_exact_level(monkeypatch, rng):
     # tiny three-level images make D histograms with exactly tied partitions; the kernel
     # flags them and Python decides exactly (otsu_level), which must be exercised here
-    import tikernels._candidates as cand
+    import tikernels._candidates_plan as cand  # (where _run looks otsu_level up)
 
     calls = []
     real = cand.otsu_level
@@ -384,7 +384,7 @@ def test_candidate_regions_eight_images_and_one(rng):
 def test_candidate_regions_near_ties_fall_back_to_the_exact_level(monkeypatch, rng):
     # as test_otsu_near_ties_fall_back_to_the_exact_level: tiny three-level images whose D histogram
     # has exactly tied partitions (found with candidate_map), launched beside untied images
-    import tikernels._candidates as cand
+    import tikernels._candidates_plan as cand  # (where _run looks otsu_level up)
 
     calls = []
     real = cand.otsu_level

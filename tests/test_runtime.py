@@ -265,8 +265,8 @@ def _functions_in(module):
     return seen
 
 
-@pytest.mark.parametrize("name", ["_candidates", "_labeling", "_morphology", "_swar", "_wavelet", "_runtime",
-                                  "_frontend"])
+@pytest.mark.parametrize("name", ["_candidates_kernel", "_candidates_thresholds", "_bitrows", "_labeling",
+                                  "_morphology", "_swar", "_wavelet", "_runtime", "_frontend"])
 def test_frontend_source_lookup_equals_inspect(name):
     # the faster front end must hand Taichi the lines inspect would (tikernels._frontend._block_lines;
     # inspect may add comment lines after the last statement, which no parse sees) and the
@@ -282,7 +282,7 @@ def test_frontend_source_lookup_equals_inspect(name):
     module = importlib.import_module(f"tikernels.{name}")
     codes = [c for c in _functions_in(module) if c.co_name not in ("<lambda>", "<genexpr>", "<listcomp>")
              and not c.co_name.startswith("<")]
-    assert len(codes) > 8
+    assert len(codes) > 5
     lookup = _frontend._block_lines(lambda obj: pytest.fail(f"fallback used for {obj}"))
     for code in codes:
         # both ways of finding the last line (code positions on Python 3.11+, the syntax tree on 3.10)
