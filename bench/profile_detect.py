@@ -41,7 +41,7 @@ sys.path[:0] = [str(HERE), str(REPO)]
 from pipeline import DEFAULT_DATA, load_images  # noqa: E402
 
 import tikernels  # noqa: E402
-from tikernels import _launch, _runtime  # noqa: E402
+from tikernels import _runtime  # noqa: E402
 
 
 def launch_overhead(n=3000):
@@ -77,7 +77,9 @@ def detect_breakdown(imgs, repeats):
     t_launch = collections.defaultdict(float)
     t_call = collections.defaultdict(float)
     current = [None]
-    fast_call = _launch._FastLaunch.__call__
+    from tikernels._launch import _FastLaunch
+
+    fast_call = _FastLaunch.__call__
 
     def timed_launch(self, args):
         t0 = time.perf_counter()
@@ -99,7 +101,7 @@ def detect_breakdown(imgs, repeats):
     names = ("candidate_regions", "dwt_moments")
     for name in names:
         setattr(loc._ops, name, wrap(name, getattr(loc._ops, name)))
-    _launch._FastLaunch.__call__ = timed_launch
+    _FastLaunch.__call__ = timed_launch
     try:
         for img in imgs:
             loc.detect(img)
@@ -111,7 +113,7 @@ def detect_breakdown(imgs, repeats):
                 loc.detect(img)
         total = time.perf_counter() - t0
     finally:
-        _launch._FastLaunch.__call__ = fast_call
+        _FastLaunch.__call__ = fast_call
     n = repeats * len(imgs)
     rows = [(f"{name}: inside launches", t_launch[name] / n) for name in names]
     rows += [(f"{name}: host side", (t_call[name] - t_launch[name]) / n) for name in names]
