@@ -56,20 +56,6 @@ from ._swar import LANES, _macro, funcs
 __all__ = ["MAX_SEGMENTS", "kernels"]
 
 MAX_SEGMENTS = 8  # images per launch of candidate_regions
-
-#: The fused kernel's scalar arguments after its arrays ``src, dst, seg, runs, out``, in order.
-PARAMS = (
-    "NB",  # bands per segment
-    "NS",  # segments
-    "smooth",  # 0 none, 1 morph, 2 box
-    "phase",  # 1: pass 1, thresholds from its statistics, pass 2; 0: pass 2 with seg's t (after a near tie)
-    "d",  # the labelling's d (1: 8-connected)
-    "RBX",  # rows of a band's scratch region, the largest over segments
-    "NEX",  # grey elements per row, the largest over segments
-    "sr", "sc",  # smoothing rectangle
-    "er", "ec",  # structuring element of A and B
-    "magic",  # box_magic(sr * sc) for smooth="box", else 0
-)
 _MAX_BANDS = 16  # bands per launch, all segments together (rows of the sub-histogram field)
 
 # the chain's grey morphology ops on band regions: (source region, destination region, is max),
@@ -95,6 +81,13 @@ def _pixels_per_word(packed: bool) -> int:
 
 
 # ------------------------------------------------- compile-time helpers (plain Python)
+@_macro
+def fld(c, shift, bits):
+    """Bits shift .. shift + bits - 1 of the i64 c, as i32 (plain Python: runs at compile time)."""
+    ti = ti_module()
+    return ti.cast((c >> shift) & ((1 << bits) - 1), ti.i32)
+
+
 @_macro
 def band_rows(seg, b, NS, NB, BAND, sr, er, smooth, box):
     """``s, Y, H, W, cr, NE, HALO, RB, y0, y1, org, m0, m1, g0, g1`` of band b: its segment and
@@ -218,10 +211,11 @@ def _band_chain(f, BOX, MODE):
     diff_stats = _diff_stats(f, MODE)
 
     @ti.func
-    def band_chain(b: T, src: T, seg: T, NS: T, NB: T, BAND: T, NEX: T, sr: T, sc: T, er: T, ec: T, smooth: T,
-                   magic: T):
+    def band_chain(b: T, src: T, seg: T, c1: T, NS: T, NB: T, BAND: T, NEX: T, sr: T, er: T, smooth: T):
         s, Y, H, W, cr, NE, HALO, RB, y0, y1, org, m0, m1, g0, g1 = band_rows(
             seg, b, NS, NB, BAND, sr, er, smooth, BOX)  # region k row r at org + k * RB * NE + r * NE
+        sc = fld(c1, 8, 8)
+        ec = fld(c1, 24, 8)
         # rows each step must produce, from the end of the chain backwards (clipped)
         ae = er // 2
         a0 = ti.max(g0 - ae, 0)  # A1 = E(S), B1 = D(S)
@@ -237,7 +231,7 @@ def _band_chain(f, BOX, MODE):
         first = 3
         if ti.static(BOX):
             wsimd = ti.cast(seg[s, 262], i32)
-            sw.box_rows(src, Y, s0, s1, H, W, sr, sc, wsimd, magic, v16, b * (3 * NEX + 2 * PAD),
+            sw.box_rows(src, Y, s0, s1, H, W, sr, sc, wsimd, c1 >> 32, v16, b * (3 * NEX + 2 * PAD),
                         vf, org + RB * NE, NE)
         else:
             c0r = s0
@@ -355,10 +349,19 @@ def _make_fused(f, brows, BOX, MODE, LABEL, PACKED):
 
     @ti.kernel
     def fused(src: px2, dst: nd2, seg: ti.types.ndarray(dtype=i64, ndim=2), runs: runs_t, out: i32_2d,
-              NB: i32, NS: i32, smooth: i32, phase: i32, d: i32, RBX: i32, NEX: i32, sr: i32, sc: i32, er: i32,
-              ec: i32, magic: i64) -> i32:
-        # the launch parameters: see PARAMS; seg[s]: the threshold table (256), then Y, H, W, cr,
-        # cc, t given (fixed, or the second launch's), wsimd, t used (written)
+              c0: i64, c1: i64) -> i32:
+        # c0: NB[0:4] NS[4:8] smooth[8:10] phase[10:12] d[12:13] RBX[16:32] NEX[32:48]
+        # c1: sr[0:8] sc[8:16] er[16:24] ec[24:32] box_magic(sr * sc)[32:53]
+        # seg[s]: the threshold table (256), then Y, H, W, cr, cc, t given (fixed, or the second
+        # launch's), wsimd, t used (written)
+        NB = fld(c0, 0, 4)
+        NS = fld(c0, 4, 4)
+        smooth = fld(c0, 8, 2)
+        phase = fld(c0, 10, 2)
+        RBX = fld(c0, 16, 16)
+        NEX = fld(c0, 32, 16)
+        sr = fld(c1, 0, 8)
+        er = fld(c1, 16, 8)
         # uniform band strides (every segment's band layout fits in them; mirrors _plan)
         BAND = 4 * RBX * NEX + NEX + PAD
         NWX = (NEX * L + 63) >> 6
@@ -375,7 +378,7 @@ def _make_fused(f, brows, BOX, MODE, LABEL, PACKED):
         for it in range(NS * NB * 512):
             if it % 512 == 0 and (phase & 1) != 0:
                 b = it // 512
-                band_chain(b, src, seg, NS, NB, BAND, NEX, sr, sc, er, ec, smooth, magic)
+                band_chain(b, src, seg, c1, NS, NB, BAND, NEX, sr, er, smooth)
 
         # ------------------------------------- thresholds (serial, once per segment)
         ti.loop_config(serialize=True)
@@ -390,7 +393,7 @@ def _make_fused(f, brows, BOX, MODE, LABEL, PACKED):
 
         ret = 0  # the component count (with LABEL), -1 on a near tie
         if ti.static(LABEL):
-            label_all(dst, runs, out, out, d, False)
+            label_all(dst, runs, out, out, fld(c0, 12, 1), False)
             ret = out[0, 0]
         if tie[0] != 0:
             ret = -1

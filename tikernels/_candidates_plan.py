@@ -3,7 +3,7 @@
 :func:`_run` makes one launch of :func:`tikernels._candidates_kernel.kernels`' fused kernel
 over stacked images ("segments") and, on an Otsu near tie, decides those levels exactly and
 launches again.  :func:`_plan` (cached per shapes and options) lays the segments out: each
-band's scratch strides, the kernel's scalar arguments and the per-segment rows of its
+band's scratch strides, the kernel's bit-packed parameters and the per-segment rows of its
 ``seg`` argument.  Scratch grows by doubling (:func:`_kernels_for`); the ``seg`` buffer of
 each segment count is reused, so the launch keeps its address (an argument set again costs
 launch time).
@@ -43,10 +43,9 @@ def _kernels_for(need: int):
 
 @functools.lru_cache(maxsize=256)
 def _plan(shapes, closes, rows, opts, label_d, nthreads):
-    """``(seg, need, first, second)`` of a launch (see :func:`_run`); ``seg`` is the template of the
-    kernel's per-segment argument: per row the 256-entry threshold table, then ``Y, H, W, cr, cc, t
-    given, wsimd, t used``; ``first`` / ``second`` the scalar arguments (``PARAMS``) of the first
-    launch and of the second after a near tie."""
+    """``(seg, need, c0 without the phase, c1)`` of a launch (see :func:`_run`); ``seg`` is the
+    template of the kernel's per-segment argument: per row the 256-entry threshold table, then
+    ``Y, H, W, cr, cc, t given, wsimd, t used``."""
     sm, sr, sc, er, ec, mode, factor, tfix = opts
     ns = len(shapes)
     nb = max(1, min(nthreads, _MAX_BANDS // ns))
@@ -60,10 +59,10 @@ def _plan(shapes, closes, rows, opts, label_d, nthreads):
         nex = max(nex, _elems(w))
     bands = ns * nb
     need = max(bands * (4 * rbx * nex + nex + _pad()), 4 * bands * (3 * nex + 2 * _pad()))
+    c0 = nb | ns << 4 | sm << 8 | (label_d or 0) << 12 | rbx << 16 | nex << 32
     seg.flags.writeable = False
     magic = box_magic(sr * sc) if sm == 2 else 0
-    first = (nb, ns, sm, 1, label_d or 0, rbx, nex, sr, sc, er, ec, magic)
-    return seg, need, first, first[:3] + (0,) + first[4:]
+    return seg, need, c0, sr | sc << 8 | er << 16 | ec << 24 | magic << 32
 
 
 def _run(src, dst, shapes, closes, rows, opts, label_d, packed=False):
@@ -73,7 +72,7 @@ def _run(src, dst, shapes, closes, rows, opts, label_d, packed=False):
     ``packed``: ``dst`` words hold 64 pixels (one bit each), else 8 (a byte each).
     Returns ``(ts, count)``: the thresholds used and the component count (0 without labelling);
     call under LOCK."""
-    template, need, first, second = _plan(tuple(shapes), tuple(closes), tuple(rows), opts, label_d, _nbands())
+    template, need, c0, c1 = _plan(tuple(shapes), tuple(closes), tuple(rows), opts, label_d, _nbands())
     seg = _SEG.get(len(shapes))
     if seg is None:  # (one buffer per segment count, reused: the launch then keeps its address)
         seg = _SEG[len(shapes)] = np.empty_like(template)
@@ -85,7 +84,7 @@ def _run(src, dst, shapes, closes, rows, opts, label_d, packed=False):
     else:
         sc = _LabelScratch.fit(dst.shape[0], dst.shape[1] * _pixels_per_word(packed))
         runs, out = sc.runs, sc.out
-    count = int(launch(fused, src, dst, seg, runs, out, *first))
+    count = int(launch(fused, src, dst, seg, runs, out, c0 | 3 << 10, c1))
     if count < 0:  # an Otsu near tie: decide those levels exactly, then make the masks with them
         hist = np.empty(len(shapes) * 256, np.int64)
         launch(k.read_hist, hist)
@@ -94,7 +93,7 @@ def _run(src, dst, shapes, closes, rows, opts, label_d, packed=False):
             if seg[s, 263] < 0:
                 seg[s, 263] = min(max(math.floor(factor * otsu_level(hist[256 * s : 256 * (s + 1)])), 0), 255)
         seg[:, 261] = seg[:, 263]
-        count = int(launch(fused, src, dst, seg, runs, out, *second))
+        count = int(launch(fused, src, dst, seg, runs, out, c0 | 2 << 10, c1))
     return seg[:, 263].tolist(), count
 
 
