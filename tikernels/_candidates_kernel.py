@@ -53,7 +53,7 @@ from ._labeling import label_kernels as _label_kernels
 from ._runtime import on_runtime_thread, ti_module
 from ._swar import LANES, _macro, funcs
 
-__all__ = ["MAX_SEGMENTS", "kernels"]
+__all__ = ["MAX_SEGMENTS", "PARAMS", "kernels", "pack_params"]
 
 MAX_SEGMENTS = 8  # images per launch of candidate_regions
 _MAX_BANDS = 16  # bands per launch, all segments together (rows of the sub-histogram field)
@@ -80,11 +80,55 @@ def _pixels_per_word(packed: bool) -> int:
     return 64 if packed else 8
 
 
+#: The fused kernel's launch parameters, bit-packed into its two i64 arguments ``c0``, ``c1``
+#: (each kernel argument costs Python time at a launch: docs/studies/kernel-params.md):
+#: name -> (argument 0 or 1, first bit, width in bits; 0: the rest of the word, read as i64).
+PARAMS = {
+    "NB": (0, 0, 4),  # bands per segment
+    "NS": (0, 4, 4),  # segments (1 .. MAX_SEGMENTS)
+    "smooth": (0, 8, 2),  # 0 none, 1 morph, 2 box
+    "phase": (0, 10, 2),  # 1: pass 1, thresholds from its statistics, pass 2; 0: pass 2 with seg's t
+    "d": (0, 12, 1),  # the labelling's d (1: 8-connected)
+    "RBX": (0, 16, 16),  # rows of a band's scratch region, the largest over the segments
+    "NEX": (0, 32, 16),  # grey elements per row, the largest over the segments
+    "sr": (1, 0, 8),  # smoothing rectangle rows
+    "sc": (1, 8, 8),  # and columns
+    "er": (1, 16, 8),  # structuring element of A and B: rows
+    "ec": (1, 24, 8),  # and columns
+    "magic": (1, 32, 0),  # box_magic(sr * sc) with smooth="box", else 0
+}
+
+
+def pack_params(**values) -> tuple:
+    """``(c0, c1)``: the fused kernel's launch parameters ``values`` (one per name of
+    :data:`PARAMS`) at their places.
+
+    Examples
+    --------
+    >>> c0, c1 = pack_params(NB=2, NS=1, smooth=2, phase=1, d=1, RBX=300, NEX=20, sr=3, sc=4, er=1,
+    ...                      ec=5, magic=7)
+    >>> (c0 >> 16) & 0xFFFF, c1 >> 32
+    (300, 7)
+    >>> spans = sorted((w, s, s + (b or 63 - s)) for w, s, b in PARAMS.values())  # no overlaps
+    >>> all(a[0] != b[0] or a[2] <= b[1] for a, b in zip(spans, spans[1:])), max(e for _, _, e in spans)
+    (True, 63)
+    """
+    words = [0, 0]
+    for name, (word, shift, _) in PARAMS.items():
+        words[word] |= values[name] << shift
+    return words[0], words[1]
+
+
 # ------------------------------------------------- compile-time helpers (plain Python)
 @_macro
-def fld(c, shift, bits):
-    """Bits shift .. shift + bits - 1 of the i64 c, as i32 (plain Python: runs at compile time)."""
+def param(c0, c1, name):
+    """Kernel side of :data:`PARAMS`: the launch parameter ``name`` from ``c0`` / ``c1``, as i32
+    (the rest of the word, for a width of 0, as i64)."""
     ti = ti_module()
+    word, shift, bits = PARAMS[name]
+    c = c1 if word else c0
+    if bits == 0:
+        return c >> shift
     return ti.cast((c >> shift) & ((1 << bits) - 1), ti.i32)
 
 
@@ -211,11 +255,11 @@ def _band_chain(f, BOX, MODE):
     diff_stats = _diff_stats(f, MODE)
 
     @ti.func
-    def band_chain(b: T, src: T, seg: T, c1: T, NS: T, NB: T, BAND: T, NEX: T, sr: T, er: T, smooth: T):
+    def band_chain(b: T, src: T, seg: T, c0: T, c1: T, NS: T, NB: T, BAND: T, NEX: T, sr: T, er: T, smooth: T):
         s, Y, H, W, cr, NE, HALO, RB, y0, y1, org, m0, m1, g0, g1 = band_rows(
             seg, b, NS, NB, BAND, sr, er, smooth, BOX)  # region k row r at org + k * RB * NE + r * NE
-        sc = fld(c1, 8, 8)
-        ec = fld(c1, 24, 8)
+        sc = param(c0, c1, "sc")
+        ec = param(c0, c1, "ec")
         # rows each step must produce, from the end of the chain backwards (clipped)
         ae = er // 2
         a0 = ti.max(g0 - ae, 0)  # A1 = E(S), B1 = D(S)
@@ -231,8 +275,8 @@ def _band_chain(f, BOX, MODE):
         first = 3
         if ti.static(BOX):
             wsimd = ti.cast(seg[s, 262], i32)
-            sw.box_rows(src, Y, s0, s1, H, W, sr, sc, wsimd, c1 >> 32, v16, b * (3 * NEX + 2 * PAD),
-                        vf, org + RB * NE, NE)
+            sw.box_rows(src, Y, s0, s1, H, W, sr, sc, wsimd, param(c0, c1, "magic"), v16,
+                        b * (3 * NEX + 2 * PAD), vf, org + RB * NE, NE)
         else:
             c0r = s0
             c1r = s1
@@ -350,18 +394,16 @@ def _make_fused(f, brows, BOX, MODE, LABEL, PACKED):
     @ti.kernel
     def fused(src: px2, dst: nd2, seg: ti.types.ndarray(dtype=i64, ndim=2), runs: runs_t, out: i32_2d,
               c0: i64, c1: i64) -> i32:
-        # c0: NB[0:4] NS[4:8] smooth[8:10] phase[10:12] d[12:13] RBX[16:32] NEX[32:48]
-        # c1: sr[0:8] sc[8:16] er[16:24] ec[24:32] box_magic(sr * sc)[32:53]
-        # seg[s]: the threshold table (256), then Y, H, W, cr, cc, t given (fixed, or the second
-        # launch's), wsimd, t used (written)
-        NB = fld(c0, 0, 4)
-        NS = fld(c0, 4, 4)
-        smooth = fld(c0, 8, 2)
-        phase = fld(c0, 10, 2)
-        RBX = fld(c0, 16, 16)
-        NEX = fld(c0, 32, 16)
-        sr = fld(c1, 0, 8)
-        er = fld(c1, 16, 8)
+        # c0, c1: the launch parameters (PARAMS); seg[s]: the threshold table (256), then Y, H, W,
+        # cr, cc, t given (fixed, or the second launch's), wsimd, t used (written)
+        NB = param(c0, c1, "NB")
+        NS = param(c0, c1, "NS")
+        smooth = param(c0, c1, "smooth")
+        phase = param(c0, c1, "phase")
+        RBX = param(c0, c1, "RBX")
+        NEX = param(c0, c1, "NEX")
+        sr = param(c0, c1, "sr")
+        er = param(c0, c1, "er")
         # uniform band strides (every segment's band layout fits in them; mirrors _plan)
         BAND = 4 * RBX * NEX + NEX + PAD
         NWX = (NEX * L + 63) >> 6
@@ -378,7 +420,7 @@ def _make_fused(f, brows, BOX, MODE, LABEL, PACKED):
         for it in range(NS * NB * 512):
             if it % 512 == 0 and (phase & 1) != 0:
                 b = it // 512
-                band_chain(b, src, seg, c1, NS, NB, BAND, NEX, sr, er, smooth)
+                band_chain(b, src, seg, c0, c1, NS, NB, BAND, NEX, sr, er, smooth)
 
         # ------------------------------------- thresholds (serial, once per segment)
         ti.loop_config(serialize=True)
@@ -393,7 +435,7 @@ def _make_fused(f, brows, BOX, MODE, LABEL, PACKED):
 
         ret = 0  # the component count (with LABEL), -1 on a near tie
         if ti.static(LABEL):
-            label_all(dst, runs, out, out, fld(c0, 12, 1), False)
+            label_all(dst, runs, out, out, param(c0, c1, "d"), False)
             ret = out[0, 0]
         if tie[0] != 0:
             ret = -1

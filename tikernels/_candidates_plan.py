@@ -3,8 +3,9 @@
 :func:`_run` makes one launch of :func:`tikernels._candidates_kernel.kernels`' fused kernel
 over stacked images ("segments") and, on an Otsu near tie, decides those levels exactly and
 launches again.  :func:`_plan` (cached per shapes and options) lays the segments out: each
-band's scratch strides, the kernel's bit-packed parameters and the per-segment rows of its
-``seg`` argument.  Scratch grows by doubling (:func:`_kernels_for`); the ``seg`` buffer of
+band's scratch strides, the kernel's packed parameters
+(:data:`tikernels._candidates_kernel.PARAMS`) and the per-segment rows of its ``seg``
+argument.  Scratch grows by doubling (:func:`_kernels_for`); the ``seg`` buffer of
 each segment count is reused, so the launch keeps its address (an argument set again costs
 launch time).
 """
@@ -14,7 +15,7 @@ import math
 
 import numpy as np
 
-from ._candidates_kernel import _MAX_BANDS, _halo, _pixels_per_word
+from ._candidates_kernel import _MAX_BANDS, _halo, _pixels_per_word, pack_params
 from ._candidates_kernel import kernels as _kernels
 from ._candidates_thresholds import _mean_table, _otsu_table, otsu_level
 from ._labeling import _Scratch as _LabelScratch
@@ -43,9 +44,10 @@ def _kernels_for(need: int):
 
 @functools.lru_cache(maxsize=256)
 def _plan(shapes, closes, rows, opts, label_d, nthreads):
-    """``(seg, need, c0 without the phase, c1)`` of a launch (see :func:`_run`); ``seg`` is the
-    template of the kernel's per-segment argument: per row the 256-entry threshold table, then
-    ``Y, H, W, cr, cc, t given, wsimd, t used``."""
+    """``(seg, need, first, second)`` of a launch (see :func:`_run`): ``seg`` is the template of the
+    kernel's per-segment argument (per row the 256-entry threshold table, then ``Y, H, W, cr, cc, t
+    given, wsimd, t used``), ``need`` its grey scratch elements, ``first`` / ``second`` its packed
+    parameters ``(c0, c1)`` for the first launch and for the second after a near tie."""
     sm, sr, sc, er, ec, mode, factor, tfix = opts
     ns = len(shapes)
     nb = max(1, min(nthreads, _MAX_BANDS // ns))
@@ -59,10 +61,10 @@ def _plan(shapes, closes, rows, opts, label_d, nthreads):
         nex = max(nex, _elems(w))
     bands = ns * nb
     need = max(bands * (4 * rbx * nex + nex + _pad()), 4 * bands * (3 * nex + 2 * _pad()))
-    c0 = nb | ns << 4 | sm << 8 | (label_d or 0) << 12 | rbx << 16 | nex << 32
     seg.flags.writeable = False
-    magic = box_magic(sr * sc) if sm == 2 else 0
-    return seg, need, c0, sr | sc << 8 | er << 16 | ec << 24 | magic << 32
+    params = dict(NB=nb, NS=ns, smooth=sm, d=label_d or 0, RBX=rbx, NEX=nex, sr=sr, sc=sc, er=er, ec=ec,
+                  magic=box_magic(sr * sc) if sm == 2 else 0)
+    return seg, need, pack_params(phase=1, **params), pack_params(phase=0, **params)
 
 
 def _run(src, dst, shapes, closes, rows, opts, label_d, packed=False):
@@ -72,7 +74,7 @@ def _run(src, dst, shapes, closes, rows, opts, label_d, packed=False):
     ``packed``: ``dst`` words hold 64 pixels (one bit each), else 8 (a byte each).
     Returns ``(ts, count)``: the thresholds used and the component count (0 without labelling);
     call under LOCK."""
-    template, need, c0, c1 = _plan(tuple(shapes), tuple(closes), tuple(rows), opts, label_d, _nbands())
+    template, need, first, second = _plan(tuple(shapes), tuple(closes), tuple(rows), opts, label_d, _nbands())
     seg = _SEG.get(len(shapes))
     if seg is None:  # (one buffer per segment count, reused: the launch then keeps its address)
         seg = _SEG[len(shapes)] = np.empty_like(template)
@@ -84,7 +86,7 @@ def _run(src, dst, shapes, closes, rows, opts, label_d, packed=False):
     else:
         sc = _LabelScratch.fit(dst.shape[0], dst.shape[1] * _pixels_per_word(packed))
         runs, out = sc.runs, sc.out
-    count = int(launch(fused, src, dst, seg, runs, out, c0 | 3 << 10, c1))
+    count = int(launch(fused, src, dst, seg, runs, out, *first))
     if count < 0:  # an Otsu near tie: decide those levels exactly, then make the masks with them
         hist = np.empty(len(shapes) * 256, np.int64)
         launch(k.read_hist, hist)
@@ -93,7 +95,7 @@ def _run(src, dst, shapes, closes, rows, opts, label_d, packed=False):
             if seg[s, 263] < 0:
                 seg[s, 263] = min(max(math.floor(factor * otsu_level(hist[256 * s : 256 * (s + 1)])), 0), 255)
         seg[:, 261] = seg[:, 263]
-        count = int(launch(fused, src, dst, seg, runs, out, c0 | 2 << 10, c1))
+        count = int(launch(fused, src, dst, seg, runs, out, *second))
     return seg[:, 263].tolist(), count
 
 
