@@ -36,6 +36,8 @@ one launch, optionally followed by their labelling.
 * ``t``: mean mode counts the entries of a table of sums it has passed, Otsu
   finds the level in float64 and flags near ties for Python
   (:mod:`tikernels._candidates_thresholds`).
+* The launch parameters (bands, segments, strides, element sizes...) are
+  bit-packed into two i64 arguments: :mod:`tikernels._candidates_params`.
 
 Each pass is a ``ti.func`` with ``ti.template()`` parameters called at one site:
 template arguments are passed by reference, so the kernel Taichi builds is the
@@ -48,12 +50,13 @@ import functools
 import types
 
 from ._bitrows import funcs as _bit_funcs
+from ._candidates_params import param
 from ._candidates_thresholds import _segment_threshold
 from ._labeling import label_kernels as _label_kernels
 from ._runtime import on_runtime_thread, ti_module
 from ._swar import LANES, _macro, funcs
 
-__all__ = ["MAX_SEGMENTS", "PARAMS", "kernels", "pack_params"]
+__all__ = ["MAX_SEGMENTS", "kernels"]
 
 MAX_SEGMENTS = 8  # images per launch of candidate_regions
 _MAX_BANDS = 16  # bands per launch, all segments together (rows of the sub-histogram field)
@@ -80,58 +83,7 @@ def _pixels_per_word(packed: bool) -> int:
     return 64 if packed else 8
 
 
-#: The fused kernel's launch parameters, bit-packed into its two i64 arguments ``c0``, ``c1``
-#: (each kernel argument costs Python time at a launch: docs/studies/kernel-params.md):
-#: name -> (argument 0 or 1, first bit, width in bits; 0: the rest of the word, read as i64).
-PARAMS = {
-    "NB": (0, 0, 4),  # bands per segment
-    "NS": (0, 4, 4),  # segments (1 .. MAX_SEGMENTS)
-    "smooth": (0, 8, 2),  # 0 none, 1 morph, 2 box
-    "phase": (0, 10, 2),  # 1: pass 1, thresholds from its statistics, pass 2; 0: pass 2 with seg's t
-    "d": (0, 12, 1),  # the labelling's d (1: 8-connected)
-    "RBX": (0, 16, 16),  # rows of a band's scratch region, the largest over the segments
-    "NEX": (0, 32, 16),  # grey elements per row, the largest over the segments
-    "sr": (1, 0, 8),  # smoothing rectangle rows
-    "sc": (1, 8, 8),  # and columns
-    "er": (1, 16, 8),  # structuring element of A and B: rows
-    "ec": (1, 24, 8),  # and columns
-    "magic": (1, 32, 0),  # box_magic(sr * sc) with smooth="box", else 0
-}
-
-
-def pack_params(**values) -> tuple:
-    """``(c0, c1)``: the fused kernel's launch parameters ``values`` (one per name of
-    :data:`PARAMS`) at their places.
-
-    Examples
-    --------
-    >>> c0, c1 = pack_params(NB=2, NS=1, smooth=2, phase=1, d=1, RBX=300, NEX=20, sr=3, sc=4, er=1,
-    ...                      ec=5, magic=7)
-    >>> (c0 >> 16) & 0xFFFF, c1 >> 32
-    (300, 7)
-    >>> spans = sorted((w, s, s + (b or 63 - s)) for w, s, b in PARAMS.values())  # no overlaps
-    >>> all(a[0] != b[0] or a[2] <= b[1] for a, b in zip(spans, spans[1:])), max(e for _, _, e in spans)
-    (True, 63)
-    """
-    words = [0, 0]
-    for name, (word, shift, _) in PARAMS.items():
-        words[word] |= values[name] << shift
-    return words[0], words[1]
-
-
 # ------------------------------------------------- compile-time helpers (plain Python)
-@_macro
-def param(c0, c1, name):
-    """Kernel side of :data:`PARAMS`: the launch parameter ``name`` from ``c0`` / ``c1``, as i32
-    (the rest of the word, for a width of 0, as i64)."""
-    ti = ti_module()
-    word, shift, bits = PARAMS[name]
-    c = c1 if word else c0
-    if bits == 0:
-        return c >> shift
-    return ti.cast((c >> shift) & ((1 << bits) - 1), ti.i32)
-
-
 @_macro
 def band_rows(seg, b, NS, NB, BAND, sr, er, smooth, box):
     """``s, Y, H, W, cr, NE, HALO, RB, y0, y1, org, m0, m1, g0, g1`` of band b: its segment and

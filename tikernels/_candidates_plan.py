@@ -4,7 +4,7 @@
 over stacked images ("segments") and, on an Otsu near tie, decides those levels exactly and
 launches again.  :func:`_plan` (cached per shapes and options) lays the segments out: each
 band's scratch strides, the kernel's packed parameters
-(:data:`tikernels._candidates_kernel.PARAMS`) and the per-segment rows of its ``seg``
+(:data:`tikernels._candidates_params.PARAMS`) and the per-segment rows of its ``seg``
 argument.  Scratch grows by doubling (:func:`_kernels_for`); the ``seg`` buffer of
 each segment count is reused, so the launch keeps its address (an argument set again costs
 launch time).
@@ -15,8 +15,9 @@ import math
 
 import numpy as np
 
-from ._candidates_kernel import _MAX_BANDS, _halo, _pixels_per_word, pack_params
+from ._candidates_kernel import _MAX_BANDS, _halo, _pixels_per_word
 from ._candidates_kernel import kernels as _kernels
+from ._candidates_params import pack_params
 from ._candidates_thresholds import _mean_table, _otsu_table, otsu_level
 from ._labeling import _Scratch as _LabelScratch
 from ._morphology import _blur_simd_block, _elems, _nbands, _pad
