@@ -13,7 +13,9 @@ fused Taichi kernel:
 
 * :mod:`tikernels._candidates_kernel`: the kernel (how it works: its docstring);
 * :mod:`tikernels._bitrows`: the binary closing on bit rows of its pass 2;
-* :mod:`tikernels._candidates_thresholds`: the mean-mode table, Otsu's exact level;
+* :mod:`tikernels._candidates_thresholds`: the mean-mode table, the kernel's threshold step,
+  Otsu's exact level;
+* :mod:`tikernels._candidates_params`: the layout of its packed launch parameters;
 * :mod:`tikernels._candidates_plan`: buffers, launch planning, :class:`PackedMask`.
 
 What was measured to choose the kernel's design: docs/studies/kernel-candidates.md.
