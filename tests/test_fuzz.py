@@ -501,8 +501,8 @@ def test_every_tikernels_entry_point_is_fuzzed():
     fuzzed = set(MORPH) | {"box_filter", "threshold", "absdiff", "candidate_map", "candidate_regions", "label",
                            "haar_dwt", "dwt_moments", "stroke_stats",
                            "PackedMask"}  # (PackedMask: candidate_regions(packed=True))
-    runtime = {"RuntimeInfo", "init", "is_initialized", "runtime_info", "MAX_SEGMENTS",
-               "STROKE_STATS"}  # not functions of arrays
+    runtime = {"RuntimeInfo", "init", "is_initialized", "runtime_info", "MAX_SEGMENTS", "check_environment",
+               "forked", "ForkedRuntimeError", "RuntimeSettingError", "STROKE_STATS"}  # not functions of arrays
     assert set(tikernels.__all__) - runtime <= fuzzed, set(tikernels.__all__) - runtime - fuzzed
     info = tikernels.runtime_info()
     for bad in ({"num_threads": 0}, {"num_threads": "2"}, {"num_threads": True}, {"cache_dir": 5}):

@@ -477,11 +477,13 @@ def _main(argv) -> int:
         return EXIT_INTERRUPTED
     except Exception as exc:
         from .errors import ConfigError, ModelError
-        from .recognizers import RecognizerUnavailable
+        from tikernels import RuntimeSettingError
 
         from .batch import ExtraUnavailable
+        from .recognizers import RecognizerUnavailable
 
-        if isinstance(exc, (RecognizerUnavailable, ExtraUnavailable, UsageError)):  # (an extra not installed too)
+        # a usage error: an option, an extra not installed, a bad TEXTLOC_* variable
+        if isinstance(exc, (RecognizerUnavailable, ExtraUnavailable, UsageError, RuntimeSettingError)):
             code = EXIT_USAGE
         elif isinstance(exc, ModelError):
             code = EXIT_MODEL

@@ -13,6 +13,7 @@ from ._ops import BACKENDS, get_ops, loader_for
 from .boxes import enclosing_rect, group_lines, nesting_mask, nms, pad_corners, pad_quad
 from .candidates import extract_candidates, oriented_box, oriented_corners
 from .config import Config
+from .errors import TextlocError
 from .layout import reading_order, resolve_lines, split_words
 from .model import ModelError, SVMModel
 
@@ -154,15 +155,29 @@ class TextLocalizer:
         self.model = model
         self.backend = backend
         self._loader = None
+        if backend != "reference":
+            import tikernels
+
+            tikernels.check_environment()  # (a bad TEXTLOC_NUM_THREADS is said now, not in a loader thread)
         if backend == "auto":
             self._loader = loader_for(_kernel_key(config), functools.partial(_warm_kernels, config=config))
         self._fixed = get_ops("reference" if backend == "auto" else backend)
 
     @property
     def _ops(self):
-        """The kernel calls of this call: Taichi's once loaded (``"auto"``), else the fixed backend's."""
+        """The kernel calls of this call: Taichi's once loaded (``"auto"``), else the fixed backend's.
+
+        In a process forked after the runtime started (Taichi's threads do not survive ``fork()``),
+        ``"auto"`` keeps to the reference calls, saying so once, and ``"taichi"`` raises
+        :class:`~textloc.errors.TextlocError` naming the start methods that work."""
         if self._loader is not None and self._loader.ready.is_set():
-            return get_ops("taichi")
+            if not _forked():
+                return get_ops("taichi")
+            _say_forked()
+        elif self.backend == "taichi" and _forked():
+            raise TextlocError("this process was forked after the Taichi runtime had started, and Taichi's threads "
+                               "do not survive fork(): use the 'spawn' or 'forkserver' start method of "
+                               "multiprocessing, or backend='auto' / 'reference'")
         return self._fixed
 
     def _called(self) -> None:
@@ -341,6 +356,26 @@ class TextLocalizer:
         elif self.backend == "taichi":
             _warm_kernels(self._fixed, config=self.config)
         return self
+
+
+def _forked() -> bool:
+    import sys
+
+    tk = sys.modules.get("tikernels")  # (never imported: never started, so never forked from a runtime)
+    return tk is not None and tk.forked()
+
+
+_SAID_FORKED = []
+
+
+def _say_forked() -> None:
+    if not _SAID_FORKED:
+        _SAID_FORKED.append(True)
+        import sys
+
+        print("textloc: this process was forked after the Taichi kernels had loaded: it uses the reference calls "
+              "(the same results, slower; the 'spawn' or 'forkserver' start method keeps the kernels)",
+              file=sys.stderr, flush=True)
 
 
 def _kernel_key(config: Config):

@@ -14,6 +14,7 @@ import ctypes
 import numpy as np
 
 from . import _runtime
+from ._process import refuse_if_forked
 from ._runtime import LOCK
 
 __all__ = ["launch"]
@@ -27,7 +28,10 @@ def launch(kernel, *args):
     later calls with arguments of the same kinds use instead, skipping Taichi's
     Python-side argument handling.
     """
+    refuse_if_forked()  # (before the lock: in a forked child it may be held by a thread that is gone)
     with LOCK:
+        if _runtime._CLOSING:
+            raise RuntimeError("the Taichi runtime was finalised: the interpreter is exiting")
         if _runtime._INFO is None:
             _runtime.init()
         fast = getattr(kernel, "_tikernels_fast", None)  # None: not tried yet; False: not eligible

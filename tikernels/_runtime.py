@@ -29,16 +29,16 @@ Importing ``tikernels`` does not import or start Taichi.
 from __future__ import annotations
 
 import atexit
-import contextlib
 import dataclasses
 import functools
 import queue
 import os
-import sys
 import threading
 
 from ._frontend import _fast_getframeinfo, _faster_frontend
 from ._pinning import _pin_workers, _thread_ids
+from ._process import (claim_cache, ensure_home, env_settings, mark_started, refuse_if_forked,
+                       stdout_of_this_thread_to_stderr)
 
 __all__ = ["RuntimeInfo", "init", "is_initialized", "runtime_info", "ti_module", "launch", "LOCK",
            "on_runtime_thread"]
@@ -53,6 +53,7 @@ _PIN: "bool | None" = None  # the pin_threads the runtime was started with
 
 _OWNER: "threading.Thread | None" = None
 _TASKS: "queue.SimpleQueue | None" = None
+_CLOSING = False  # set when the interpreter exits and the runtime is finalised: no more launches
 
 
 def _serve(tasks):
@@ -70,6 +71,7 @@ def _call_on_owner(fn, *args):
     global _OWNER, _TASKS
     if threading.current_thread() is _OWNER:
         return fn(*args)
+    refuse_if_forked()  # (a forked child has no owner thread: the call would wait forever)
     with LOCK:
         if _OWNER is None:
             _TASKS = queue.SimpleQueue()
@@ -146,7 +148,8 @@ def ti_module():
                 # Taichi takes a stdout that is not sys.__stdout__ (ours, redirected below) for a
                 # notebook's and then prints its kernel-print buffer after every launch (~6 us)
                 os.environ.setdefault("TI_ENABLE_PYBUF", "0")
-                with contextlib.redirect_stdout(sys.stderr), _fast_getframeinfo():
+                ensure_home()  # (Taichi aborts without one)
+                with stdout_of_this_thread_to_stderr(), _fast_getframeinfo():
                     import taichi
 
                 _faster_frontend()
@@ -188,7 +191,14 @@ def init(*, num_threads: int | None = None, cache_dir: str | os.PathLike | None 
     ValueError
         If ``num_threads`` is not a positive integer, or if the runtime is
         already running with a different explicit setting (a second
-        ``ti.init`` would invalidate every existing field, so it is refused).
+        ``ti.init`` would invalidate every existing field, so it is refused);
+        :class:`tikernels._process.RuntimeSettingError` (a ``ValueError``)
+        for a bad ``TEXTLOC_NUM_THREADS`` or ``TEXTLOC_PIN_THREADS``.
+    tikernels._process.ForkedRuntimeError
+        In a process forked after the runtime had started.
+
+    Each thread count compiles its own kernels (the offline cache keys them by it): a new
+    ``TEXTLOC_NUM_THREADS`` costs a first start of ~20 s on two cores.
 
     Examples
     --------
@@ -203,6 +213,7 @@ def init(*, num_threads: int | None = None, cache_dir: str | os.PathLike | None 
             raise ValueError(f"num_threads must be a positive int, got {num_threads!r}")
     if pin_threads is not None and not isinstance(pin_threads, bool):
         raise ValueError(f"pin_threads must be a bool or None, got {pin_threads!r}")
+    refuse_if_forked()
     with LOCK:
         if _INFO is not None:
             if num_threads is not None and num_threads != _INFO.num_threads:
@@ -221,19 +232,19 @@ def init(*, num_threads: int | None = None, cache_dir: str | os.PathLike | None 
                     f"got pin_threads={pin_threads} (set it before first use)"
                 )
             return _INFO
+        env_threads, env_pin = env_settings()
         if pin_threads is None:
-            pin_threads = os.environ.get("TEXTLOC_PIN_THREADS", "1").strip() != "0"
+            pin_threads = env_pin
         if num_threads is None:
-            env = os.environ.get("TEXTLOC_NUM_THREADS")
-            num_threads = int(env) if env else (os.cpu_count() or 1)
+            num_threads = env_threads or (os.cpu_count() or 1)
         cache = os.path.abspath(os.fspath(cache_dir)) if cache_dir is not None else default_cache_dir()
-        os.makedirs(cache, exist_ok=True)
+        cache = claim_cache(cache)  # (a stale lock removed; an unwritable folder replaced, said on stderr)
         ti = ti_module()
         pinned = []
 
         def start():
             before = set(_thread_ids())
-            with contextlib.redirect_stdout(sys.stderr):
+            with stdout_of_this_thread_to_stderr():
                 ti.init(
                     arch=ti.cpu,
                     cpu_max_num_threads=num_threads,
@@ -251,11 +262,14 @@ def init(*, num_threads: int | None = None, cache_dir: str | os.PathLike | None 
             impl.get_runtime().materialize()
 
         def finish():  # Taichi writes its offline kernel cache when the program is finalised
+            global _CLOSING
             from taichi.lang import impl
 
+            _CLOSING = True  # (a loader thread still running must not launch on a cleared runtime)
             impl.get_runtime().clear()
 
         _call_on_owner(start)
+        mark_started(LOCK)
         atexit.register(_call_on_owner, finish)
         version = ".".join(map(str, ti.__version__))
         _INFO = RuntimeInfo(num_threads=num_threads, cache_dir=cache, taichi_version=version,
