@@ -31,18 +31,20 @@ import traceback
 
 from bench._repo import REPO, import_from_tests
 
-#: One process case: a script run as ``python -c`` with the example image and a start method as arguments.
+#: One process case: a script file (spawn and forkserver children import it: it cannot be ``python -c``)
+#: run with the example image and a start method as arguments.
 POOL = """
 import multiprocessing as mp, sys, cv2, textloc
-img = cv2.imread(sys.argv[1])
-loc = textloc.TextLocalizer()
-want = [(r.x, r.y, r.w, r.h) for r in loc.detect(img)]
+
 def work(path):
-    import cv2, textloc
     return [(r.x, r.y, r.w, r.h) for r in textloc.TextLocalizer().detect(cv2.imread(path))]
-with mp.get_context(sys.argv[2]).Pool(2) as pool:
-    got = pool.map(work, [sys.argv[1]] * 4)
-print("same" if all(g == want for g in got) else "DIFFERENT")
+
+if __name__ == "__main__":
+    loc = textloc.TextLocalizer().warmup()
+    want = [(r.x, r.y, r.w, r.h) for r in loc.detect(cv2.imread(sys.argv[1]))]
+    with mp.get_context(sys.argv[2]).Pool(2) as pool:
+        got = pool.map(work, [sys.argv[1]] * 4)
+    print("same" if all(g == want for g in got) else "DIFFERENT")
 """
 LOAD = """
 import sys, cv2, textloc
@@ -87,8 +89,12 @@ def _processes() -> int:
 
     def py(code, *args, cache, timeout=600):
         env = dict(os.environ, PYTHONPATH=str(REPO), TEXTLOC_CACHE_DIR=cache)
+        script = os.path.join(cache + "-scripts", f"case{abs(hash(code))}.py")
+        os.makedirs(os.path.dirname(script), exist_ok=True)
+        with open(script, "w") as f:
+            f.write(code)
         try:
-            p = subprocess.run([sys.executable, "-c", code, *args], capture_output=True, text=True, env=env,
+            p = subprocess.run([sys.executable, script, *args], capture_output=True, text=True, env=env,
                                timeout=timeout, cwd=REPO)
             return p.returncode, p.stdout.strip(), p.stderr
         except subprocess.TimeoutExpired:

@@ -53,7 +53,8 @@ def _folder(root: Path, n: int, *, bad=True) -> Path:
 
 
 def _reference(paths, loc=None):
-    """``{path: record without ms}`` from TextLocalizer in this process (an error: the record holds ``error``)."""
+    """``{path: record without ms}`` (:func:`_without_ms`) from TextLocalizer in this process (an error: the
+    record holds ``error``)."""
     loc = loc or TextLocalizer()
     out = {}
     for p in paths:
@@ -62,8 +63,8 @@ def _reference(paths, loc=None):
         except Exception:  # noqa: BLE001 - reported as an error line by the command
             out[str(p)] = {"image": str(p), "error": True}
             continue
-        out[str(p)] = {"image": str(p), "width": img.shape[1], "height": img.shape[0],
-                       "regions": [r.to_dict() for r in loc.detect(img)]}
+        out[str(p)] = _without_ms({"image": str(p), "width": img.shape[1], "height": img.shape[0],
+                                   "regions": [r.to_dict() for r in loc.detect(img)]})
     return out
 
 
@@ -74,9 +75,14 @@ def _records(path):
 
 
 def _without_ms(rec):
+    """A record without its time, its scores to 1e-9: the kernels and the reference calls (backend 'auto'
+    switches from these to those while a run goes on) give the same regions and scores equal but for the
+    float sums' last bits."""
     rec = {k: v for k, v in rec.items() if k != "ms"}
     if "error" in rec:
         rec["error"] = True
+    if "regions" in rec:
+        rec["regions"] = [{**r, "score": round(r["score"], 9)} for r in rec["regions"]]
     return rec
 
 
@@ -101,9 +107,8 @@ def test_workers_give_the_serial_results_in_input_order(tmp_path):
         outs[w] = _records(out)
         assert [r["image"] for r in outs[w]] == list(ref)  # each once, in input order
         assert [_without_ms(r) for r in outs[w]] == list(ref.values())
-    # byte for byte the same but for "ms", and the same drawings and crops under the same names
-    strip = [{k: v for k, v in r.items() if k != "ms"} for r in outs["1"]]
-    assert strip == [{k: v for k, v in r.items() if k != "ms"} for r in outs["2"]]
+    # the same records (scores to 1e-9), and the same drawings and crops under the same names
+    assert [_without_ms(r) for r in outs["1"]] == [_without_ms(r) for r in outs["2"]]
     for kind in ("draw", "crops"):
         a, b = sorted(os.listdir(tmp_path / f"{kind}1")), sorted(os.listdir(tmp_path / f"{kind}2"))
         assert a == b and a and not any(n.startswith(".") for n in b)
@@ -381,7 +386,8 @@ def test_decode_reduced_keeps_the_json_in_the_stored_images_pixels(tmp_path):
     q = run("detect", p, "--decode", "reduced", "--json", "-")
     assert q.returncode == 0, q.stderr
     rec = json.loads(q.stdout)
-    assert (rec["width"], rec["height"]) == (1600, 1200) and rec["regions"] == want and want
+    assert (rec["width"], rec["height"]) == (1600, 1200) and want
+    assert _without_ms(rec)["regions"] == _without_ms({"regions": want})["regions"]
 
 
 # ------------------------------------------------------------------------------------ Dask

@@ -327,6 +327,9 @@ def test_fuzz_wavelet(image, data):
         return
     ref = reference.dwt_moments(u8, np.asarray(rects, np.int64).reshape(-1, 4))
     scale = np.maximum(np.abs(ref), 1.0)
+    # a 3rd central moment is a difference of terms of the size m2^1.5: the float reference's cancellation
+    # error scales with them, not with the (possibly zero) result (the kernel sums exactly in integers)
+    scale[:, 2::3] = np.maximum(scale[:, 2::3], np.abs(ref[:, 1::3]) ** 1.5)
     assert np.all(np.abs(moments - ref) <= 1e-9 * scale)
     # the same image and rectangles (validated by the same code) for the stroke statistics
     r = np.asarray(rects, np.int64).reshape(-1, 4)

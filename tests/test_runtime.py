@@ -79,14 +79,17 @@ def test_pool_threads_are_pinned_one_per_cpu():
         pytest.skip("pool not pinned here (one CPU, not one pool thread per CPU, TEXTLOC_PIN_THREADS=0 "
                     "or no sched_setaffinity)")
     assert len(info.pinned_cpus) == info.num_threads and len(set(info.pinned_cpus)) == info.num_threads
+    # (other libraries in this process may pin threads of their own too: ONNX Runtime's, after a reading test)
     pinned = _single_cpu_threads()
-    assert sorted(pinned.values()) == sorted(info.pinned_cpus)
-    # the pinned threads are Taichi's pool: each one runs when a parallel loop is launched
+    cpus = sorted(pinned.values())
+    assert all(cpus.count(c) >= list(info.pinned_cpus).count(c) for c in set(info.pinned_cpus)), (cpus, info)
+    # Taichi's pool is among them: a pinned thread on each of its CPUs runs when a parallel loop is launched
     before = {t: _run_ns(t) for t in pinned}
     img = np.random.default_rng(0).integers(0, 256, (480, 640), dtype=np.uint8)
     for _ in range(20):
         tikernels.candidate_regions([img], close_sizes=[(3, 15)])
-    assert all(_run_ns(t) > before[t] for t in pinned), (before, {t: _run_ns(t) for t in pinned})
+    ran = {pinned[t] for t in pinned if _run_ns(t) > before[t]}
+    assert ran >= set(info.pinned_cpus), (before, {t: _run_ns(t) for t in pinned})
     assert tikernels.init(pin_threads=True) is info
     with pytest.raises(ValueError, match=r"already running with pin_threads=True; got pin_threads=False"):
         tikernels.init(pin_threads=False)

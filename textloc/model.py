@@ -158,6 +158,15 @@ def _calibration_ok(cal) -> bool:
             and ("prior" not in cal or _is_number(cal["prior"], 0.0, 1.0, open_lo=True) and cal["prior"] < 1))
 
 
+def _real_array(a, name) -> np.ndarray:
+    """``a`` as a C-contiguous float64 array; complex, object or other non-real arrays are a ModelError
+    (NumPy would drop an imaginary part with only a warning)."""
+    arr = np.asarray(a)
+    if arr.dtype.kind not in "fiub":
+        raise ModelError(f"invalid model <in memory>: {name} must hold real numbers, got dtype {arr.dtype}")
+    return np.ascontiguousarray(arr, np.float64)
+
+
 class SVMModel:
     """Runtime RBF-SVM decision function (positive = text), NumPy only.
 
@@ -167,10 +176,10 @@ class SVMModel:
     """
 
     def __init__(self, *, scaler_mean, scaler_scale, support_vectors, dual_coef, intercept, gamma, metadata=None):
-        self.scaler_mean = np.ascontiguousarray(scaler_mean, np.float64)
-        self.scaler_scale = np.ascontiguousarray(scaler_scale, np.float64)
-        self.support_vectors = np.ascontiguousarray(support_vectors, np.float64)
-        self.dual_coef = np.ascontiguousarray(dual_coef, np.float64).reshape(-1)
+        self.scaler_mean = _real_array(scaler_mean, "scaler_mean")
+        self.scaler_scale = _real_array(scaler_scale, "scaler_scale")
+        self.support_vectors = _real_array(support_vectors, "support_vectors")
+        self.dual_coef = _real_array(dual_coef, "dual_coef").reshape(-1)
         self.intercept = float(intercept)
         self.gamma = float(gamma)
         self.metadata = dict(metadata or {})
