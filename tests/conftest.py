@@ -9,6 +9,13 @@ import numpy as np
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
+
+# A localizer made without a backend (and every textloc command the tests start) uses the reference calls:
+# with "auto" a run switches to the kernels when they have loaded, and scores agree across that switch only
+# to ~1e-14, which would make exact comparisons between two calls depend on timing.  The kernels are tested
+# where a test asks for backend="taichi" (and directly, tests/test_*.py of tikernels); TEXTLOC_BACKEND=taichi
+# runs the whole suite on them.
+os.environ.setdefault("TEXTLOC_BACKEND", "reference")
 DATA = Path(os.environ.get("TEXTLOC_DATA", REPO.parent / "shared" / "data"))
 
 

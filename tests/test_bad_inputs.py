@@ -356,6 +356,7 @@ def test_unreadable_file_simulated(tmp_path, monkeypatch):
 
 
 # ------------------------------------------------------------------ the command on the corpus
+@pytest.mark.slow
 def test_cli_reports_each_bad_file_on_one_line(tmp_path):
     bad = {case: _make(tmp_path, case) for case in FILE_CASES}
     good = tmp_path / "good.png"
@@ -392,6 +393,7 @@ def test_cli_reports_each_bad_file_on_one_line(tmp_path):
     assert (recs[str(extra["cmyk.jpg"])]["width"], recs[str(extra["anim.gif"])]["height"]) == (8, 10)
 
 
+@pytest.mark.slow
 def test_cli_debug_shows_the_traceback(tmp_path):
     p = tmp_path / "empty.jpg"
     p.write_bytes(b"")
@@ -463,6 +465,7 @@ def test_tiny_and_thin_images_work(loc, shape):
     assert loc.contains_text(img) is bool(regions)
 
 
+@pytest.mark.slow
 def test_large_image_works(loc):
     img, boxes = text_scene(4, dark_text=True, h=1500, w=2000)
     regions = loc.detect(img)
@@ -508,6 +511,7 @@ def test_errors_leave_the_localizer_usable(loc):
     assert loc.detect(img) == before
 
 
+@pytest.mark.slow
 def test_kernels_refuse_rows_wider_than_their_20_bit_width_field():
     import tikernels
     from tikernels import reference
@@ -526,6 +530,7 @@ def test_kernels_refuse_rows_wider_than_their_20_bit_width_field():
             call()
 
 
+@pytest.mark.slow
 def test_cli_escapes_control_characters_in_names(tmp_path):
     """A newline (or an escape sequence, or bytes that are not UTF-8) in a file name must not split or garble
     the one-line messages: names are shown with such characters escaped as in ``repr``; the JSON keeps them."""
@@ -599,6 +604,7 @@ def test_recursive_globs_match_glob_on_a_tree_without_links(tmp_path, pattern):
         os.chdir(cwd)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("links", [1, 2])
 def test_recursive_glob_does_not_follow_links_into_cycles(tmp_path, links):
     """``**`` does not descend into symbolic links to folders: two links to ``..`` made the old expansion
@@ -617,6 +623,7 @@ def test_recursive_glob_does_not_follow_links_into_cycles(tmp_path, links):
                                                           str(root / "sub" / ".h.png")])]
 
 
+@pytest.mark.slow
 def test_folder_mode_reports_broken_links_and_survives_loops(tmp_path):
     """A folder with links to ``.`` and ``..``, a link to a file, a dangling link and a link to itself: every
     real image once, the linked file under its own name, and the two links that cannot be read reported
@@ -673,6 +680,7 @@ def _no_dac_prefix(tmp_path):
     return prefix
 
 
+@pytest.mark.slow
 def test_unreadable_folder_is_reported_not_skipped(tmp_path):
     """A subfolder that cannot be listed is reported like an unreadable file ("cannot read folder: Permission
     denied"), inside a folder and given directly; it used to be skipped silently, and given directly was

@@ -116,6 +116,7 @@ def test_workers_give_the_serial_results_in_input_order(tmp_path):
             assert (tmp_path / f"{kind}1" / name).read_bytes() == (tmp_path / f"{kind}2" / name).read_bytes()
 
 
+@pytest.mark.slow
 def test_workers_option_is_checked():
     p = run("detect", "x.png", "--workers", "0")
     assert p.returncode == 2 and "expected 'auto' or an integer >= 1, got '0'" in p.stderr
@@ -217,6 +218,7 @@ def test_writer_appends_whole_lines_and_needs_no_fsync_on_dev_null(tmp_path):
         w.write("{}\n")
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("flags, what", [
     (["--resume"], "--resume takes up a JSON Lines file: give --json OUT.jsonl, got no --json"),
     (["--resume", "--json", "-"], "got --json -"),
@@ -375,6 +377,7 @@ def test_detect_reduced_reports_the_full_images_pixels():
         loc.detect_reduced(img, (400, 300))
 
 
+@pytest.mark.slow
 def test_decode_reduced_keeps_the_json_in_the_stored_images_pixels(tmp_path):
     img, _ = text_scene(9, dark_text=False, h=1200, w=1600)
     p = tmp_path / "big.jpg"
@@ -394,6 +397,7 @@ def test_decode_reduced_keeps_the_json_in_the_stored_images_pixels(tmp_path):
 HIDE_DASK = "import sys\nsys.modules.update(dict.fromkeys(('distributed', 'dask', 'dask.distributed')))\n"
 
 
+@pytest.mark.slow
 def test_dask_missing_exits_2_naming_the_install(tmp_path):
     hide = tmp_path / "hide"
     hide.mkdir()

@@ -87,6 +87,7 @@ def test_scripts_found():
     assert "bench.studies._common" in HELPERS and "bench.speed._cases_wavelet" in HELPERS
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", HELPERS)
 def test_helper_imports(runs, name):
     assert runs[name]["ok"], runs[name]["output"]

@@ -60,6 +60,7 @@ MODES = [
 ]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("smooth", ["morph", "box", "none"])
 @pytest.mark.parametrize("mode", MODES, ids=lambda m: "-".join(str(v) for v in m.values()))
 def test_modes_and_smoothings(smooth, mode, rng):
@@ -69,6 +70,7 @@ def test_modes_and_smoothings(smooth, mode, rng):
             check(img, smooth=smooth, close_size=close, **mode)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "sizes",
     [
@@ -90,6 +92,7 @@ def test_structuring_element_sizes(sizes, smooth, rng):
         check(img, smooth=smooth, **sizes, **mode)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("close", [(3, 63), (2, 64), (1, 65), (3, 130), (1, 255), (40, 70), (255, 3), (6, 200)],
                          ids=lambda c: f"{c[0]}x{c[1]}")
 @pytest.mark.parametrize("shape", [(50, 300), (37, 64), (20, 129)], ids=lambda s: f"{s[0]}x{s[1]}")
@@ -100,6 +103,7 @@ def test_wide_closings(close, shape, rng):
         check(img, smooth="box", close_size=close, **mode)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("shape", [(1, 1), (1, 9), (9, 1), (1, 200), (2, 7), (3, 63), (4, 65), (5, 127), (6, 128), (64, 64), (97, 53)], ids=str)
 def test_adversarial_images(shape, rng):
     h, w = shape
@@ -308,6 +312,7 @@ def test_image_errors(gray, exc, match):
         tikernels.candidate_map(gray)
 
 
+@pytest.mark.slow
 def test_otsu_near_ties_fall_back_to_the_exact_level(monkeypatch, rng):
     # tiny three-level images make D histograms with exactly tied partitions; the kernel
     # flags them and Python decides exactly (otsu_level), which must be exercised here
@@ -353,6 +358,7 @@ def check_regions(images, close_sizes, connectivity=8, **kw):
     return got
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("smooth", ["box", "morph", "none"])
 @pytest.mark.parametrize("mode", [m for m in MODES if m.get("threshold_factor", 1.0) != 0.5])
 def test_candidate_regions_match_per_image_reference(smooth, mode, rng):
@@ -363,6 +369,7 @@ def test_candidate_regions_match_per_image_reference(smooth, mode, rng):
         check_regions(images, closes, connectivity=int(rng.choice([4, 8])), smooth=smooth, **mode)
 
 
+@pytest.mark.slow
 def test_candidate_regions_as_detect_calls_them(rng):
     # the default configuration's two passes: a 640x427 image and its packed coarse levels
     img = text_like((427, 640), rng)
@@ -374,6 +381,7 @@ def test_candidate_regions_as_detect_calls_them(rng):
     assert all(len(st) > 0 for _, _, st in got)
 
 
+@pytest.mark.slow
 def test_candidate_regions_eight_images_and_one(rng):
     images = [rng.integers(0, 256, (int(rng.integers(5, 40)), int(rng.integers(5, 130))), dtype=np.uint8)
               for _ in range(tikernels.MAX_SEGMENTS)]

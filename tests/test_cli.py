@@ -25,6 +25,7 @@ def run(*args, cwd=None):
                           cwd=cwd, env=env, timeout=300)
 
 
+@pytest.mark.slow
 def test_json_to_stdout_is_exactly_one_line_per_image(tmp_path):
     p = run("detect", EXAMPLE, "--json", "-")
     assert p.returncode == 0, p.stderr
@@ -39,6 +40,7 @@ def test_json_to_stdout_is_exactly_one_line_per_image(tmp_path):
         assert set(r) == REGION_KEYS and len(r["polygon"]) == 4
 
 
+@pytest.mark.slow
 def test_bad_file_is_reported_and_the_others_processed(tmp_path):
     bad = tmp_path / "broken.png"
     bad.write_bytes(b"not an image")
@@ -61,6 +63,7 @@ def test_bad_file_is_reported_and_the_others_processed(tmp_path):
     assert "region(s)" in p.stdout  # the human summary when JSON goes to a file
 
 
+@pytest.mark.slow
 def test_max_side_keeps_original_coordinates(tmp_path):
     # The 3x image detected with --max-side 640 sees exactly the pixels of `small` (the same grey
     # conversion and resize, done here by hand): its boxes must be small's boxes scaled by 3.
@@ -83,6 +86,7 @@ def test_max_side_keeps_original_coordinates(tmp_path):
         assert r["score"] == pytest.approx(s["score"])
 
 
+@pytest.mark.slow
 def test_max_side_defaults_to_the_presets_and_0_means_never(tmp_path):
     # Without --max-side the default preset works at its Config.max_side (800): the scores of the
     # 1920x1440 image are those of its 800-px copy; --max-side 0 works at full size, as
@@ -106,6 +110,7 @@ def test_max_side_defaults_to_the_presets_and_0_means_never(tmp_path):
         assert [r["score"] for r in rec["regions"]] == pytest.approx([r.score for r in want])
 
 
+@pytest.mark.slow
 def test_usage_errors_exit_2():
     p = run("detect", EXAMPLE, "--max-side", "abc")
     assert p.returncode == 2 and "expected an integer >= 16 or 0, got 'abc'" in p.stderr
@@ -113,6 +118,7 @@ def test_usage_errors_exit_2():
     assert p.returncode == 3 and "model file not found" in p.stderr  # exit 3: model error (textloc.cli)
 
 
+@pytest.mark.slow
 def test_train_is_deterministic_and_its_model_is_usable(tmp_path):
     data = tmp_path / "synthetic"
     write_icdar_dataset(data, 8, 500, h=240, w=320, lines=2)
@@ -149,6 +155,7 @@ def _close_stdout():
     os.close(1)
 
 
+@pytest.mark.slow
 def test_closed_stdout_is_a_data_error_not_an_internal_one(tmp_path):
     """``1>&-``: results that would go to stdout cannot be written: exit 4 with one line naming the option
     (it was exit 70, AttributeError); with --json FILE the run works and the file holds only the JSON."""
@@ -168,6 +175,7 @@ def test_closed_stdout_is_a_data_error_not_an_internal_one(tmp_path):
     assert [json.loads(line)["image"] for line in out.read_text().splitlines()] == [str(EXAMPLE)]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("flags", [["--json", "-"], []])
 def test_broken_pipe_ends_the_run_quietly_with_status_141(tmp_path, flags):
     """``textloc detect ... | head -c 10``: the reader goes away; the run stops with 141 (as a process killed by
@@ -226,6 +234,7 @@ def test_detect_never_writes_nan_or_infinity_into_json(tmp_path, monkeypatch, ca
 
 
 # ------------------------------------------------------------------ textloc read, --crops (issue 26)
+@pytest.mark.slow
 def test_detect_crops_writes_each_line_upright_and_binarised(tmp_path):
     p = run("detect", EXAMPLE, "--json", tmp_path / "d.jsonl", "--crops", tmp_path / "crops", "--crop-height", 40)
     assert p.returncode == 0, p.stderr
@@ -246,6 +255,7 @@ def _have(name):
     return name in available_recognizers()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["ppocr", "tesseract"])
 def test_read_writes_the_detect_contract_plus_text(tmp_path, name):
     if not _have(name):
@@ -267,6 +277,7 @@ def test_read_writes_the_detect_contract_plus_text(tmp_path, name):
     assert (tmp_path / "drawn" / "doorplate.png").is_file()
 
 
+@pytest.mark.slow
 def test_read_without_the_recognizer_exits_2_naming_the_install(tmp_path):
     # a sitecustomize that hides both recognizers' packages from this one process
     hide = tmp_path / "hide"

@@ -62,8 +62,9 @@ def _run_threads(fn, n=N_THREADS):
     return results
 
 
+@pytest.mark.slow
 def test_one_localizer_shared_by_8_threads_gives_the_serial_results():
-    loc = TextLocalizer()
+    loc = TextLocalizer(backend="taichi")  # (the kernels' lock and runtime are what is shared)
     frames = _frames()
     serial = [_as_dicts(loc.detect(f)) for f in frames]
     assert sum(map(len, serial)) >= 10, "the frames must have text for the comparison to mean anything"
@@ -86,6 +87,7 @@ def test_one_localizer_shared_by_8_threads_gives_the_serial_results():
                 assert got == serial[i], f"frame {i} differs from the serial result"  # exact, scores included
 
 
+@pytest.mark.slow
 def test_kernels_called_from_8_threads_match_the_references():
     rng = np.random.default_rng(3)
     images = [rng.integers(0, 256, (int(rng.integers(20, 300)), int(rng.integers(20, 400))), dtype=np.uint8)
@@ -124,7 +126,7 @@ _FIRST_USE_IN_A_THREAD = textwrap.dedent(
     import textloc, tikernels
     from _synth import text_scene
 
-    loc = textloc.TextLocalizer().warmup()  # the Taichi runtime starts on the main thread
+    loc = textloc.TextLocalizer(backend="taichi").warmup()  # the Taichi runtime starts on the main thread
     big = text_scene(1, dark_text=True, h=3000, w=4000)[0]  # more scratch than the warm-up made
     expected = None
     results = []
@@ -148,6 +150,7 @@ _FIRST_USE_IN_A_THREAD = textwrap.dedent(
 
 # Regression: Taichi builds field trees only on the thread that called ti.init; tikernels/_runtime.py
 # keeps the runtime on a thread of its own so that first use and scratch growth work from any thread.
+@pytest.mark.slow
 def test_first_use_and_scratch_growth_on_a_worker_thread(tmp_path):
     import os
     import subprocess
@@ -170,7 +173,7 @@ _WORKER = textwrap.dedent(
         import textloc
         from _synth import text_scene
 
-        loc = textloc.TextLocalizer().warmup()
+        loc = textloc.TextLocalizer(backend="taichi").warmup()
         barrier.wait(timeout=300)  # both runtimes are up: detect side by side from here
         t0 = time.time()
         out = [[r.to_dict() for r in loc.detect(text_scene(s, dark_text=bool(s % 2))[0])] for s in seeds]
@@ -202,7 +205,7 @@ def test_two_spawned_processes_work_side_by_side(tmp_path, monkeypatch):
         p.join(timeout=60)
     assert [p.exitcode for p in procs] == [0, 0]
     assert len({pid for pid, *_ in results}) == 2
-    loc = TextLocalizer()
+    loc = TextLocalizer(backend="taichi")
     by_first_seed = {}
     for pid, t0, t1, out in results:
         for s_list in seeds:

@@ -97,6 +97,7 @@ def test_exit_codes_are_in_the_help():
     assert cli.EXIT_CODES in cli.__doc__
 
 
+@pytest.mark.slow
 def test_exit_0_and_debug_accepted_after_the_command(tmp_path):
     p = tmp_path / "a.png"
     cv2.imwrite(str(p), text_scene(1, dark_text=True)[0])
@@ -105,6 +106,7 @@ def test_exit_0_and_debug_accepted_after_the_command(tmp_path):
     assert json.loads(r.stdout)["regions"]
 
 
+@pytest.mark.slow
 def test_exit_2_usage():
     r = run("detect")
     assert r.returncode == cli.EXIT_USAGE == 2 and "usage:" in r.stderr
@@ -112,6 +114,7 @@ def test_exit_2_usage():
     assert r.returncode == 2 and "expected an integer >= 16 or 0 (no limit), got 8" in r.stderr
 
 
+@pytest.mark.slow
 def test_exit_3_model(tmp_path):
     bad = tmp_path / "bad.npz"
     bad.write_bytes(b"PK\x03\x04 garbage")
@@ -122,6 +125,7 @@ def test_exit_3_model(tmp_path):
     assert "Traceback" not in r.stderr
 
 
+@pytest.mark.slow
 def test_exit_4_data(tmp_path):
     r = run("eval", "--data", tmp_path / "no-such-dataset", "--quiet")
     assert r.returncode == cli.EXIT_DATA == 4, r.stderr
@@ -157,6 +161,7 @@ def _snapshot(root: Path) -> dict:
             for p in sorted(root.rglob("*"))}
 
 
+@pytest.mark.slow
 def test_draw_never_writes_outside_its_folder(tmp_path):
     img = text_scene(2, dark_text=True)[0]
     work = tmp_path / "work"

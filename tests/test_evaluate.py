@@ -309,6 +309,7 @@ def _brute_iou_protocol(gt, dc, det):
 box = st.tuples(st.integers(0, 20), st.integers(0, 20), st.integers(0, 10), st.integers(0, 10))
 
 
+@pytest.mark.slow
 @settings(max_examples=150, deadline=None)
 @given(gt=st.lists(st.tuples(box, st.booleans()), max_size=4), det=st.lists(box, max_size=4),
        scores=st.lists(st.floats(0, 1), min_size=4, max_size=4))
@@ -421,6 +422,7 @@ def deteval_case(draw):
     return words, dc, dets
 
 
+@pytest.mark.slow
 @settings(max_examples=400, deadline=None)
 @given(case=deteval_case(), rule=st.sampled_from(["union", "sum"]))
 def test_deteval_matches_loop_reference(case, rule):
@@ -599,6 +601,7 @@ def test_jsonl_errors(tmp_path, line, message):
 
 
 # ============================================================================ real data
+@pytest.mark.slow
 @pytest.mark.data
 def test_ground_truth_scores_perfect_on_real_data(data_dir):
     # the ground truth scored against itself: every protocol perfect, except that DetEval

@@ -122,6 +122,7 @@ def _refuses(exc, *allowed):
 MORPH = ["erode", "dilate", "opening", "closing"]
 
 
+@pytest.mark.slow
 @target(st.sampled_from(MORPH + ["box_filter"]), arrays(max_dims=3), ksizes)
 def test_fuzz_morphology(name, image, ksize):
     CASES["tikernels." + name] += 1
@@ -137,6 +138,7 @@ def test_fuzz_morphology(name, image, ksize):
     np.testing.assert_array_equal(got, getattr(reference, name)(u8, ksize))
 
 
+@pytest.mark.slow
 @target(arrays(max_dims=3), st.one_of(st.integers(-300, 600), st.sampled_from(JUNK)),
        st.one_of(st.integers(-2, 300), st.sampled_from([None, 1.0, True])))
 def test_fuzz_threshold(image, thresh, maxval):
@@ -152,6 +154,7 @@ def test_fuzz_threshold(image, thresh, maxval):
     np.testing.assert_array_equal(got, np.where(u8 > thresh, maxval, 0).astype(np.uint8))
 
 
+@pytest.mark.slow
 @target(arrays(max_dims=3, max_side=20), arrays(max_dims=3, max_side=20), st.booleans())
 def test_fuzz_absdiff(a, b, same_shape):
     CASES["tikernels.absdiff"] += 1
@@ -198,6 +201,7 @@ def test_fuzz_out_argument(name, data):
     np.testing.assert_array_equal(got, expected)
 
 
+@pytest.mark.slow
 @target(arrays(max_dims=3), st.data())
 def test_fuzz_candidate_map(image, data):
     CASES["tikernels.candidate_map"] += 1
@@ -227,6 +231,7 @@ _grey = st.builds(lambda h, w, seed: np.random.default_rng(seed).integers(0, 256
                   st.integers(1, 40), st.integers(1, 70), st.integers(0, 2**16))
 
 
+@pytest.mark.slow
 @target(st.lists(st.one_of(_grey, _grey, _grey, arrays(max_dims=3, max_side=40)), min_size=1, max_size=3), st.data(),
         max_examples=60)
 def test_fuzz_candidate_regions(images, data):
@@ -270,6 +275,7 @@ def _same_partition(a, b):
     assert fwd.get(0, 0) == 0
 
 
+@pytest.mark.slow
 @target(arrays(max_dims=3, max_side=64), st.sampled_from([8, 4, 8, 6, 0, True, "8", 8.0, None]),
        st.sampled_from([False, True, True, 1, None, "yes"]))
 def test_fuzz_label(mask, connectivity, return_labels):
@@ -291,6 +297,7 @@ def test_fuzz_label(mask, connectivity, return_labels):
         assert labels is None
 
 
+@pytest.mark.slow
 @target(arrays(max_dims=3, max_side=40), st.data())
 def test_fuzz_wavelet(image, data):
     CASES["tikernels.haar_dwt+dwt_moments"] += 1
@@ -349,6 +356,7 @@ def _loc(backend="taichi"):
     return _LOC[backend]
 
 
+@pytest.mark.slow
 @target(arrays(max_dims=4, max_side=96), max_examples=60)
 def test_fuzz_detect(image):
     CASES["TextLocalizer.detect"] += 1
@@ -414,6 +422,7 @@ def _scene():
     return _SCENE
 
 
+@pytest.mark.slow
 @target(config_kwargs(), max_examples=60)
 def test_fuzz_config(kw):
     CASES["Config"] += 1
@@ -425,7 +434,7 @@ def test_fuzz_config(kw):
     assert Config.from_dict(cfg.to_dict()) == cfg
     model = load_default_model()
     try:
-        loc = TextLocalizer(dataclasses.replace(cfg, features=model.feature_set), model=model)
+        loc = TextLocalizer(dataclasses.replace(cfg, features=model.feature_set), model=model, backend="taichi")
     except ConfigError:  # this config's other values do not allow the model's feature set
         return
     scene = _scene()
@@ -521,7 +530,7 @@ _PRESET_LOC = {}
 
 def _preset_loc(preset):
     if preset not in _PRESET_LOC:
-        _PRESET_LOC[preset] = TextLocalizer(preset=preset)
+        _PRESET_LOC[preset] = TextLocalizer(preset=preset, backend="taichi")
     return _PRESET_LOC[preset]
 
 
@@ -561,6 +570,7 @@ def text_images(draw):
     return img
 
 
+@pytest.mark.slow
 @target(text_images(), st.sampled_from(["default", "paper", "fast"]), max_examples=120)
 def test_fuzz_regions_lie_inside_the_image(image, preset):
     """Every box and every polygon corner lies in [0, W] x [0, H], for every preset (``paper``'s polygons,
@@ -691,6 +701,7 @@ def model_files(draw):
     return CraftedModel(buf.getvalue(), edits)
 
 
+@pytest.mark.slow
 @target(model_files(), st.integers(0, 2**32 - 1), max_examples=150)
 def test_fuzz_model_files(data, seed):
     """Every load either gives a model whose decision values (and probabilities) on random features are

@@ -114,6 +114,7 @@ def rings(n, step=2):
 
 
 # --------------------------------------------------------------------------- reference equality
+@pytest.mark.slow
 @pytest.mark.parametrize("connectivity", [8, 4])
 @pytest.mark.parametrize("density", [0.02, 0.2, 0.45, 0.5, 0.6, 0.8, 0.97])
 @pytest.mark.parametrize("shape", [(37, 53), (64, 64), (100, 129), (7, 300)])
@@ -217,6 +218,7 @@ def test_columns(rng, h):
     check(mask, 4)
 
 
+@pytest.mark.slow
 def test_full_hd(rng):
     for density in (0.1, 0.5):
         mask = (rng.random((1080, 1920)) < density).astype(np.uint8) * 255
@@ -235,6 +237,7 @@ def test_candidate_mask_of_a_photo(rng):
     check(mask, 4)
 
 
+@pytest.mark.slow
 @pytest.mark.data
 def test_real_photo(data_dir):
     import cv2
@@ -283,6 +286,7 @@ def test_results_are_fresh_arrays(rng):
     assert s2.base is None and l2.base is None
 
 
+@pytest.mark.slow
 def test_scratch_grows_and_shrinks(rng):
     masks = [(rng.random(s) < 0.5).astype(np.uint8) for s in ((5, 5), (1500, 1501), (3, 3000), (7, 9))]
     for m in masks + masks[::-1]:
@@ -290,6 +294,7 @@ def test_scratch_grows_and_shrinks(rng):
 
 
 # --------------------------------------------------------------------------- properties
+@pytest.mark.slow
 @settings(max_examples=300, deadline=None, derandomize=True, database=None)
 @given(
     h=st.integers(1, 24),
@@ -318,6 +323,7 @@ def small_blocks():
         yield
 
 
+@pytest.mark.slow
 @settings(max_examples=300, deadline=None, derandomize=True, database=None)
 @given(
     h=st.integers(1, 40),
@@ -335,6 +341,7 @@ def test_property_many_blocks(h, w, density, seed, connectivity):
     np.testing.assert_array_equal(labels, want_labels)
 
 
+@pytest.mark.slow
 def test_deep_chains_many_blocks():
     comb = np.zeros((301, 130), np.uint8)
     comb[:, ::2] = 1
@@ -363,6 +370,7 @@ def test_thread_pool_matches_serial(rng):
             np.testing.assert_array_equal(l, rl)
 
 
+@pytest.mark.slow
 def test_independent_of_thread_count(tmp_path):
     """One Taichi runtime per process: other thread counts run in subprocesses."""
     script = textwrap.dedent(

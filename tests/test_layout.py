@@ -48,6 +48,7 @@ def test_resolve_lines_by_hand():
     assert resolve_lines(np.array([block, [0, 0, 90, 20], [5, 28, 35, 48]], float), block_cover=0.3) == [[1], [2]]
 
 
+@pytest.mark.slow
 @settings(max_examples=150, deadline=None)
 @given(st.lists(st.tuples(st.integers(0, 60), st.integers(0, 60), st.integers(1, 50), st.integers(1, 30)),
                 min_size=1, max_size=10))
@@ -138,6 +139,7 @@ def test_detect_returns_non_nested_lines_with_words_in_reading_order():
         _check_contract(regions)
 
 
+@pytest.mark.slow
 @pytest.mark.data
 def test_detect_contract_on_real_photos(data_dir):
     loc = TextLocalizer()
@@ -151,6 +153,7 @@ def test_detect_contract_on_real_photos(data_dir):
     assert n > 20
 
 
+@pytest.mark.slow
 @settings(max_examples=150, deadline=None)
 @given(st.lists(st.tuples(st.integers(0, 60), st.integers(0, 60), st.integers(1, 50), st.integers(1, 30)),
                 min_size=1, max_size=10))

@@ -190,6 +190,7 @@ def test_camera_disappearing_closes_outputs(localizer, tmp_path, raises, reason)
     assert len(read_back(tmp_path / "out.mp4")) == summary.frames  # the partial video is playable
 
 
+@pytest.mark.slow
 def test_run_with_every_output_fields(localizer, tmp_path):
     server = LiveServer(port=0).start()
     try:
@@ -218,6 +219,7 @@ def test_run_with_every_output_fields(localizer, tmp_path):
         server.close()
 
 
+@pytest.mark.slow
 def test_stop_event(localizer):
     stop = threading.Event()
     threading.Timer(0.5, stop.set).start()
@@ -270,6 +272,7 @@ def demo_cmd(*args):
     return [sys.executable, str(ROOT / "examples" / "live_demo.py"), *args], env
 
 
+@pytest.mark.slow
 def test_jsonl_stdout_is_only_json(tmp_path):
     cmd, env = demo_cmd("--input", "synth:320x240", "--frames", "5", "--jsonl", "-")
     p = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=60)
@@ -279,6 +282,7 @@ def test_jsonl_stdout_is_only_json(tmp_path):
     assert "fps" in p.stderr or "frame limit" in p.stderr
 
 
+@pytest.mark.slow
 def test_sigint_closes_outputs(tmp_path):
     out, jl = tmp_path / "sig.mp4", tmp_path / "sig.jsonl"
     cmd, env = demo_cmd("--input", "synth:320x240@50", "--output", str(out), "--jsonl", str(jl))
@@ -445,6 +449,7 @@ def test_folder_source_refuses_decompression_bombs_before_decoding(tmp_path, mon
                                        "20000 = 400000000 pixels, more than max_pixels = 67108864\n")
 
 
+@pytest.mark.slow
 def test_jsonl_stdout_closed_or_broken(tmp_path):
     """``--jsonl -`` with stdout closed: exit 2 (the demo's I/O error) with one line, no traceback (it was
     70, AttributeError); with the reader gone (``| head -c 10``): exit 141 with the demo's stop line."""
@@ -486,6 +491,7 @@ def test_demo_jsonl_never_holds_nan_or_infinity(tmp_path):
     assert "NaN" not in path.read_text()
 
 
+@pytest.mark.slow
 def test_a_trickling_client_cannot_hold_a_connection_open(monkeypatch):
     """One byte every 0.25 s kept a connection open forever: the per-read timeout restarts with each byte.
     The request line and headers now have a total deadline (``header_timeout``, 10 s; 1 s here, with
@@ -576,6 +582,7 @@ def test_track_reader_reads_each_track_once_unless_it_grows():
     assert rec.calls == 3
 
 
+@pytest.mark.slow
 def test_run_with_a_reader_never_waits_for_recognition(localizer):
     from textloc.live._reading import TrackReader
 
@@ -601,6 +608,7 @@ def test_run_with_a_reader_never_waits_for_recognition(localizer):
     assert reader.reads >= 1 and read
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["ppocr", "tesseract"])
 def test_demo_read_shows_the_text_in_the_jsonl(tmp_path, name):
     from textloc.recognizers import available_recognizers

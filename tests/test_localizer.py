@@ -27,6 +27,7 @@ def taichi_loc():
     return TextLocalizer()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("dark_text", [True, False], ids=["dark-on-light", "light-on-dark"])
 def test_text_lines_are_found_in_both_polarities(loc, dark_text):
     hits = total = false_alarms = 0
@@ -135,6 +136,7 @@ def test_oriented_box_follows_rotated_text(taichi_loc):
     assert -20 < angle < -5, f"top edge at {angle:.1f} deg"
 
 
+@pytest.mark.slow
 def test_box_corner_order_equals_the_sorting_rule():
     """The oriented box orders cv2.boxPoints' corners without sorting; the result must be that of
     clockwise_corners (sort by angle around the centre, start at the smallest x + y), ties included."""
@@ -210,6 +212,7 @@ def test_contains_text():
     assert textloc.contains_text(noise(4)) is False
 
 
+@pytest.mark.slow
 def test_threads_get_the_serial_results(taichi_loc):
     images = [text_scene(20 + i, dark_text=bool(i % 2))[0] for i in range(6)]
     serial = [taichi_loc.detect(im) for im in images]
@@ -218,6 +221,7 @@ def test_threads_get_the_serial_results(taichi_loc):
     assert parallel == serial * 2
 
 
+@pytest.mark.slow
 @pytest.mark.data
 def test_smoke_on_real_training_images(data_dir, taichi_loc):
     from textloc.datasets import read_dataset
@@ -447,6 +451,7 @@ def test_candidates_equal_the_level_by_level_rules(changes):
         np.testing.assert_array_equal(got.features[:, :9], ops.dwt_moments(gray, pixel_rects(got.boxes, *gray.shape[::-1])))
 
 
+@pytest.mark.slow
 def test_auto_backend_switch_is_invisible():
     """backend='auto' answers with the reference calls, then (loaded) with the kernels: the same regions
     before, during and after the switch, for every preset's kernel set."""

@@ -77,6 +77,7 @@ def test_pickle_disguised_as_npz_is_refused_without_running_it(tmp_path):
     assert not marker.exists()
 
 
+@pytest.mark.slow
 def test_cli_refuses_the_malicious_model(tmp_path):
     marker = tmp_path / "ran"
     p = _save(tmp_path / "evil.npz", dict(_shipped_arrays(), support_vectors=np.array([_Payload(marker)], object)))
@@ -88,6 +89,7 @@ def test_cli_refuses_the_malicious_model(tmp_path):
     assert not marker.exists()
 
 
+@pytest.mark.slow
 def test_zip_bomb_is_refused_before_decompression(tmp_path):
     p = tmp_path / "bomb.npz"
     big = np.zeros(MAX_MODEL_BYTES // 8 + 1024)  # compresses to ~70 kB
@@ -254,6 +256,7 @@ def test_metadata_of_the_wrong_type_or_range_is_a_model_error(tmp_path, changes,
     assert len(str(info.value)) < 600  # a huge value is cut short in the message
 
 
+@pytest.mark.slow
 def test_cli_wrong_metadata_type_is_exit_3(tmp_path):
     arrays = _shipped_arrays()
     meta = json.loads(str(arrays["metadata"]))
@@ -266,6 +269,7 @@ def test_cli_wrong_metadata_type_is_exit_3(tmp_path):
     assert r.stderr.splitlines()[-1].startswith(f"textloc: error: invalid model {str(p)!r}: feature_set must be")
 
 
+@pytest.mark.slow
 def test_unknown_metadata_keys_are_kept_and_in_memory_models_are_checked_alike(tmp_path):
     m = SVMModel.load(default_model_path())
     kw = {k: getattr(m, k) for k in ("scaler_mean", "scaler_scale", "support_vectors", "dual_coef", "intercept",

@@ -50,6 +50,7 @@ def adversarial(shape, rng):
     }
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("op", sorted(ALL))
 def test_every_size_1_to_15(op, rng):
     ours, reference = ALL[op]
@@ -63,6 +64,7 @@ SHAPES = [(1, 1), (1, 7), (7, 1), (1, 64), (2, 63), (3, 65), (5, 127), (4, 128),
 SOME_SIZES = [(1, 1), (1, 2), (2, 1), (2, 2), (3, 4), (4, 3), (5, 5), (8, 3), (1, 15), (15, 1), (15, 15)]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("shape", SHAPES, ids=str)
 def test_adversarial_images_and_odd_widths(shape, rng):
     for name, img in adversarial(shape, rng).items():
@@ -79,6 +81,7 @@ def test_large_structuring_elements(op, rng):
         assert_array_equal(ours(img, k), reference(img, k), err_msg=f"{op} ksize={k}")
 
 
+@pytest.mark.slow
 def test_box_large_windows(rng):
     img = rng.integers(0, 256, (40, 300), dtype=np.uint8)
     for k in [(1, 255), (255, 1), (16, 16), (2, 128), (128, 2), (1, 200)]:
@@ -97,6 +100,7 @@ def _all_sums_image(r, c):
     return (q[None, :] + (np.arange(r)[:, None] < rem[None, :])).astype(np.uint8)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("r", range(1, 16))
 def test_box_every_possible_sum_every_size(r):
     for c in range(1, 16):
@@ -107,6 +111,7 @@ def test_box_every_possible_sum_every_size(r):
         assert_array_equal(tikernels.box_filter(img, (r, c)), ref.box_filter(img, (r, c)), err_msg=f"ksize={(r, c)}")
 
 
+@pytest.mark.slow
 def test_box_magic_equals_opencv_fixed_point_for_every_size_and_sum():
     # OpenCV 5.1's ColumnSum<ushort, uchar>: scale = floor(2^23 / n) (+1 when frac >= 0.5, else
     # delta + 1), delta = n // 2, result (sum + delta) * scale >> 23; box_rows uses one 32-bit

@@ -104,6 +104,7 @@ def test_model_and_config_features_must_agree():
         TextLocalizer(get_preset("default")[0], model=load_preset_model("paper"))
 
 
+@pytest.mark.slow
 def test_cli_detect_and_eval_preset(tmp_path):
     outs = {}
     for name in PRESET_NAMES:
@@ -121,6 +122,7 @@ def test_cli_detect_and_eval_preset(tmp_path):
     assert p.returncode == 2 and "--preset" in p.stderr
 
 
+@pytest.mark.slow
 def test_cli_train_preset_paper_uses_the_paper_config(tmp_path):
     data = tmp_path / "synthetic"
     write_icdar_dataset(data, 6, 300)

@@ -55,6 +55,7 @@ def test_fork_after_a_kernel_ran_never_hangs(backend):
         assert out.count("use the 'spawn' or 'forkserver' start method") == 4, out
 
 
+@pytest.mark.slow
 def test_forked_child_of_a_started_runtime_refuses_at_once():
     """The flag and the lock: after fork, a launch raises before touching the (held, then reset) lock."""
     code = """
@@ -77,6 +78,7 @@ def test_forked_child_of_a_started_runtime_refuses_at_once():
     assert p.stdout.split() == ["0", "False"]
 
 
+@pytest.mark.slow
 def test_a_stale_cache_lock_is_removed_but_not_a_live_ones(tmp_path):
     cache = tmp_path / "cache"
     cache.mkdir()
@@ -115,6 +117,7 @@ def test_an_unusable_cache_folder_falls_back_to_a_private_one(tmp_path):
     assert line.startswith(f"tikernels: cannot use the kernel cache {blocker / 'cache'} (") and "TEXTLOC_CACHE_DIR" in line
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("value", ["0", "-1", "abc", "1000", "2.5"])
 def test_a_bad_thread_count_is_a_usage_error(value):
     """(0 killed the process with SIGFPE, -1 gave exit 4 'vector::_M_default_append', abc a Python error.)"""
@@ -129,6 +132,7 @@ def test_a_bad_thread_count_is_a_usage_error(value):
     assert _process.env_settings({}) == (None, True) and _process.env_settings({"TEXTLOC_NUM_THREADS": " 3 "}) == (3, True)
 
 
+@pytest.mark.slow
 def test_home_unset_works():
     """(Taichi aborted with a C++ assertion, exit 134, even with TEXTLOC_CACHE_DIR set.)"""
     code = """
@@ -163,6 +167,7 @@ def test_only_the_loading_threads_output_goes_to_stderr():
     assert p.stderr.splitlines() == ["from the loader"]
 
 
+@pytest.mark.slow
 def test_warmup_leaves_no_kernel_to_compile_at_the_first_detect():
     """(The first detect() after warmup() compiled stroke_stats: 0.4-0.7 s.) Every kernel's first launch
     builds its fast path: none may be built by detect() on real-looking images after warmup()."""

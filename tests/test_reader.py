@@ -70,6 +70,7 @@ def test_recognizer_errors(monkeypatch):
         R.get_recognizer.cache_clear()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["ppocr", "tesseract"])
 def test_real_recognizers_read_the_bundled_door_plates(name):
     if name not in R.available_recognizers():
@@ -84,6 +85,7 @@ def test_real_recognizers_read_the_bundled_door_plates(name):
     assert all(len(r.word_texts) == len(r.words) == 2 for r in res.regions), [(r.text, r.words) for r in res.regions]
 
 
+@pytest.mark.slow
 def test_ppocr_batches_give_the_unbatched_result():
     if "ppocr" not in R.available_recognizers():
         pytest.skip(f"ppocr is not installed ({R.INSTALL})")

@@ -25,6 +25,7 @@ def test_import_does_not_start_or_import_taichi():
     assert p.stdout.split() == ["False", "False"]
 
 
+@pytest.mark.slow
 def test_nothing_but_results_on_stdout():
     code = ("import numpy as np, tikernels; "
             "s, _ = tikernels.label(np.eye(5, dtype=np.uint8)); print('n', len(s))")
@@ -34,6 +35,7 @@ def test_nothing_but_results_on_stdout():
     assert "[Taichi]" in p.stderr
 
 
+@pytest.mark.slow
 def test_thread_count_from_environment():
     p = _py("import tikernels; print(tikernels.init().num_threads)", TEXTLOC_NUM_THREADS="1")
     assert p.stdout.strip() == "1", p.stderr
@@ -73,6 +75,7 @@ def _run_ns(tid):
         return int(f.read().split()[0])
 
 
+@pytest.mark.slow
 def test_pool_threads_are_pinned_one_per_cpu():
     info = tikernels.init()
     if not info.pinned_cpus:
@@ -95,6 +98,7 @@ def test_pool_threads_are_pinned_one_per_cpu():
         tikernels.init(pin_threads=False)
 
 
+@pytest.mark.slow
 def test_no_pinning_with_fewer_threads_than_cpus():
     cpus = len(os.sched_getaffinity(0))
     if cpus < 2:
@@ -127,6 +131,7 @@ def test_pinning_is_all_or_none(monkeypatch):
     assert _pinning._pin_workers(threads, len(cpus) - 1) == () and calls == []  # not one thread per CPU
 
 
+@pytest.mark.slow
 def test_pinning_off_from_environment():
     code = ("import os, tikernels; info = tikernels.init(); "
             "print(info.pinned_cpus, sum(len(os.sched_getaffinity(int(t))) == 1 for t in os.listdir('/proc/self/task')))")
@@ -268,6 +273,7 @@ def _functions_in(module):
     return seen
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["_candidates_kernel", "_candidates_thresholds", "_bitrows", "_labeling",
                                   "_morphology", "_swar", "_wavelet", "_runtime", "_frontend"])
 def test_frontend_source_lookup_equals_inspect(name):

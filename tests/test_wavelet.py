@@ -312,6 +312,7 @@ def test_moments_border_odd_and_unit_rects(rng, shape):
     assert_matches_exact(ours, exact_moments(img, rects))
 
 
+@pytest.mark.slow
 def test_moments_many_rects_one_launch(rng):
     """Thousands of rectangles (work items far above Taichi's 512-iteration chunk)."""
     img = random_image(rng, (120, 160))
@@ -344,6 +345,7 @@ def test_moments_empty_and_input_forms(rng):
     assert out.flags.c_contiguous and out.flags.writeable and not np.shares_memory(out, base)
 
 
+@pytest.mark.slow
 @settings(max_examples=80, deadline=None, derandomize=True, database=None,
           suppress_health_check=[HealthCheck.too_slow])
 @given(data=st.data())

@@ -16,9 +16,24 @@ import threading
 import time
 import types
 
-__all__ = ["get_ops", "BACKENDS", "KernelLoader", "loader_for"]
+__all__ = ["get_ops", "BACKENDS", "KernelLoader", "loader_for", "default_backend"]
 
 BACKENDS = ("auto", "taichi", "reference")
+
+
+def default_backend() -> str:
+    """``$TEXTLOC_BACKEND`` (one of :data:`BACKENDS`), else ``"auto"``: the backend of a localizer made
+    without one.
+
+    >>> default_backend() in BACKENDS
+    True
+    """
+    import os
+
+    value = os.environ.get("TEXTLOC_BACKEND", "").strip()
+    if value and value not in BACKENDS:
+        raise ValueError(f"TEXTLOC_BACKEND must be one of {', '.join(BACKENDS)} (unset: auto), got {value!r}")
+    return value or "auto"
 
 
 @functools.lru_cache(maxsize=None)

@@ -58,7 +58,7 @@ class Options:
     preset: str = "default"
     max_side: "int | None" = None
     model: "str | None" = None
-    backend: str = "auto"
+    backend: "str | None" = None  # (None: $TEXTLOC_BACKEND, else auto)
     recognizer: "str | None" = None
     only_text: bool = False
     decode: str = "full"

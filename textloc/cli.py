@@ -71,7 +71,7 @@ PRESET_HELP = ("configuration and model: 'default' (best measured), 'paper' (the
 #: Taichi's kernels takes ~3 s with a warm cache, the time of ~150 images by the reference calls.
 SMALL_RUN = 100
 
-BACKEND_HELP = ("auto (default): the OpenCV reference calls until Taichi's kernels have loaded in the background, "
+BACKEND_HELP = ("auto (default, or $TEXTLOC_BACKEND): the OpenCV reference calls until Taichi's kernels have loaded in the background, "
                 f"then the kernels (runs of at most {SMALL_RUN} images: the reference calls only); taichi: load "
                 "the kernels first; reference: never load them")
 
@@ -149,7 +149,10 @@ def _cmd_detect(args) -> int:
         from .batch import _dask
 
         _dask()  # (not installed: exit 2, naming the install command)
-    options = Options(preset=args.preset, max_side=args.max_side, model=args.model, backend=args.backend,
+    from ._ops import default_backend
+
+    backend = args.backend or default_backend()
+    options = Options(preset=args.preset, max_side=args.max_side, model=args.model, backend=backend,
                       recognizer=args.recognizer if reading else None, only_text=getattr(args, "only_text", False),
                       decode=getattr(args, "decode", "full"), draw=args.draw, crops=args.crops,
                       crop_height=args.crop_height, debug=args.debug, json=bool(args.json), summary=args.json != "-")
@@ -172,7 +175,7 @@ def _cmd_detect(args) -> int:
                     names.crop_stem(path)
     workers = 1 if dask else _workers_for(getattr(args, "workers", 1), len(items))
     if workers == 1 and not dask:  # this process (also what checks the model and the recognizer)
-        if args.backend == "auto" and len(items) <= SMALL_RUN:  # done before Taichi's kernels would have loaded
+        if backend == "auto" and len(items) <= SMALL_RUN:  # done before Taichi's kernels would have loaded
             options = dataclasses.replace(options, backend="reference")
         proc = Processor(options)
         proc.warmup(kernels=options.backend == "taichi")
@@ -356,7 +359,7 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--model", metavar="MODEL.npz", help="SVM model file (default: the preset's shipped model)")
     d.add_argument("--preset", default="default", choices=PRESET_NAMES,
                    help=PRESET_HELP)
-    d.add_argument("--backend", default="auto", choices=("auto", "taichi", "reference"), help=BACKEND_HELP)
+    d.add_argument("--backend", choices=("auto", "taichi", "reference"), help=BACKEND_HELP)
     _crop_options(d)
     _batch_options(d)
     d.add_argument("--only-text", action="store_true",
@@ -384,7 +387,7 @@ def build_parser() -> argparse.ArgumentParser:
                          "lines are cut from the full image")
     rd.add_argument("--model", metavar="MODEL.npz", help="SVM model file (default: the preset's shipped model)")
     rd.add_argument("--preset", default="default", choices=PRESET_NAMES, help=PRESET_HELP)
-    rd.add_argument("--backend", default="auto", choices=("auto", "taichi", "reference"), help=BACKEND_HELP)
+    rd.add_argument("--backend", choices=("auto", "taichi", "reference"), help=BACKEND_HELP)
     _crop_options(rd)
     _batch_options(rd)
     rd.set_defaults(func=_cmd_detect)

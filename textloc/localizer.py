@@ -9,7 +9,7 @@ import math
 import numpy as np
 
 from ._image import fit_max_side, to_gray
-from ._ops import BACKENDS, get_ops, loader_for
+from ._ops import BACKENDS, default_backend, get_ops, loader_for
 from .boxes import enclosing_rect, group_lines, nesting_mask, nms, pad_corners, pad_quad
 from .candidates import extract_candidates, oriented_box, oriented_corners
 from .config import Config
@@ -101,10 +101,11 @@ class TextLocalizer:
     backend : {"auto", "taichi", "reference"}
         ``"taichi"`` runs the tikernels kernels; ``"reference"`` the same
         pipeline as OpenCV / NumPy / PyWavelets calls, with the same results;
-        ``"auto"`` (default) answers with the reference calls while the
-        kernels this configuration needs load on a thread of their own
-        (started here, once per process and kernel set), then with the
-        kernels (:mod:`textloc._ops`): no call waits for Taichi.
+        ``"auto"`` answers with the reference calls while the kernels this
+        configuration needs load on a thread of their own (started here,
+        once per process and kernel set), then with the kernels
+        (:mod:`textloc._ops`): no call waits for Taichi.  Default:
+        ``$TEXTLOC_BACKEND``, else ``"auto"``.
 
     Notes
     -----
@@ -133,7 +134,7 @@ class TextLocalizer:
     """
 
     def __init__(self, config: "Config | None" = None, model=None, *, preset: str = "default",
-                 backend: str = "auto"):
+                 backend: "str | None" = None):
         from .presets import get_preset, load_preset_model
 
         if config is None or model is None:
@@ -149,6 +150,8 @@ class TextLocalizer:
         if model.feature_set != config.features:
             raise ModelError(f"the model was trained on features {model.feature_set!r} but config.features is "
                              f"{config.features!r}; use a model trained with this config")
+        if backend is None:
+            backend = default_backend()
         if backend not in BACKENDS:
             raise ValueError(f"unsupported backend, got {backend!r} (accepted: {', '.join(map(repr, BACKENDS))})")
         self.config = config
