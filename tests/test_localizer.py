@@ -473,8 +473,10 @@ def test_auto_backend_switch_is_invisible():
         for a, b in zip(after, want):
             np.testing.assert_allclose([r.score for r in a], [r.score for r in b], rtol=1e-9)
         assert any(want)
-    # one loader per kernel set, shared by every localizer that needs it
-    assert TextLocalizer(backend="auto")._loader is TextLocalizer(preset="default")._loader
+    # one loader per kernel set, shared by every localizer that needs it (the tests' default backend is
+    # $TEXTLOC_BACKEND=reference, see conftest.py: ask for auto on both)
+    loader = TextLocalizer(backend="auto")._loader
+    assert loader is not None and loader is TextLocalizer(preset="default", backend="auto")._loader
 
 
 def test_backend_errors():
