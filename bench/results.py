@@ -138,6 +138,11 @@ def target_lines(kernels_json, pipeline_json, startup_json=None):
             r = by.get((measure, cache))
             if r:
                 row(target, f"{r['median_s']:.2f} s median of {r['runs']}", r["median_s"] <= limit)
+        firsts = [r for r in by.values() if r["measure"].startswith("first call: ")]
+        if firsts:
+            worst = max(firsts, key=lambda r: r["median_ms"])
+            row("first `detect()` after construction, at a new size or preset <= 30 ms",
+                f"at most {worst['median_ms']:.1f} ms median ({worst['measure'][12:]})", worst["median_ms"] <= 30.0)
     return rows
 
 

@@ -14,6 +14,10 @@ folder every run):
 * ``textloc detect``: the wall time of ``python -m textloc detect IMAGE --json /dev/null``, as a
   shell loop over images pays it.
 
+and, with the warm cache, the **first calls** of one process (:data:`FIRSTS`): the first
+``detect()`` after ``TextLocalizer()``, then at a new image size, then of a new preset, both while
+the kernels load and once ``warmup()`` has returned (each a different image).
+
 Each row gives the median, min and max over the runs, the median wall time of the whole process
 (start to exit) and the peak RSS of the measured process
 (``ru_maxrss`` of its children, reported by a small wrapper process that starts it: a child forked
@@ -37,6 +41,18 @@ from bench.speed._harness import machine_info
 IMPORT = "import time; t0 = time.perf_counter(); import textloc; print(time.perf_counter() - t0)"
 FIRST = ("import sys, time; t0 = time.perf_counter(); import textloc, cv2; img = cv2.imread(sys.argv[1]); "
          "r = textloc.TextLocalizer().detect(img); print(time.perf_counter() - t0, len(r))")
+# ms of the first detect() after construction, at a new size, of a new preset: while loading, then loaded
+FIRSTS = ("import json, sys, time, cv2, textloc; img = cv2.imread(sys.argv[1]); out = {}\n"
+          "def ms(key, loc, im):\n"
+          "    t = time.perf_counter(); loc.detect(im); out[key] = 1e3 * (time.perf_counter() - t)\n"
+          "loc = textloc.TextLocalizer(); ms('first detect()', loc, img)\n"
+          "ms('new size (2x)', loc, cv2.resize(img, None, fx=2, fy=2))\n"
+          "ms('new preset (fast)', textloc.TextLocalizer(preset='fast'), cv2.flip(img, 1))\n"
+          "loc.warmup(); fast = textloc.TextLocalizer(preset='fast').warmup()\n"
+          "ms('loaded: new size (3x)', loc, cv2.resize(img, None, fx=3, fy=3))\n"
+          "ms('loaded: new size (0.7x)', fast, cv2.resize(img, None, fx=0.7, fy=0.7))\n"
+          "ms('loaded: new preset (paper)', textloc.TextLocalizer(preset='paper').warmup(), cv2.flip(img, 0))\n"
+          "print(json.dumps(out))")
 # runs argv[1:], prints its wall seconds, its peak RSS (KiB) and then its own stdout
 WRAP = ("import resource, subprocess, sys, time; t = time.perf_counter(); "
         "p = subprocess.run(sys.argv[1:], capture_output=True, text=True); w = time.perf_counter() - t; "
@@ -78,6 +94,18 @@ def measure(runs: int, image: Path) -> list:
                 print(f"{name:<52} {cache:<5} median {statistics.median(secs):6.2f} s  ({min(secs):.2f}-"
                       f"{max(secs):.2f})  process wall {statistics.median(walls):5.2f} s  peak RSS {max(rss):5.0f} MiB",
                       flush=True)
+        firsts = []
+        for _ in range(runs):
+            p = subprocess.run([py, "-c", FIRSTS, str(image)], capture_output=True, text=True, env=env, cwd=REPO)
+            if p.returncode != 0:
+                raise RuntimeError(f"first calls failed ({p.returncode}): {p.stderr.strip()[-400:]}")
+            firsts.append(json.loads(p.stdout.strip().splitlines()[-1]))
+        print(f"first calls in one process (warm cache, {runs} processes; ms: median (min-max)):")
+        for key in firsts[0]:
+            v = [f[key] for f in firsts]
+            rows.append({"measure": f"first call: {key}", "cache": "warm", "runs": runs,
+                         "median_ms": statistics.median(v), "min_ms": min(v), "max_ms": max(v), "ms": v})
+            print(f"  {key:<50} median {statistics.median(v):7.1f} ms  ({min(v):.1f}-{max(v):.1f})", flush=True)
     return rows
 
 
