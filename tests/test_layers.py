@@ -24,7 +24,7 @@ LAYERS = {
     "localizer": 3, "presets": 3, "extraction": 3, "recognizers": 3,
     "reader": 4,
     "training": 4, "evaluate": 4, "tracking": 4, "report": 4, "evalrun": 4,
-    "_cmdline": 5, "_files": 5, "_pool": 5, "batch": 5, "live": 5,
+    "_cmdline": 5, "_files": 5, "_pool": 5, "batch": 5, "bags": 5, "live": 5,
     "cli": 6, "__main__": 6,
 }
 PACKAGE = REPO / "textloc"

@@ -8,16 +8,18 @@ import signal
 import sys
 import threading
 
+from ..batch import ExtraUnavailable
 from .._cmdline import EXIT_BROKEN_PIPE, keep_fd1_taken, max_side_arg, printable, silence_stdout, stdout_reserved
 from ..presets import PRESET_NAMES
 
 __all__ = ["build_parser", "main", "make_localizer"]
 
 USAGE = """\
-Live text localization on a camera, a video file, a folder of images or a synthetic scene.
+Live text localization on a camera, a video file, a folder of images, a synthetic scene or a ROS bag.
 
 Usage:
-    textloc demo [--input 0 | video.mp4 | folder/ | synth:[WxH][@FPS]]
+    textloc demo [--input 0 | video.mp4 | folder/ | synth:[WxH][@FPS] | bag:PATH[:TOPIC][@FPS]]
+                 [--realtime] [--bag-out OUT [--bag-topic T] [--bag-annotated [T]]]
                  [--preset default|paper|fast] [--max-side 640] [--score-threshold X]
                  [--output annotated.mp4] [--jsonl FILE|-] [--serve [HOST:]PORT]
                  [--frames N] [--no-tracking] [--read [RECOGNIZER]] [--quiet]
@@ -25,6 +27,7 @@ Usage:
     textloc demo --input synth: --serve 8000     # then open http://127.0.0.1:8000/
     textloc demo --input 0 --output run.mp4 --jsonl run.jsonl
     textloc demo --input video.mp4 --jsonl - > regions.jsonl
+    textloc demo --input bag:run.bag:/camera/image_raw --bag-out run_text.bag --jsonl run.jsonl
 
 Keys:
     Ctrl-C    stop: every output is flushed and closed (the video stays playable)
@@ -74,7 +77,19 @@ def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="textloc demo", description=USAGE.split("\n\n")[0],
                                  epilog=USAGE.split("\n\n", 1)[1], formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--input", default="synth:", metavar="SRC",
-                    help="camera index, video file, folder of images, or synth:[WxH][@FPS] (default synth:)")
+                    help="camera index, video file, folder of images, synth:[WxH][@FPS] (default synth:), or "
+                         "bag:PATH[:TOPIC][@FPS]: the image topic of a ROS 1 / ROS 2 bag (pip install '.[ros]'), "
+                         "as fast as detection goes unless @FPS or --realtime")
+    ap.add_argument("--realtime", action="store_true",
+                    help="bag input: hand out each frame at its recorded time (never dropping one)")
+    ap.add_argument("--bag-out", metavar="OUT",
+                    help="bag input: write a bag of its format to OUT (a .bag file for ROS 1, a folder for ROS 2) "
+                         "holding the image topic as it was and the detections (vision_msgs/Detection2DArray)")
+    ap.add_argument("--bag-topic", default=None, metavar="TOPIC",
+                    help="--bag-out: the detections' topic (default /textloc/detections)")
+    ap.add_argument("--bag-annotated", nargs="?", const="/textloc/annotated/compressed", default=None,
+                    metavar="TOPIC", help="--bag-out: also the annotated frames as JPEG CompressedImage on TOPIC "
+                                          "(default /textloc/annotated/compressed)")
     ap.add_argument("--preset", default="default", choices=PRESET_NAMES, help="detector settings")
     ap.add_argument("--max-side", type=max_side_arg, default=640, metavar="N",
                     help="detect at this longest side (default 640; 0 = full size)")
@@ -116,7 +131,7 @@ def main(argv=None) -> int:
         silence_stdout()
         print("textloc demo: stopped: the JSON Lines reader closed the pipe", file=sys.stderr)
         return EXIT_BROKEN_PIPE
-    except (ValueError, OSError) as exc:
+    except (ValueError, OSError, ExtraUnavailable) as exc:  # (an extra not installed: its install command)
         print(f"textloc demo: error: {exc}", file=sys.stderr)
         return 2
 
@@ -126,6 +141,8 @@ def _main(args) -> int:
         raise ValueError(f"--frames must be >= 0, got {args.frames}")
     if args.read and args.no_tracking:
         raise ValueError("--read reads tracks: it needs tracking (drop --no-tracking)")
+    if not args.bag_out and (args.bag_topic or args.bag_annotated):
+        raise ValueError("--bag-topic / --bag-annotated name topics of --bag-out: give --bag-out OUT")
     from ..tracking import Tracker
     from ._loop import VideoOutput, run
     from ._server import LiveServer, parse_serve
@@ -150,8 +167,26 @@ def _main(args) -> int:
             jsonl = stack.enter_context(stdout_reserved("--jsonl -", "--jsonl FILE"))
         elif args.jsonl:
             jsonl = stack.enter_context(open(args.jsonl, "w", encoding="utf-8"))
-        source = open_source(args.input)
+        source = open_source(args.input, realtime=args.realtime)
         stack.callback(source.release)
+        bag_out = None
+        if args.bag_out:
+            from ..bags import DEFAULT_RESULT_TOPIC, BagSource, BagWriter
+
+            if not isinstance(source, BagSource):
+                raise ValueError(f"--bag-out writes the results next to a bag's image topic: it needs --input "
+                                 f"bag:PATH[:TOPIC], got {args.input!r}")
+            bag_out = BagWriter(args.bag_out, source, result_topic=args.bag_topic or DEFAULT_RESULT_TOPIC,
+                                annotated_topic=args.bag_annotated, jpeg_quality=args.jpeg_quality)
+
+            def finish_bag(exc_type, _exc, _tb):  # complete: renamed to OUT; an error: nothing in OUT
+                if exc_type is None:
+                    bag_out.close()
+                else:
+                    bag_out.abort()
+                return False
+
+            stack.push(finish_bag)
         tracker = None if args.no_tracking else Tracker(confirm_hits=args.confirm[0], confirm_window=args.confirm[1])
         video = None
         if args.output:
@@ -181,7 +216,7 @@ def _main(args) -> int:
         localizer = make_localizer(args.preset, max_side=args.max_side, score_threshold=args.score_threshold)
         summary = run(source, localizer, tracker=tracker, video=video, jsonl=jsonl, server=server,
                       max_frames=args.frames, stop=stop, stream_fps=args.stream_fps, jpeg_quality=args.jpeg_quality,
-                      report=None if args.quiet else _report, reader=reader)
+                      report=None if args.quiet else _report, reader=reader, bag_out=bag_out)
     names = {"SIGINT": "Ctrl-C", "SIGTERM": "SIGTERM"}
     reason = summary.end_reason
     if reason == "stopped" and signals:
@@ -190,5 +225,9 @@ def _main(args) -> int:
           f"median latency {summary.latency_ms:.1f} ms, detect {summary.detect_ms:.1f} ms, "
           f"dropped {summary.dropped} of {summary.captured} captured"
           + (f"; {summary.reads} lines read" if args.read else "")
-          + (f"; wrote {args.output}" if args.output else ""), file=sys.stderr)
+          + (f"; wrote {args.output}" if args.output else "")
+          + (f"; wrote {args.bag_out} ({bag_out.counts['images']} images, {bag_out.counts['detections']} "
+             f"detection messages)" if bag_out is not None else "")
+          + (f"; skipped {source.skipped} unusable messages" if getattr(source, "skipped", 0) else ""),
+          file=sys.stderr)
     return 1 if summary.end_reason.startswith("input failed") else 0

@@ -192,10 +192,10 @@ class _Result:
 class _Outputs(threading.Thread):
     """The output thread: draw, write the video, publish MJPEG and numbers, write JSON Lines."""
 
-    def __init__(self, *, video, jsonl, server, stream_fps, jpeg_quality, source_name, t0):
+    def __init__(self, *, video, jsonl, server, stream_fps, jpeg_quality, source_name, t0, bag_out=None):
         super().__init__(name="textloc-output", daemon=True)
         self.q = queue.Queue(maxsize=3)
-        self.video, self.jsonl, self.server = video, jsonl, server
+        self.video, self.jsonl, self.server, self.bag_out = video, jsonl, server, bag_out
         self.stream_dt = 1.0 / stream_fps if stream_fps else 0.0
         self.jpeg_params = [cv2.IMWRITE_JPEG_QUALITY, int(jpeg_quality)]
         self.source_name, self.t0 = source_name, t0
@@ -222,7 +222,10 @@ class _Outputs(threading.Thread):
             if now >= self._next_stream:
                 want_stream = True
                 self._next_stream = max(now, self._next_stream + self.stream_dt) if self.stream_dt else now
-        if self.video is not None or want_stream:
+        bag = self.bag_out if res.frame.meta is not None else None
+        want_drawing = bag is not None and bag.annotated_topic is not None
+        vis = None
+        if self.video is not None or want_stream or want_drawing:
             vis = draw_frame(res.frame.image, res.regions, res.tracks, fps=res.fps, latency_ms=res.latency_ms,
                              copy=False, texts=res.texts)
             if self.video is not None:
@@ -231,6 +234,8 @@ class _Outputs(threading.Thread):
                 ok, buf = cv2.imencode(".jpg", vis, self.jpeg_params)
                 if ok:
                     self.server.publish_frame(buf.tobytes())
+        if bag is not None:  # (the raw message is copied, not the image drawn on above)
+            bag.write(res.frame.meta, res.regions, res.tracks, res.texts, annotated=vis if want_drawing else None)
         if self.server is not None:
             self.server.publish_stats({
                 "running": True, "source": self.source_name, "frame": res.frame.index, "processed": res.processed,
@@ -246,9 +251,13 @@ class _Outputs(threading.Thread):
                 if res.texts is not None and d["track"] in res.texts:  # (--read) what was read in its track
                     d["text"], d["text_score"] = res.texts[d["track"]]
                 regions.append(d)
-            rec = {"frame": res.frame.index, "t": round(res.frame.t_capture - self.t0, 4),
+            rec = {"frame": res.frame.index}
+            stamp = getattr(res.frame.meta, "stamp", None)
+            if stamp is not None:  # a bag's frame: its bag time (ns)
+                rec["stamp"] = stamp
+            rec.update({"t": round(res.frame.t_capture - self.t0, 4),
                    "latency_ms": round(res.latency_ms, 3), "detect_ms": round(res.detect_ms, 3),
-                   "dropped": res.dropped, "regions": regions, "tracks": [t.to_dict() for t in res.tracks]}
+                   "dropped": res.dropped, "regions": regions, "tracks": [t.to_dict() for t in res.tracks]})
             try:
                 line = json.dumps(rec, allow_nan=False)  # (NaN / Infinity are not JSON)
             except ValueError:
@@ -262,7 +271,7 @@ class _Outputs(threading.Thread):
 
 def run(source, localizer, *, tracker=None, video=None, jsonl=None, server=None, max_frames: int = 0,
         stop: "threading.Event | None" = None, stream_fps: float = 30.0, jpeg_quality: int = 75,
-        report=None, report_every: float = 1.0, reader=None) -> RunSummary:
+        report=None, report_every: float = 1.0, reader=None, bag_out=None) -> RunSummary:
     """Run the live loop on ``source`` until it ends, ``max_frames`` are done or ``stop`` is set.
 
     Parameters
@@ -286,6 +295,9 @@ def run(source, localizer, *, tracker=None, video=None, jsonl=None, server=None,
     reader : TrackReader, optional
         Reads the confirmed tracks (:class:`~textloc.live._reading.TrackReader`, on its own thread;
         the loop only hands it crops): their text reaches the overlay, the live view and the JSON.
+    bag_out : textloc.bags.BagWriter, optional
+        Gets every processed frame of a :class:`~textloc.bags.BagSource` with its results (on the
+        output thread); the caller closes it (or aborts it on an error) after ``run`` returns.
 
     Returns
     -------
@@ -296,7 +308,7 @@ def run(source, localizer, *, tracker=None, video=None, jsonl=None, server=None,
     grabber = FrameGrabber(source)
     t0 = time.perf_counter()
     outputs = _Outputs(video=video, jsonl=jsonl, server=server, stream_fps=stream_fps, jpeg_quality=jpeg_quality,
-                       source_name=getattr(source, "name", type(source).__name__), t0=t0)
+                       source_name=getattr(source, "name", type(source).__name__), t0=t0, bag_out=bag_out)
     lat_all, det_all = [], []
     win = collections.deque()  # (t_done, latency, detect) over the last second
     n = 0

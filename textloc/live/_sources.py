@@ -19,7 +19,8 @@ from ..errors import ImageError
 __all__ = ["Frame", "SynthSource", "VideoSource", "FolderSource", "open_source", "FrameGrabber"]
 
 _SYNTH = re.compile(r"^synth:(?:(\d+)x(\d+))?(?:@(\d+(?:\.\d+)?))?$")
-INPUT_HELP = "a camera index (0, 1, ...), a video file, a folder of images, or synth:[WxH][@FPS]"
+INPUT_HELP = ("a camera index (0, 1, ...), a video file, a folder of images, synth:[WxH][@FPS], or "
+              "bag:PATH[:TOPIC][@FPS] (a ROS bag's image topic)")
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -29,12 +30,15 @@ class Frame:
     ``gray`` is the grey image detection runs on, converted in the capture
     thread (off the detection thread's critical path); None if ``image`` is
     not a uint8 BGR/BGRA/grey array (``detect`` then reports the problem).
+    ``meta`` is the third item of a source's ``read_stamped()`` (a bag's
+    :class:`textloc.bags.BagMessage`: its stamp, its raw message), else None.
     """
 
     index: int
     t_capture: float  # time.perf_counter() when it was read
     image: np.ndarray
     gray: "np.ndarray | None" = None
+    meta: object = None  # what a source tells about the frame (a bag's: textloc.bags.BagMessage)
 
 
 def _gray(img):
@@ -212,8 +216,9 @@ class FolderSource:
         pass
 
 
-def open_source(spec: str):
-    """The source named by ``--input``: ``0`` (camera), ``video.mp4``, ``folder/``, ``synth:[WxH][@FPS]``.
+def open_source(spec: str, *, realtime: bool = False):
+    """The source named by ``--input``: ``0`` (camera), ``video.mp4``, ``folder/``, ``synth:[WxH][@FPS]``,
+    ``bag:PATH[:TOPIC][@FPS]`` (:class:`textloc.bags.BagSource`; ``realtime``: at the bag's own pace).
 
     Examples
     --------
@@ -225,6 +230,14 @@ def open_source(spec: str):
     ValueError: unsupported synth input, got 'synth:big' (accepted: synth:, synth:WxH, synth:WxH@FPS, synth:@FPS)
     """
     spec = str(spec)
+    if spec.startswith("bag:"):
+        from ..bags import BagSource, parse_bag_spec
+
+        path, topic, fps = parse_bag_spec(spec)
+        return BagSource(path, topic, fps=fps, realtime=realtime,
+                         log=lambda line: print(f"textloc demo: {printable(line)}", file=sys.stderr, flush=True))
+    if realtime:
+        raise ValueError(f"--realtime paces a bag: it needs --input bag:..., got {spec!r}")
     if spec.startswith("synth:"):
         m = _SYNTH.match(spec)
         if not m:
@@ -275,6 +288,7 @@ class FrameGrabber:
 
     def _run(self):
         reason = "end of input"
+        stamped = getattr(self.source, "read_stamped", None)  # (ok, image, meta): a bag's frames
         try:
             while True:
                 with self._cond:
@@ -283,12 +297,16 @@ class FrameGrabber:
                     if self._stop:
                         reason = None
                         break
-                ok, img = self.source.read()
+                meta = None
+                if stamped is not None:
+                    ok, img, meta = stamped()
+                else:
+                    ok, img = self.source.read()
                 if not ok or img is None:
                     reason = "camera disconnected" if getattr(self.source, "live", False) else "end of input"
                     break
                 t = time.perf_counter()
-                frame = Frame(self.captured, t, img, _gray(img))
+                frame = Frame(self.captured, t, img, _gray(img), meta)
                 with self._cond:
                     self.captured += 1
                     if self._slot is not None:
