@@ -52,7 +52,8 @@ from .errors import ImageError, ImageTooLargeError, TextlocError
 
 __all__ = ["ROS_INSTALL", "BagError", "BagDamaged", "BagMessage", "BagReader", "BagSource", "BagWriter", "open_bag",
            "parse_bag_spec", "decode_frame", "frame_name", "RAW_ENCODINGS", "DEFAULT_RESULT_TOPIC",
-           "DEFAULT_ANNOTATED_TOPIC", "VISION_MSGS_ROS1", "VISION_MSGS_ROS2", "IMAGE", "COMPRESSED"]
+           "DEFAULT_ANNOTATED_TOPIC", "VISION_MSGS_ROS1", "VISION_MSGS_ROS2", "IMAGE", "COMPRESSED", "DetectUnit",
+           "is_bag_spec", "open_for_detect", "detect_units"]
 
 #: What ``bag:`` inputs and ``--bag-out`` need (the ``ros`` extra of pyproject.toml).
 ROS_INSTALL = "pip install '.[ros]'"
@@ -1013,3 +1014,78 @@ def _text_of(region, track, texts):
         return text, float(score)
     return None, None
 
+
+
+# ---------------------------------------------------------------------------------------- textloc detect
+@dataclasses.dataclass(frozen=True)
+class DetectUnit:
+    """One frame of a bag for ``textloc detect``: ``shown`` (``PATH:TOPIC@STAMP``), ``file_name``
+    (what ``--draw`` / ``--crops`` name its files after) and ``load()`` -> ``(image, (w, h))``, which
+    raises the frame's problem (an unusable message, or the damage that ended a cut bag)."""
+
+    shown: str
+    file_name: str
+    load: object
+
+
+class _Raise:
+    def __init__(self, exc):
+        self.exc = exc
+
+    def __call__(self):
+        raise self.exc
+
+
+class _Decode:
+    def __init__(self, msg, ros1, max_pixels):
+        self.msg, self.ros1, self.max_pixels = msg, ros1, max_pixels
+
+    def __call__(self):
+        img, _header = decode_frame(self.msg, ros1=self.ros1, max_pixels=self.max_pixels)
+        return img, (int(img.shape[1]), int(img.shape[0]))
+
+
+def is_bag_spec(text) -> bool:
+    """Whether a ``textloc detect`` input names a bag (``bag:...``)."""
+    return isinstance(text, str) and text.startswith("bag:")
+
+
+def open_for_detect(spec: str):
+    """``(reader, path, topic)`` of a ``bag:PATH[:TOPIC]`` input, checked before any work: raises
+    :class:`ExtraUnavailable` without rosbags, :class:`BagError` for a bag or topic that cannot be
+    used (several image topics: listed)."""
+    path, topic, rate = parse_bag_spec(spec)
+    if rate is not None:
+        raise BagError(f"textloc detect reads every frame as fast as it can: no @RATE, got {spec!r}")
+    reader = BagReader(path)
+    try:
+        topic = reader.resolve_topic(topic)
+    except BaseException:
+        reader.close()
+        raise
+    return reader, path, topic
+
+
+def detect_units(reader: BagReader, path: str, topic: str, *, done=None, max_pixels=None, on_skip=None):
+    """The :class:`DetectUnit` of every message of ``topic``, in bag order, read as they are asked
+    for (decoding is the unit's ``load``, done on the caller's decode threads). A cut or damaged bag
+    ends with one unit named ``PATH:TOPIC`` whose ``load`` raises :class:`BagDamaged`.
+    ``done`` (a Counter of names already written, ``--resume``): those frames are skipped, and
+    ``on_skip(n)`` told how many at the end."""
+    stem = os.path.basename(os.path.normpath(path)) or "bag"
+    stem = re.sub(r"[^\w.-]+", "_", f"{stem}_{topic.strip('/')}")
+    skipped = 0
+    try:
+        for msg in reader.messages(topic):
+            shown = frame_name(path, topic, msg.stamp)
+            if done is not None and done[shown] > 0:
+                done[shown] -= 1
+                skipped += 1
+                continue
+            yield DetectUnit(shown, f"{stem}_{msg.stamp}.png", _Decode(msg, reader.ros1, max_pixels))
+    except BagDamaged as exc:
+        yield DetectUnit(f"{path}:{topic}", f"{stem}.png", _Raise(exc))
+    finally:
+        reader.close()
+        if on_skip is not None and skipped:
+            on_skip(skipped)

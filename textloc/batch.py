@@ -455,6 +455,11 @@ def detect_many(paths, *, client=None, preset: str = "default", max_side=None, m
     _dask()
     if isinstance(paths, (str, os.PathLike)):
         paths = [paths]
+    paths = list(paths)
+    bags = [p for p in paths if isinstance(p, str) and p.startswith("bag:")]
+    if bags:
+        raise ValueError(f"detect_many reads image files on the workers; bag inputs are read by textloc detect in "
+                         f"one process, got {bags[0]!r}")
     if resume and out is None:
         raise ValueError("resume needs out (the JSON Lines file to take up)")
     options = Options(preset=preset, max_side=max_side, model=model, only_text=only_text, decode=decode,

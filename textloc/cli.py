@@ -155,7 +155,9 @@ def _cmd_detect(args) -> int:
                       crop_height=args.crop_height, debug=args.debug, json=bool(args.json), summary=args.json != "-")
     items = expand_paths(args.paths)
     names = Names()
+    bag_readers = _open_bags(items, args)
     resume = getattr(args, "resume", False)
+    done = None
     if resume:
         done, records, dropped = read_done(args.json)
         items, skipped = skip_done(items, done)
@@ -170,9 +172,10 @@ def _cmd_detect(args) -> int:
                     names.drawing(path)
                 if args.crops:
                     names.crop_stem(path)
-    workers = 1 if dask else _workers_for(getattr(args, "workers", 1), len(items))
+    workers = 1 if dask or bag_readers else _workers_for(getattr(args, "workers", 1), len(items))
     if workers == 1 and not dask:  # this process (also what checks the model and the recognizer)
-        if args.backend == "auto" and len(items) <= SMALL_RUN:  # done before Taichi's kernels would have loaded
+        n_images = len(items) + sum(max(0, (r.topics[t][1] or SMALL_RUN + 1) - 1) for r, _, t in bag_readers)
+        if args.backend == "auto" and n_images <= SMALL_RUN:  # done before Taichi's kernels would have loaded
             options = dataclasses.replace(options, backend="reference")
         proc = Processor(options)
         proc.warmup(kernels=options.backend == "taichi")
@@ -226,29 +229,69 @@ def _cmd_detect(args) -> int:
             outcomes = _pool.run(items, options, workers, on_ready=lambda n, secs: say(
                 f"textloc: {n} worker processes ready in {secs:.1f} s"))
         else:
-            outcomes = _serial_outcomes(proc, items, names)
+            outcomes = _serial_outcomes(proc, items, names, bag_readers=bag_readers, done=done)
         with contextlib.closing(outcomes):
             for outcome in outcomes:
                 emit(outcome)
     return status
 
 
-def _serial_outcomes(proc, items, names):
+def _open_bags(items, args) -> "collections.deque":
+    """The ``bag:PATH[:TOPIC]`` inputs among ``items``, opened (and their topic checked) before any
+    work, in input order: ``(reader, path, topic)`` each. A bag or topic that cannot be used is a
+    usage error (exit 2: several image topics are listed); so are --workers / --dask with bags."""
+    from .bags import BagError, is_bag_spec, open_for_detect
+
+    specs = [path for _, path in items if is_bag_spec(path)]
+    opened = collections.deque()
+    if not specs:
+        return opened
+    if getattr(args, "dask", None) or (getattr(args, "workers", None) or 1) > 1:
+        raise UsageError("bag: inputs are read in this process, frame after frame: drop --workers / --dask")
+    try:
+        for spec in specs:
+            opened.append(open_for_detect(spec))
+    except BagError as exc:
+        for reader, _, _ in opened:
+            reader.close()
+        raise UsageError(str(exc)) from None
+    return opened
+
+
+def _units(proc, items, bag_readers, done):
+    """``(shown, path, load)`` of every image to process: a file, or a frame of a bag (read as asked for)."""
+    import functools
+
+    from .bags import detect_units, is_bag_spec
+
+    for shown, path in items:
+        if bag_readers and is_bag_spec(path):
+            reader, bag, topic = bag_readers.popleft()
+            units = detect_units(reader, bag, topic, done=done, on_skip=lambda n, bag=bag: say(
+                f"textloc: --resume: {n} frame(s) of {printable(bag)} already done"))
+            for u in units:
+                yield u.shown, u.file_name, u.load
+        else:
+            yield shown, path, functools.partial(proc.load, path)
+
+
+def _serial_outcomes(proc, items, names, *, bag_readers=None, done=None):
     """The outcomes of ``items`` in this process, the next :data:`DECODE_AHEAD` images decoded on two
-    threads while the current one is detected (OpenCV's decoders release the GIL)."""
-    if len(items) < 2:
+    threads while the current one is detected (OpenCV's decoders release the GIL); a bag's frames
+    are read in this thread and decoded on those."""
+    if len(items) < 2 and not bag_readers:
         for shown, path in items:
             yield proc.process(shown, path, names=names)
         return
     from concurrent.futures import ThreadPoolExecutor
 
     ahead = collections.deque()
-    todo = iter(items)
+    todo = _units(proc, items, bag_readers, done)
     pool = ThreadPoolExecutor(max_workers=2, thread_name_prefix="textloc-decode")
     try:
         def more():
-            for shown, path in todo:
-                ahead.append((shown, path, pool.submit(proc.load, path)))
+            for shown, path, load in todo:
+                ahead.append((shown, path, pool.submit(load)))
                 return
 
         for _ in range(DECODE_AHEAD):
@@ -259,6 +302,9 @@ def _serial_outcomes(proc, items, names):
             yield proc.process(shown, path, loaded=loaded, names=names)
     finally:
         pool.shutdown(wait=True, cancel_futures=True)
+        todo.close()
+        for reader, _, _ in bag_readers or ():  # (not reached: a run that stopped early)
+            reader.close()
 
 
 def _cmd_train(args) -> int:
@@ -347,7 +393,9 @@ def build_parser() -> argparse.ArgumentParser:
     sub = ap.add_subparsers(dest="command", required=True)
 
     d = sub.add_parser("detect", help="find text regions in images")
-    d.add_argument("paths", nargs="+", metavar="PATH", help="image files, folders or glob patterns")
+    d.add_argument("paths", nargs="+", metavar="PATH",
+                   help="image files, folders, glob patterns, or bag:BAG[:TOPIC] (each frame of a ROS bag's image "
+                        "topic, named BAG:TOPIC@STAMP; pip install '.[ros]')")
     d.add_argument("--json", metavar="OUT.jsonl", help="write JSON Lines (one object per image); '-' = stdout")
     d.add_argument("--draw", metavar="DIR", help="write each image with its boxes into DIR")
     d.add_argument("--max-side", type=max_side_arg, metavar="N",
@@ -372,7 +420,8 @@ def build_parser() -> argparse.ArgumentParser:
     d.set_defaults(func=_cmd_detect)
 
     rd = sub.add_parser("read", help="read the text of images: detect, extract each line, recognize it")
-    rd.add_argument("paths", nargs="+", metavar="PATH", help="image files, folders or glob patterns")
+    rd.add_argument("paths", nargs="+", metavar="PATH",
+                    help="image files, folders, glob patterns, or bag:BAG[:TOPIC] (a ROS bag's frames)")
     rd.add_argument("--json", metavar="OUT.jsonl",
                     help="write JSON Lines (detect's, plus text / text_score per line and read_ms); '-' = stdout")
     rd.add_argument("--draw", metavar="DIR", help="write each image with its lines, words and text into DIR")
