@@ -492,7 +492,10 @@ class BagReader:
             self.topics.setdefault(c.topic, (c.msgtype, counts.get(c.topic)))
 
     def _scanner(self):
-        return {"ros1": _ros1_scan, "mcap": _mcap_scan, "sqlite3": _sqlite_scan}[self.format](self._storage)
+        scan = {"ros1": _ros1_scan, "mcap": _mcap_scan, "sqlite3": _sqlite_scan}[self.format]
+        if not os.path.isdir(self._storage):
+            return scan(self._storage)
+        return _chain(scan(f) for f in _storage_files(self._storage, self.format))
 
     def _scan_connections(self):
         try:
@@ -573,6 +576,26 @@ class BagReader:
                 self._reader.close()
             finally:
                 self._reader = None
+
+
+def _chain(scans):
+    for scan in scans:
+        yield from scan
+
+
+def _storage_files(folder, fmt):
+    """A ROS 2 bag folder's storage files, as its metadata.yaml lists them (else all of its format)."""
+    ext = ".db3" if fmt == "sqlite3" else ".mcap"
+    try:
+        with open(os.path.join(folder, "metadata.yaml"), encoding="utf-8") as f:
+            text = f.read()
+        m = re.search(r"relative_file_paths:\s*\n((?:\s*-\s*.+\n?)+)", text)
+        names = [ln.strip()[1:].strip().strip("'\"") for ln in m.group(1).splitlines() if ln.strip()] if m else []
+    except OSError:
+        names = []
+    files = [os.path.join(folder, os.path.basename(n)) for n in names]
+    files = [f for f in files if os.path.isfile(f)]
+    return files or sorted(os.path.join(folder, f) for f in os.listdir(folder) if f.endswith(ext))
 
 
 def _storage_of_folder(folder):
@@ -731,6 +754,8 @@ class BagSource:
         self._first_stamp = None
         self._lock = threading.Lock()
         self._kept = None  # collections.deque of (BagMessage, usable) while a BagWriter follows this source
+        self._flush = None  # the writer's: writes the unusable messages that head the deque
+        self._wake = threading.Event()  # set by release(): a paced read stops waiting
         if self.reader.note:
             self._say(self.reader.note)
 
@@ -744,19 +769,26 @@ class BagSource:
 
             print(f"textloc: {printable(line)}", file=sys.stderr, flush=True)
 
-    def keep_messages(self):
-        """Keep every message read (usable or not) until :meth:`take` hands it on (for :class:`BagWriter`)."""
+    def keep_messages(self, flush=None):
+        """Keep every message read (usable or not) until :meth:`take` hands it on (for :class:`BagWriter`).
+
+        ``flush`` is called (on the reading thread) when many unusable messages wait with no frame
+        among them, so that a long run of them (a whole depth topic...) is not held in memory."""
         with self._lock:
             if self._kept is None:
                 self._kept = collections.deque()
+            self._flush = flush
 
-    def take(self, upto: "BagMessage | None" = None) -> list:
-        """The kept ``(message, usable)`` pairs up to and including ``upto`` (all with None), in bag order."""
+    def take(self, upto: "BagMessage | None" = None, *, unusable_only: bool = False) -> list:
+        """The kept ``(message, usable)`` pairs up to and including ``upto`` (all with None), in bag
+        order; with ``unusable_only``, the unusable messages at the head only."""
         out = []
         with self._lock:
             if self._kept is None:
                 return out
             while self._kept:
+                if unusable_only and self._kept[0][1]:
+                    break
                 item = self._kept.popleft()
                 out.append(item)
                 if upto is not None and item[0] is upto:
@@ -774,9 +806,14 @@ class BagSource:
                 img, header = decode_frame(msg, ros1=self.ros1, max_pixels=self.max_pixels)
             except ImageError as exc:
                 self.skipped += 1
+                flush = None
                 with self._lock:
                     if self._kept is not None:
                         self._kept.append((msg, False))
+                        if len(self._kept) > 16 and not any(usable for _, usable in self._kept):
+                            flush = self._flush
+                if flush is not None:
+                    flush()
                 self._say(f"skipping {frame_name(self.path, self.topic, msg.stamp)} (message {msg.seq}): "
                           f"{' '.join(str(exc).split())}")
                 continue
@@ -801,14 +838,24 @@ class BagSource:
         due = self._t0 + (self._k / self.rate if self.rate else max(0, stamp - self._s0) / 1e9)
         self._k += 1
         if due > now:
-            time.sleep(due - now)
+            self._wake.wait(due - now)
 
     def read(self):
         ok, img, _msg = self.read_stamped()
         return ok, img
 
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.release()
+
     def release(self):
-        self._it.close()
+        self._wake.set()
+        try:
+            self._it.close()
+        except ValueError:  # (being read by the capture thread: it ends with the reader)
+            pass
         self.reader.close()
 
 
@@ -867,12 +914,21 @@ class BagWriter:
         self._tmpdir = tempfile.mkdtemp(prefix=".textloc-bag-", dir=parent)
         self._tmp = os.path.join(self._tmpdir, os.path.basename(os.path.normpath(out)))
         self._closed = False
+        # every call into the rosbags writer runs on this one thread (SQLite connections belong to the
+        # thread that made them; the output thread writes frames, the reading thread runs of unusable
+        # messages, the caller closes): one queue, in the order submitted
+        from concurrent.futures import ThreadPoolExecutor
+
+        self._ex = ThreadPoolExecutor(max_workers=1, thread_name_prefix="textloc-bag-writer")
         try:
-            self._open()
+            self._call(self._open)
         except BaseException:
             self.abort()
             raise
-        source.keep_messages()
+        source.keep_messages(flush=self._flush_unusable)
+
+    def _call(self, fn, *args):
+        return self._ex.submit(fn, *args).result()
 
     def _open(self):
         ts = self.ts
@@ -949,13 +1005,22 @@ class BagWriter:
     def _ser(self, msg, msgtype):
         return self.ts.serialize_ros1(msg, msgtype) if self.ros1 else self.ts.serialize_cdr(msg, msgtype)
 
-    def _copy_until(self, msg):
-        for m, _usable in self.source.take(msg):
+    def _copy_until(self, msg, unusable_only=False):
+        for m, _usable in self.source.take(msg, unusable_only=unusable_only):
             self._w.write(self._c_img, m.stamp, m.raw)
             self.counts["images"] += 1
 
+    def _flush_unusable(self):
+        if not self._closed:
+            self._call(self._copy_until, None, True)
+
     def write(self, msg: BagMessage, regions, tracks=(), texts=None, annotated=None):
         """Copy the input's messages up to ``msg`` (the frame's) and write the frame's results."""
+        if self._closed:
+            raise BagError(f"--bag-out {self.out!r} is closed")
+        self._call(self._write, msg, regions, tracks, texts, annotated)
+
+    def _write(self, msg, regions, tracks, texts, annotated):
         self._copy_until(msg)
         det = self.detections_message(msg.header, regions, tracks, texts)
         self._w.write(self._c_det, msg.stamp, self._ser(det, "vision_msgs/msg/Detection2DArray"))
@@ -981,28 +1046,40 @@ class BagWriter:
         if self._closed:
             return
         try:
-            self._copy_until(None)
-            self._w.close()
-            if os.path.lexists(self.out):
-                raise BagError(f"--bag-out {self.out!r} appeared while the bag was written; the bag is left "
-                               f"unfinished nowhere (removed)")
-            os.rename(self._tmp, self.out)
+            self._call(self._finish)
         except BaseException:
             self.abort()
             raise
         self._closed = True
+        self._ex.shutdown()
         shutil.rmtree(self._tmpdir, ignore_errors=True)
+
+    def _finish(self):
+        self._copy_until(None)
+        self._closed = True
+        self._w.close()
+        if os.path.lexists(self.out):
+            raise BagError(f"--bag-out {self.out!r} appeared while the bag was being written; it was left as it is "
+                           "and the new bag dropped")
+        os.rename(self._tmp, self.out)
 
     def abort(self):
         """Drop the bag being written (``out`` is not created)."""
         self._closed = True
-        w = getattr(self, "_w", None)
-        if w is not None:
-            try:
-                w.abort() if hasattr(w, "abort") else None
-            except Exception:
-                pass
-        shutil.rmtree(self._tmpdir, ignore_errors=True)
+
+        def drop():
+            w = getattr(self, "_w", None)
+            if w is not None:
+                try:
+                    w.abort()
+                except Exception:  # (the bag is being removed anyway)
+                    pass
+
+        try:
+            self._call(drop)
+        finally:
+            self._ex.shutdown()
+            shutil.rmtree(self._tmpdir, ignore_errors=True)
 
 
 def _text_of(region, track, texts):
