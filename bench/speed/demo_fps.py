@@ -1,8 +1,9 @@
-"""Throughput of the live demo's whole loop on ``synth:`` at 640x480.
+"""Throughput of the live demo's whole loop on ``synth:`` and on ROS bags at 640x480.
 
 Usage::
 
-    python -m bench.speed.demo_fps [--runs 5] [--frames 600] [--preset default|paper] [--no-browser] [--json OUT.json]
+    python -m bench.speed.demo_fps [--runs 5] [--frames 600] [--preset default|paper] [--no-browser]
+                                   [--no-bags | --bags-only] [--json OUT.json]
 
 The loop is ``textloc.live.run`` exactly as ``textloc demo`` runs it: capture
 thread (synthetic source + grey conversion), detection (default preset,
@@ -15,10 +16,22 @@ longest side 640) and tracking, output thread (drawing, encoding).  Modes:
   browser runs on the same 2 cores), MJPEG at most 30 frames/s (the default);
 * ``--serve, every frame``  the same with ``--stream-fps 0``.
 
+* ``bag FORMAT ENCODING --bag-out``  (with rosbags installed) a bag of the same
+  ``--frames`` synthetic frames (ROS 1 ``.bag``, ROS 2 SQLite ``.db3``, ROS 2
+  MCAP; raw ``bgr8`` ``Image`` or JPEG quality 90 ``CompressedImage``) read as
+  ``--input bag:PATH`` reads it, and written back as ``--bag-out`` writes it
+  (image topic copied + one ``Detection2DArray`` per frame). The output bag is
+  read back after each run: every input frame must be in it once, in order,
+  at its stamp, with one detection message each.
+
 Each run processes ``--frames`` frames after a warm-up; frames/s =
-(frames - 1) / time from the first to the last processed frame.  Modes
-alternate run by run; the table gives the median, min and max over runs.
-Targets (issue 6): >= 100 frames/s with ``--output``, >= 60 with ``--serve``.
+(frames - 1) / time from the first to the last processed frame (for a bag,
+"with close" also counts the time to finish and rename the output bag).
+Modes alternate run by run; the table gives the median, min and max over
+runs, and for the bag rows the ratio to ``detect+track`` on ``synth:`` of the
+same run (median of the per-run ratios).
+Targets (issue 6): >= 100 frames/s with ``--output``, >= 60 with ``--serve``;
+(issue 31): >= 150 frames/s with ``--bag-out``, within 20 % of ``synth:``.
 The machine is shared: the load average is printed with the numbers.
 """
 
@@ -41,6 +54,78 @@ from textloc.live import LiveServer, SynthSource, VideoOutput, make_localizer, r
 from textloc.tracking import Tracker
 
 TARGETS = {"--output": 100.0, "--serve": 60.0, "--serve, every frame": 60.0}
+BAG_TARGET, BAG_RATIO = 150.0, 0.8
+BAG_KINDS = [(fmt, enc) for fmt in ("ros1", "sqlite3", "mcap") for enc in ("raw", "jpeg")]
+BAG_T0, BAG_DT = 1_700_000_000_000_000_000, 33_333_333
+
+
+def bag_mode(fmt, enc):
+    return f"bag {fmt} {enc} --bag-out"
+
+
+def make_bag(path, fmt, enc, frames):
+    """A bag of ``frames`` SynthSource frames at 640x480 on /camera/image_raw (raw bgr8 or JPEG q90)."""
+    from rosbags.rosbag1 import Writer as Writer1
+    from rosbags.rosbag2 import StoragePlugin, Writer as Writer2
+    from rosbags.typesys import Stores, get_typestore
+
+    ros1 = fmt == "ros1"
+    ts = get_typestore(Stores.ROS1_NOETIC if ros1 else Stores.ROS2_HUMBLE)
+    T = ts.types
+    msgtype = "sensor_msgs/msg/Image" if enc == "raw" else "sensor_msgs/msg/CompressedImage"
+    w = Writer1(path) if ros1 else Writer2(path, version=9, storage_plugin=StoragePlugin.MCAP if fmt == "mcap"
+                                           else StoragePlugin.SQLITE3)
+    src = SynthSource(640, 480)
+    with w:
+        c = w.add_connection("/camera/image_raw", msgtype, typestore=ts)
+        for k in range(frames):
+            img = src.read()[1]
+            t = BAG_T0 + k * BAG_DT
+            stamp = T["builtin_interfaces/msg/Time"](sec=t // 10**9, nanosec=t % 10**9)
+            hdr = T["std_msgs/msg/Header"](**({"seq": k} if ros1 else {}), stamp=stamp, frame_id="camera")
+            if enc == "raw":
+                m = T[msgtype](header=hdr, height=480, width=640, encoding="bgr8", is_bigendian=0, step=1920,
+                               data=img.reshape(-1))
+            else:
+                m = T[msgtype](header=hdr, format="jpeg",
+                               data=cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, 90])[1].reshape(-1))
+            w.write(c, t, ts.serialize_ros1(m, msgtype) if ros1 else ts.serialize_cdr(m, msgtype))
+    return path
+
+
+def check_bag_out(out, frames):
+    """Every input frame once, in order, at its stamp, and one detection message per frame."""
+    from rosbags.highlevel import AnyReader
+
+    with AnyReader([Path(out)]) as r:
+        conns = {c.topic: c for c in r.connections}
+        stamps = [t for _, t, _ in r.messages(connections=[conns["/camera/image_raw"]])]
+        dets = [t for _, t, _ in r.messages(connections=[conns["/textloc/detections"]])]
+    want = [BAG_T0 + k * BAG_DT for k in range(frames)]
+    if stamps != want or dets != want:
+        raise RuntimeError(f"--bag-out {out}: {len(stamps)} images, {len(dets)} detection messages, "
+                           f"in order with their stamps: {stamps == want} / {dets == want}")
+
+
+def one_bag_run(mode, path, loc, frames, tmp):
+    from textloc.bags import BagSource, BagWriter
+
+    fmt = mode.split()[1]
+    out = Path(tmp) / ("out.bag" if fmt == "ros1" else "out")
+    t0 = time.perf_counter()
+    source = BagSource(path)
+    writer = BagWriter(out, source)
+    try:
+        s = run(source, loc, tracker=Tracker(), bag_out=writer)
+    except BaseException:
+        writer.abort()
+        raise
+    writer.close()
+    wall = time.perf_counter() - t0
+    check_bag_out(out, frames)
+    shutil.rmtree(out) if out.is_dir() else out.unlink()
+    return {"fps": s.fps, "detect_ms": s.detect_ms, "latency_ms": s.latency_ms, "frames": s.frames,
+            "fps_with_close": (s.frames - 1) / wall, "mjpeg_fps": 0.0, "viewers_at_end": 0}
 
 
 def open_browser(url, profile):
@@ -105,16 +190,37 @@ def main(argv=None) -> int:
     ap.add_argument("--frames", type=int, default=600)
     ap.add_argument("--no-browser", action="store_true", help="skip the --serve modes")
     ap.add_argument("--preset", default="default", choices=("default", "paper"))
+    ap.add_argument("--no-bags", action="store_true", help="skip the ROS bag modes")
+    ap.add_argument("--bags-only", action="store_true", help="only detect+track on synth: and the bag modes")
     ap.add_argument("--json", type=Path)
     args = ap.parse_args(argv)
     have_browser = not args.no_browser and shutil.which("chromium") and shutil.which("chromedriver")
-    modes = ["detect+track", "--output"] + (["--serve", "--serve, every frame"] if have_browser else [])
+    modes = ["detect+track"]
+    if not args.bags_only:
+        modes += ["--output"] + (["--serve", "--serve, every frame"] if have_browser else [])
+    bags = {}
+    if not args.no_bags:
+        try:
+            import rosbags  # noqa: F401
+        except ImportError:
+            print("bag modes skipped: rosbags is not installed (pip install '.[ros]')", file=sys.stderr)
+        else:
+            modes += [bag_mode(*k) for k in BAG_KINDS]
     loc = make_localizer(args.preset, max_side=640).warmup()
     run(SynthSource(640, 480, frames=60), loc, tracker=Tracker())  # warm-up (kernels, caches, page-in)
     results = {m: [] for m in modes}
     load0 = os.getloadavg()
     with tempfile.TemporaryDirectory() as tmp:
         browser = None
+        for fmt, enc in BAG_KINDS:
+            if bag_mode(fmt, enc) in modes:
+                t = time.perf_counter()
+                bags[bag_mode(fmt, enc)] = make_bag(Path(tmp) / (f"{fmt}-{enc}.bag" if fmt == "ros1" else
+                                                                 f"{fmt}-{enc}"), fmt, enc, args.frames + 1)
+                print(f"made {bag_mode(fmt, enc).split(' --')[0]} ({args.frames + 1} frames) in "
+                      f"{time.perf_counter() - t:.1f} s", file=sys.stderr, flush=True)
+        if bags:
+            one_bag_run(next(iter(bags)), next(iter(bags.values())), loc, args.frames + 1, tmp)  # (page-in)
 
         def goto(url):
             nonlocal browser
@@ -126,11 +232,17 @@ def main(argv=None) -> int:
         try:
             for r in range(args.runs):
                 for m in modes:
-                    res = one_run(m, loc, args.frames, tmp, goto)
+                    if m in bags:
+                        res = one_bag_run(m, bags[m], loc, args.frames + 1, tmp)
+                        res["ratio"] = res["fps"] / results["detect+track"][-1]["fps"]
+                    else:
+                        res = one_run(m, loc, args.frames, tmp, goto)
                     results[m].append(res)
-                    print(f"run {r + 1} {m:22s} {res['fps']:6.1f} frames/s  detect {res['detect_ms']:5.2f} ms  "
+                    print(f"run {r + 1} {m:28s} {res['fps']:6.1f} frames/s  detect {res['detect_ms']:5.2f} ms  "
                           f"latency {res['latency_ms']:5.1f} ms" + (f"  mjpeg {res['mjpeg_fps']:5.1f}/s"
-                                                                     if m.startswith("--serve") else ""),
+                                                                     if m.startswith("--serve") else "")
+                          + (f"  with close {res['fps_with_close']:6.1f}  x{res['ratio']:.2f} synth:"
+                             if m in bags else ""),
                           file=sys.stderr, flush=True)
         finally:
             if browser is not None:
@@ -144,6 +256,8 @@ def main(argv=None) -> int:
              "|---|---:|---:|---:|---:|---:|---:|---|"]
     summary = {}
     for m in modes:
+        if m in bags:
+            continue
         fps = [x["fps"] for x in results[m]]
         med = statistics.median(fps)
         tgt = TARGETS.get(m)
@@ -154,6 +268,27 @@ def main(argv=None) -> int:
                      f"| {statistics.median(x['latency_ms'] for x in results[m]):.1f} "
                      f"| {'' if mj is None else f'{mj:.1f}'} | {'' if tgt is None else f'>= {tgt:g}'} "
                      f"| {'' if tgt is None else ('yes' if med >= tgt else 'no')} |")
+    if bags:
+        lines += ["", f"ROS bags, {args.frames + 1} frames 640x480 each (`bag FORMAT ENCODING`: ROS 1 .bag, ROS 2 SQLite "
+                  "/ MCAP; raw bgr8 Image or JPEG q90 CompressedImage), read by `BagSource` and written back by "
+                  "`BagWriter` (`--bag-out`: the image topic + one Detection2DArray per frame; checked after each "
+                  "run: every frame once, in order, at its stamp). Ratio: bag frames/s / `synth:` detect+track "
+                  "frames/s of the same run, median over runs.",
+                  "",
+                  "| mode | frames/s median | min - max | with close (median) | x synth: | detect ms | latency ms "
+                  "| target | met |",
+                  "|---|---:|---:|---:|---:|---:|---:|---|---|"]
+        for m in bags:
+            fps = [x["fps"] for x in results[m]]
+            med, ratio = statistics.median(fps), statistics.median(x["ratio"] for x in results[m])
+            closed = statistics.median(x["fps_with_close"] for x in results[m])
+            summary[m] = {"fps_median": med, "fps_min": min(fps), "fps_max": max(fps), "ratio_median": ratio,
+                          "fps_with_close_median": closed, "runs": results[m]}
+            met = med >= BAG_TARGET and ratio >= BAG_RATIO
+            lines.append(f"| {m} | {med:.1f} | {min(fps):.1f} - {max(fps):.1f} | {closed:.1f} | {ratio:.2f} "
+                         f"| {statistics.median(x['detect_ms'] for x in results[m]):.2f} "
+                         f"| {statistics.median(x['latency_ms'] for x in results[m]):.1f} "
+                         f"| >= {BAG_TARGET:g}, >= {BAG_RATIO:g} x synth: | {'yes' if met else 'no'} |")
     write_markdown("demo_fps.md", "\n".join(lines))
     if args.json:
         args.json.write_text(json.dumps({"machine": machine_info(), "modes": summary}, indent=1))
