@@ -106,6 +106,7 @@ class BagSource:
     """
 
     live = False
+    yields_to_detection = True  # (FrameGrabber reads it on a niced thread: decoding fills detection's gaps)
 
     def __init__(self, path, topic=None, *, fps=None, realtime=False, max_pixels=None, log=None):
         if fps is not None and not 0 < fps <= 1000:

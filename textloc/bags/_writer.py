@@ -75,7 +75,7 @@ class BagWriter:
         # messages, the caller closes): one queue, in the order submitted
         from concurrent.futures import ThreadPoolExecutor
 
-        self._ex = ThreadPoolExecutor(max_workers=1, thread_name_prefix="textloc-bag-writer")
+        self._ex = ThreadPoolExecutor(max_workers=1, thread_name_prefix="textloc-bag-writer", initializer=_yield_to_detection)
         try:
             self._call(self._open)
         except BaseException:
@@ -238,6 +238,14 @@ class BagWriter:
         finally:
             self._ex.shutdown()
             shutil.rmtree(self._tmpdir, ignore_errors=True)
+
+
+def _yield_to_detection():
+    """The writer thread runs niced like the demo's output thread (textloc.live._loop._lower_priority:
+    it fills the gaps between kernel launches instead of stalling a Taichi worker)."""
+    from ..live._loop import _lower_priority
+
+    _lower_priority()
 
 
 def _fsync_tree(path, files=True):

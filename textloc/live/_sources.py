@@ -289,6 +289,10 @@ class FrameGrabber:
     def _run(self):
         reason = "end of input"
         stamped = getattr(self.source, "read_stamped", None)  # (ok, image, meta): a bag's frames
+        if getattr(self.source, "yields_to_detection", False):  # (a bag: decoding is not latency-critical)
+            from ._loop import _lower_priority  # (TEXTLOC_DEMO_NICE=0 turns it off)
+
+            _lower_priority()
         try:
             while True:
                 with self._cond:
