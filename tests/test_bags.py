@@ -375,6 +375,45 @@ def test_a_truncated_bag_gives_its_frames_before_the_cut_and_one_line(rb, tmp_pa
     assert "\n" not in msg and "cut short" in msg and f"read {len(got)} messages" in msg and "/camera/image_raw" in msg
 
 
+def test_a_sqlite_bag_written_by_textloc_has_64k_pages_and_reads_back_when_cut(rb, tmp_path, frames):
+    """--bag-out's SQLite storage uses 64 KiB pages (a frame is a few overflow pages, not hundreds):
+    rosbags' reader takes it whole, and textloc's reader of cut bags reads it up to the cut (the
+    header's page size 1 means 65536)."""
+    import sqlite3
+
+    from textloc.bags import BagDamaged, BagSource, BagWriter
+
+    src = BagSource(camera_bag(tmp_path, "sqlite3", frames, "bgr8"))
+    out = tmp_path / "out"
+    w = BagWriter(out, src)
+    while True:
+        ok, _img, msg = src.read_stamped()
+        if not ok:
+            break
+        w.write(msg, [])
+    w.close()
+    src.release()
+    f = storage_file(out, "sqlite3")
+    con = sqlite3.connect(f"file:{f}?mode=ro", uri=True)
+    try:
+        assert con.execute("PRAGMA page_size").fetchone() == (65536,)
+    finally:
+        con.close()
+    got, _ = read_all(out)
+    assert [t for t, _, _ in got["/camera/image_raw"]] == [T0 + k * DT for k in range(len(frames))]
+    data = f.read_bytes()
+    f.write_bytes(data[: int(len(data) * 0.7)])
+    cut = BagSource(out, topic="/camera/image_raw")
+    read = []
+    with pytest.raises(BagDamaged):
+        while True:
+            ok, img = cut.read()
+            assert ok
+            read.append(img)
+    cut.release()
+    assert 1 <= len(read) < len(frames) and all(np.array_equal(a, b) for a, b in zip(read, frames))
+
+
 @pytest.mark.slow
 def test_truncated_bag_in_the_demo_and_detect(rb, tmp_path, frames):
     path = camera_bag(tmp_path, "ros1", frames, "mono8")

@@ -106,6 +106,9 @@ class BagWriter:
 
             plugin = StoragePlugin.MCAP if self.source.format == "mcap" else StoragePlugin.SQLITE3
             self._w = Writer(self._tmp, version=9, storage_plugin=plugin)
+            big = _big_page_sqlite_writer()
+            if big is not None:
+                self._w.STORAGE_PLUGINS = {**Writer.STORAGE_PLUGINS, StoragePlugin.SQLITE3: big}
             self._w.open()
             c = self.source.reader.connection(self.source.topic)
             kw = dict(msgdef=c.msgdef, rihs01=c.digest) if c.msgdef and c.digest.startswith("RIHS01_") else dict(typestore=ts)
@@ -238,6 +241,25 @@ class BagWriter:
         finally:
             self._ex.shutdown()
             shutil.rmtree(self._tmpdir, ignore_errors=True)
+
+
+def _big_page_sqlite_writer():
+    """rosbags' SQLite storage writer with 64 KiB pages (SQLite's largest; any reader takes the page size
+    from the file's header): a 640x480 bgr8 frame is then 15 overflow pages instead of 226, and its
+    insert 0.46 ms of CPU instead of 1.82 (200 inserts of 900 KB). None if rosbags' writer is not
+    the one this was written against (its schema script), and the default writer is used."""
+    try:
+        from rosbags.rosbag2.storage_sqlite3 import Sqlite3Writer
+    except ImportError:
+        return None
+    schema = getattr(Sqlite3Writer, "SQLITE_SCHEMA", None)
+    if not isinstance(schema, str) or "CREATE TABLE messages" not in schema:
+        return None
+
+    class BigPageSqlite3Writer(Sqlite3Writer):
+        SQLITE_SCHEMA = "PRAGMA page_size = 65536;\n" + schema
+
+    return BigPageSqlite3Writer
 
 
 def _yield_to_detection():
