@@ -3,7 +3,7 @@
 Usage::
 
     python -m bench.speed.demo_fps [--runs 5] [--frames 600] [--preset default|paper] [--no-browser]
-                                   [--no-bags | --bags-only] [--json OUT.json]
+                                   [--no-bags | --bags-only | --bag-cpu] [--json OUT.json]
 
 The loop is ``textloc.live.run`` exactly as ``textloc demo`` runs it: capture
 thread (synthetic source + grey conversion), detection (default preset,
@@ -23,6 +23,10 @@ longest side 640) and tracking, output thread (drawing, encoding).  Modes:
   (image topic copied + one ``Detection2DArray`` per frame). The output bag is
   read back after each run: every input frame must be in it once, in order,
   at its stamp, with one detection message each.
+
+``--bag-cpu`` times the bag path alone (no detection): CPU ms per frame (all
+threads) to read + decode each bag, and to read + decode + write it back.
+The bag rows also give CPU ms/frame over the whole run (all threads).
 
 Each run processes ``--frames`` frames after a warm-up; frames/s =
 (frames - 1) / time from the first to the last processed frame (for a bag,
@@ -107,12 +111,35 @@ def check_bag_out(out, frames):
                            f"in order with their stamps: {stamps == want} / {dets == want}")
 
 
+def bag_cpu(path, fmt, tmp):
+    """CPU ms per frame (all threads: time.process_time) of the bag path alone, no detection:
+    (read + decode, read + decode + write an empty Detection2DArray and copy the image)."""
+    from textloc.bags import BagSource, BagWriter
+
+    t0 = time.process_time()
+    with BagSource(path) as src:
+        n = sum(1 for _ in iter(src.read, (False, None)))
+    t1 = time.process_time()
+    out = Path(tmp) / ("cpu.bag" if fmt == "ros1" else "cpu")
+    with BagSource(path) as src:
+        w = BagWriter(out, src)
+        while True:
+            ok, _img, msg = src.read_stamped()
+            if not ok:
+                break
+            w.write(msg, [])
+        w.close()
+    t2 = time.process_time()
+    shutil.rmtree(out) if out.is_dir() else out.unlink()
+    return 1e3 * (t1 - t0) / n, 1e3 * (t2 - t1) / n
+
+
 def one_bag_run(mode, path, loc, frames, tmp):
     from textloc.bags import BagSource, BagWriter
 
     fmt = mode.split()[1]
     out = Path(tmp) / ("out.bag" if fmt == "ros1" else "out")
-    t0 = time.perf_counter()
+    t0, cpu0 = time.perf_counter(), time.process_time()
     source = BagSource(path)
     writer = BagWriter(out, source)
     try:
@@ -121,11 +148,11 @@ def one_bag_run(mode, path, loc, frames, tmp):
         writer.abort()
         raise
     writer.close()
-    wall = time.perf_counter() - t0
+    wall, cpu = time.perf_counter() - t0, (time.process_time() - cpu0) * 1e3 / max(1, s.frames)
     check_bag_out(out, frames)
     shutil.rmtree(out) if out.is_dir() else out.unlink()
     return {"fps": s.fps, "detect_ms": s.detect_ms, "latency_ms": s.latency_ms, "frames": s.frames,
-            "fps_with_close": (s.frames - 1) / wall, "mjpeg_fps": 0.0, "viewers_at_end": 0}
+            "fps_with_close": (s.frames - 1) / wall, "mjpeg_fps": 0.0, "viewers_at_end": 0, "cpu_ms": cpu}
 
 
 def open_browser(url, profile):
@@ -165,8 +192,10 @@ def one_run(mode, loc, frames, tmp, browser_url_cb):
             raise RuntimeError("the browser did not connect to the stream")
     try:
         seq0 = server._seq if server else 0
+        cpu0 = time.process_time()
         s = run(SynthSource(640, 480, frames=frames + 1), loc, tracker=Tracker(), video=video, server=server,
                 stream_fps=stream_fps)
+        cpu = (time.process_time() - cpu0) * 1e3 / max(1, s.frames)
         sent = (server._seq - seq0) if server else 0
         viewers = server.viewers if server else 0
     finally:
@@ -181,7 +210,7 @@ def one_run(mode, loc, frames, tmp, browser_url_cb):
         if written != s.frames:
             raise RuntimeError(f"--output: {written} frames decoded from the video, {s.frames} processed")
     return {"fps": s.fps, "detect_ms": s.detect_ms, "latency_ms": s.latency_ms, "frames": s.frames,
-            "mjpeg_fps": sent / s.seconds if s.seconds else 0.0, "viewers_at_end": viewers}
+            "mjpeg_fps": sent / s.seconds if s.seconds else 0.0, "viewers_at_end": viewers, "cpu_ms": cpu}
 
 
 def main(argv=None) -> int:
@@ -192,6 +221,8 @@ def main(argv=None) -> int:
     ap.add_argument("--preset", default="default", choices=("default", "paper"))
     ap.add_argument("--no-bags", action="store_true", help="skip the ROS bag modes")
     ap.add_argument("--bags-only", action="store_true", help="only detect+track on synth: and the bag modes")
+    ap.add_argument("--bag-cpu", action="store_true",
+                    help="only the CPU time per frame of reading / writing each bag (no detection), --runs times")
     ap.add_argument("--json", type=Path)
     args = ap.parse_args(argv)
     have_browser = not args.no_browser and shutil.which("chromium") and shutil.which("chromedriver")
@@ -206,8 +237,12 @@ def main(argv=None) -> int:
             print("bag modes skipped: rosbags is not installed (pip install '.[ros]')", file=sys.stderr)
         else:
             modes += [bag_mode(*k) for k in BAG_KINDS]
-    loc = make_localizer(args.preset, max_side=640).warmup()
-    run(SynthSource(640, 480, frames=60), loc, tracker=Tracker())  # warm-up (kernels, caches, page-in)
+    if args.bag_cpu and not any(bag_mode(*k) in modes for k in BAG_KINDS):
+        print("--bag-cpu needs the bag modes (rosbags installed, no --no-bags)", file=sys.stderr)
+        return 2
+    if not args.bag_cpu:  # (--bag-cpu does no detection)
+        loc = make_localizer(args.preset, max_side=640).warmup()
+        run(SynthSource(640, 480, frames=60), loc, tracker=Tracker())  # warm-up (kernels, caches, page-in)
     results = {m: [] for m in modes}
     load0 = os.getloadavg()
     with tempfile.TemporaryDirectory() as tmp:
@@ -219,6 +254,19 @@ def main(argv=None) -> int:
                                                                  f"{fmt}-{enc}"), fmt, enc, args.frames + 1)
                 print(f"made {bag_mode(fmt, enc).split(' --')[0]} ({args.frames + 1} frames) in "
                       f"{time.perf_counter() - t:.1f} s", file=sys.stderr, flush=True)
+        if args.bag_cpu:
+            cpu = {m: [bag_cpu(p, m.split()[1], tmp) for _ in range(args.runs)] for m, p in bags.items()}
+            lines = [f"CPU ms per frame (all threads, `time.process_time`) of the bag path alone, no detection: "
+                     f"{args.frames + 1} frames 640x480, median of {args.runs} runs "
+                     f"(`bench/speed/demo_fps.py --bag-cpu`). Load average {os.getloadavg()[0]:.2f} on "
+                     f"{os.cpu_count()} cores.", "",
+                     "| bag | read + decode | read + decode + write (image copy + Detection2DArray) |",
+                     "|---|---:|---:|"]
+            for m, v in cpu.items():
+                lines.append(f"| {m.split(' --')[0]} | {statistics.median(a for a, _ in v):.2f} "
+                             f"| {statistics.median(b for _, b in v):.2f} |")
+            write_markdown("bag_cpu.md", "\n".join(lines))  # (prints it too)
+            return 0
         if bags:
             one_bag_run(next(iter(bags)), next(iter(bags.values())), loc, args.frames + 1, tmp)  # (page-in)
 
@@ -238,7 +286,8 @@ def main(argv=None) -> int:
                     else:
                         res = one_run(m, loc, args.frames, tmp, goto)
                     results[m].append(res)
-                    print(f"run {r + 1} {m:28s} {res['fps']:6.1f} frames/s  detect {res['detect_ms']:5.2f} ms  "
+                    print(f"run {r + 1} {m:28s} {res['fps']:6.1f} frames/s  cpu {res['cpu_ms']:5.2f} ms/frame  "
+                          f"detect {res['detect_ms']:5.2f} ms  "
                           f"latency {res['latency_ms']:5.1f} ms" + (f"  mjpeg {res['mjpeg_fps']:5.1f}/s"
                                                                      if m.startswith("--serve") else "")
                           + (f"  with close {res['fps_with_close']:6.1f}  x{res['ratio']:.2f} synth:"
@@ -275,9 +324,12 @@ def main(argv=None) -> int:
                   "run: every frame once, in order, at its stamp). Ratio: bag frames/s / `synth:` detect+track "
                   "frames/s of the same run, median over runs.",
                   "",
-                  "| mode | frames/s median | min - max | with close (median) | x synth: | detect ms | latency ms "
-                  "| target | met |",
-                  "|---|---:|---:|---:|---:|---:|---:|---|---|"]
+                  f"CPU ms/frame: all threads (`time.process_time`) over the run / frames; `synth:` detect+track "
+                  f"{statistics.median(x['cpu_ms'] for x in results['detect+track']):.2f}.",
+                  "",
+                  "| mode | frames/s median | min - max | with close (median) | x synth: | CPU ms/frame | detect ms "
+                  "| latency ms | target | met |",
+                  "|---|---:|---:|---:|---:|---:|---:|---:|---|---|"]
         for m in bags:
             fps = [x["fps"] for x in results[m]]
             med, ratio = statistics.median(fps), statistics.median(x["ratio"] for x in results[m])
@@ -286,6 +338,7 @@ def main(argv=None) -> int:
                           "fps_with_close_median": closed, "runs": results[m]}
             met = med >= BAG_TARGET and ratio >= BAG_RATIO
             lines.append(f"| {m} | {med:.1f} | {min(fps):.1f} - {max(fps):.1f} | {closed:.1f} | {ratio:.2f} "
+                         f"| {statistics.median(x['cpu_ms'] for x in results[m]):.2f} "
                          f"| {statistics.median(x['detect_ms'] for x in results[m]):.2f} "
                          f"| {statistics.median(x['latency_ms'] for x in results[m]):.1f} "
                          f"| >= {BAG_TARGET:g}, >= {BAG_RATIO:g} x synth: | {'yes' if met else 'no'} |")
