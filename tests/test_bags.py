@@ -587,5 +587,5 @@ def test_without_rosbags_bag_inputs_exit_2_naming_the_install(tmp_path):
                            env=dict(os.environ, **env), timeout=300)
         assert p.returncode == 2, (args, p.stderr)
         (line,) = p.stderr.strip().splitlines()[-1:]
-        assert "error" in line and "pip install '.[ros]'" in line, line
+        assert "error" in line and "pip install 'textloc[ros]'" in line and "pip install '.[ros]'" in line, line
         assert "Traceback" not in p.stderr

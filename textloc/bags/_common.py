@@ -11,7 +11,7 @@ from ..batch import ExtraUnavailable
 from ..errors import TextlocError
 
 #: What ``bag:`` inputs and ``--bag-out`` need (the ``ros`` extra of pyproject.toml).
-ROS_INSTALL = "pip install '.[ros]'"
+ROS_INSTALL = "pip install 'textloc[ros]' (from a checkout: pip install '.[ros]')"  # (as recognizers.INSTALL)
 IMAGE = "sensor_msgs/msg/Image"
 COMPRESSED = "sensor_msgs/msg/CompressedImage"
 DEFAULT_RESULT_TOPIC = "/textloc/detections"
