@@ -245,6 +245,23 @@ def test_rate_and_realtime_pace_without_dropping(rb, tmp_path, frames):
         src.release()
 
 
+def test_demo_input_spec_and_realtime_reach_the_source(rb, tmp_path, frames):
+    """--input bag:PATH@RATE and --realtime (textloc.live.open_source) pace the bag; plain bag:PATH does not;
+    --realtime without a bag is refused."""
+    from textloc.live import open_source
+
+    path = camera_bag(tmp_path, "ros1", frames[:2], "mono8")
+    for spec, kw, want in ((f"bag:{path}", {}, (None, False)), (f"bag:{path}@12.5", {}, (12.5, False)),
+                           (f"bag:{path}:/camera/image_raw", {"realtime": True}, (None, True))):
+        src = open_source(spec, **kw)
+        try:
+            assert (src.rate, src.realtime) == want and src.topic == "/camera/image_raw", spec
+        finally:
+            src.release()
+    with pytest.raises(ValueError, match="--realtime paces a bag"):
+        open_source("synth:", realtime=True)
+
+
 # --------------------------------------------------------------------------- results out
 def _detections_equal(det_msg, regions, ros1, text_msg=None):
     """The Detection2DArray holds exactly ``regions`` (TextLocalizer.detect's)."""
@@ -429,7 +446,7 @@ def test_truncated_bag_in_the_demo_and_detect(rb, tmp_path, frames):
     got, _ = read_all(out)  # the frames read are in a whole bag
     assert len(got["/camera/image_raw"]) == n and len(got["/textloc/detections"]) == n
     p = textloc_cmd("detect", f"bag:{path}", "--json", "-")
-    assert p.returncode == 1
+    assert p.returncode == 1, (p.returncode, p.stderr)
     recs = [json.loads(line) for line in p.stdout.splitlines()]
     assert len(recs) == n + 1 and all("regions" in r for r in recs[:-1])
     assert recs[-1]["image"] == f"{path}:/camera/image_raw" and "cut short" in recs[-1]["error"]
