@@ -516,6 +516,35 @@ def test_unusable_messages_are_one_line_each_and_the_rest_is_processed(rb, tmp_p
     assert "skipped 2 unusable messages" in err.getvalue()
 
 
+@pytest.mark.parametrize("fmt", ["ros1", "mcap"])
+def test_depth_images_are_one_line_each_raw_and_compressed(rb, tmp_path, frames, fmt):
+    """mono16 Image and compressedDepth CompressedImage (a depth camera's topics): one line each naming
+    the format and what is accepted; the frames around them come out."""
+    from textloc.bags import BagSource
+
+    ros1 = fmt == "ros1"
+    ts = _ts(ros1)
+    grey16 = (cv2.cvtColor(frames[1], cv2.COLOR_BGR2GRAY).astype(np.uint16) * 257)
+    ok, png16 = cv2.imencode(".png", grey16)
+    mono16 = raw_image(ts, ros1, frames[1], "16UC1", T0 + DT, 1)
+    mono16 = ts.types["sensor_msgs/msg/Image"](header=mono16.header, height=mono16.height, width=mono16.width,
+                                               encoding="mono16", is_bigendian=0, step=mono16.step, data=mono16.data)
+    raw = [(T0, raw_image(ts, ros1, frames[0], "bgr8", T0, 0)), (T0 + DT, mono16),
+           (T0 + 2 * DT, raw_image(ts, ros1, frames[2], "bgr8", T0 + 2 * DT, 2))]
+    comp = [(T0, compressed_image(ts, ros1, frames[0], "png", T0, 0)),
+            (T0 + DT, compressed_image(ts, ros1, None, "16UC1; compressedDepth png", T0 + DT, 1,
+                                       data=b"\0" * 12 + png16.tobytes())),
+            (T0 + 2 * DT, compressed_image(ts, ros1, frames[2], "png", T0 + 2 * DT, 2))]
+    path = write_bag(bag_path(tmp_path, fmt, "depth"), fmt, {"/depth/image_raw": raw, "/depth/compressed": comp})
+    for topic, what in (("/depth/image_raw", "unsupported encoding 'mono16': 16-bit"),
+                        ("/depth/compressed", "unsupported CompressedImage format '16UC1; compressedDepth png'")):
+        lines = []
+        with BagSource(path, topic, log=lines.append) as src:
+            got = [img for ok, img in iter(src.read, (False, None))]
+        assert len(got) == 2 and np.array_equal(got[0], frames[0]) and np.array_equal(got[1], frames[2]), topic
+        assert len(lines) == 1 and what in lines[0] and "accepted" in lines[0] and "\n" not in lines[0], lines
+
+
 def test_detect_gives_unusable_messages_an_error_line_each(rb, tmp_path, frames, localizer):
     path = _mixed_bag(tmp_path, frames)
     p = textloc_cmd("detect", f"bag:{path}", "--json", "-")
