@@ -19,6 +19,17 @@ os.environ.setdefault("TEXTLOC_BACKEND", "reference")
 DATA = Path(os.environ.get("TEXTLOC_DATA", REPO.parent / "shared" / "data"))
 
 
+# doctests that compile a kernel variant no preset uses (seconds each): left out of the quick loop
+SLOW_DOCTESTS = {"tikernels._candidates.candidate_regions"}
+
+
+@pytest.hookimpl(tryfirst=True)  # (before -m deselects by mark)
+def pytest_collection_modifyitems(items):
+    for item in items:
+        if item.name in SLOW_DOCTESTS:
+            item.add_marker(pytest.mark.slow)
+
+
 @pytest.fixture
 def rng():
     return np.random.default_rng(12345)

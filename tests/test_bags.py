@@ -354,6 +354,7 @@ def test_writer_puts_the_read_text_in_the_class_id_and_the_ros1_text_topic(rb, t
             assert [(d.bbox.center.position.x, d.bbox.size_x) for d in det.detections] == [(25.0, 30.0), (70.5, 41.0)]
 
 
+@pytest.mark.slow
 def test_detect_writes_one_line_per_frame_named_path_topic_stamp(rb, tmp_path, frames, localizer):
     path = camera_bag(tmp_path, "mcap", frames[:4], "jpeg")
     p = textloc_cmd("detect", f"bag:{path}", REPO / "examples" / "doorplate.png", "--json", "-")
@@ -460,6 +461,7 @@ def _two_camera_bag(tmp_path, frames):
         "/odom": [(T0, ts.types["std_msgs/msg/String"](data="not an image"))]})
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("cmd", ["demo", "detect"])
 @pytest.mark.parametrize("topic,msg", [
     (None, "has 2 image topics; choose one with bag:"),
@@ -545,6 +547,7 @@ def test_depth_images_are_one_line_each_raw_and_compressed(rb, tmp_path, frames,
         assert len(lines) == 1 and what in lines[0] and "accepted" in lines[0] and "\n" not in lines[0], lines
 
 
+@pytest.mark.slow
 def test_detect_gives_unusable_messages_an_error_line_each(rb, tmp_path, frames, localizer):
     path = _mixed_bag(tmp_path, frames)
     p = textloc_cmd("detect", f"bag:{path}", "--json", "-")
@@ -569,6 +572,7 @@ def _jpeg_claiming(width, height):
     return bytes(data)
 
 
+@pytest.mark.slow
 def test_messages_over_the_pixel_limit_are_refused_before_decoding(rb, tmp_path, frames):
     from textloc import _image
 
@@ -594,6 +598,7 @@ def test_messages_over_the_pixel_limit_are_refused_before_decoding(rb, tmp_path,
     assert len(lines) == 1 and f"JPEG header says {side} x {side}" in lines[0] and "more than max_pixels" in lines[0]
 
 
+@pytest.mark.slow
 def test_nothing_is_half_written_in_out(rb, tmp_path, frames, monkeypatch):
     from textloc import bags
     from textloc.live import main
@@ -621,6 +626,7 @@ def test_nothing_is_half_written_in_out(rb, tmp_path, frames, monkeypatch):
     assert p.returncode == 2 and "needs --input bag:" in p.stderr
 
 
+@pytest.mark.slow
 def test_without_rosbags_bag_inputs_exit_2_naming_the_install(tmp_path):
     hide = tmp_path / "hide"
     hide.mkdir()

@@ -93,6 +93,7 @@ def test_helper_imports(runs, name):
     assert runs[name]["ok"], runs[name]["output"]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", SCRIPTS)
 def test_script_help(runs, name):
     r = runs[name]
@@ -100,6 +101,7 @@ def test_script_help(runs, name):
     assert "usage:" in r["output"] and "-h, --help" in r["output"], r["output"]
 
 
+@pytest.mark.slow
 def test_scripts_use_this_checkout(runs):
     # run from the root, the scripts measure this checkout's textloc, not a copy installed in the venv
     assert runs["textloc"]["output"].startswith(str(REPO / "textloc")), runs["textloc"]["output"]

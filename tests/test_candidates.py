@@ -127,6 +127,7 @@ def test_adversarial_images(shape, rng):
                 check(img, smooth=smooth, **mode)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("smooth", ["morph", "box"])
 @pytest.mark.parametrize("mode", ["mean", "otsu"])
 def test_full_hd(smooth, mode, rng):
@@ -134,6 +135,7 @@ def test_full_hd(smooth, mode, rng):
     check(img, smooth=smooth, threshold_mode=mode)
 
 
+@pytest.mark.slow
 @pytest.mark.data
 def test_real_photograph(data_dir):
     paths = sorted((data_dir / "msra-td500" / "train" / "images").glob("*"))[:2]
@@ -148,6 +150,7 @@ def test_real_photograph(data_dir):
                     check(img, smooth=smooth, threshold_mode=mode)
 
 
+@pytest.mark.slow
 @HYP
 @given(
     h=st.integers(1, 30), w=st.integers(1, 100), seed=st.integers(0, 2**32 - 1),
@@ -184,6 +187,7 @@ def test_inputs_views_and_dtypes(rng):
     assert_array_equal(m, rm)
 
 
+@pytest.mark.slow
 def test_many_threads_give_serial_results(rng):
     images = [text_like((int(h), int(w)), rng) for h, w in rng.integers(20, 120, (12, 2))]
     configs = [
@@ -389,6 +393,7 @@ def test_candidate_regions_eight_images_and_one(rng):
     check_regions(images[:1], [(3, 9)], threshold_mode="otsu")
 
 
+@pytest.mark.slow
 def test_candidate_regions_near_ties_fall_back_to_the_exact_level(monkeypatch, rng):
     # as test_otsu_near_ties_fall_back_to_the_exact_level: tiny three-level images whose D histogram
     # has exactly tied partitions (found with candidate_map), launched beside untied images
@@ -413,6 +418,7 @@ def test_candidate_regions_near_ties_fall_back_to_the_exact_level(monkeypatch, r
     assert calls, "no near-tie fallback was exercised"
 
 
+@pytest.mark.slow
 def test_candidate_regions_in_threads_equal_serial(rng):
     groups = [[text_like((int(rng.integers(10, 120)), int(rng.integers(10, 300))), rng) for _ in range(2)]
               for _ in range(12)]
@@ -431,6 +437,7 @@ def test_candidate_regions_in_threads_equal_serial(rng):
             assert_array_equal(sa, sb)
 
 
+@pytest.mark.slow
 def test_packed_mask_slices_like_an_array(rng):
     # crops at every bit offset and size, across word boundaries, against the byte mask's own slices
     img = text_like((70, 300), rng)

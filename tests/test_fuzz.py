@@ -171,6 +171,7 @@ def test_fuzz_absdiff(a, b, same_shape):
     np.testing.assert_array_equal(got, cv2.absdiff(ua, ub))
 
 
+@pytest.mark.slow
 @target(st.sampled_from(["erode", "threshold", "absdiff"]), st.data())
 def test_fuzz_out_argument(name, data):
     CASES["tikernels.out="] += 1
