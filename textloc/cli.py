@@ -68,8 +68,9 @@ PRESET_HELP = ("configuration and model: 'default' (best measured), 'paper' (the
 
 
 #: Runs of at most this many images use the reference calls only with ``--backend auto``: loading
-#: Taichi's kernels takes ~3 s with a warm cache, the time of ~150 images by the reference calls.
-SMALL_RUN = 100
+#: Taichi's kernels takes ~3.4 s with a warm cache; over MSRA-TD500 photos the references alone won
+#: at 200 images (6.7-7.0 s against 9.1-9.5 s) and lost at 500 (16.7-20.3 s against 15.1-15.5 s).
+SMALL_RUN = 300
 
 BACKEND_HELP = ("auto (default, or $TEXTLOC_BACKEND): the OpenCV reference calls until Taichi's kernels have loaded in the background, "
                 f"then the kernels (runs of at most {SMALL_RUN} images: the reference calls only); taichi: load "
