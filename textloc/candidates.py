@@ -31,8 +31,8 @@ from .boxes import cyclic_clockwise
 from .config import Config
 from .features import extra_features, feature_names, stroke_features
 
-__all__ = ["Candidates", "Level", "extract_candidates", "pixel_rects", "region_rules", "oriented_rules",
-           "oriented_box", "oriented_corners"]
+__all__ = ["Candidates", "Level", "extract_candidates", "mser_lines", "pixel_rects", "region_rules",
+           "oriented_rules", "oriented_box", "oriented_corners"]
 
 #: Levels smaller than this (either side, in pixels) are skipped.
 MIN_LEVEL_SIDE = 8
@@ -67,7 +67,8 @@ class Candidates:
         Features of ``Config.features`` (see :mod:`textloc.features`).
     level : (n,) int
         Index into ``levels``: ``Config.scales`` in order, then the scale-1
-        pass of ``Config.split_close`` when set.
+        pass of ``Config.split_close`` when set, then the MSER lines of
+        ``Config.mser_scale`` when set (a level of the input's pixels, no mask).
     stats : (n, 5) int32
         ``x, y, w, h, area`` of the component in its level's pixels.
     levels : tuple of Level
@@ -302,6 +303,13 @@ def extract_candidates(gray: np.ndarray, config: Config, ops, *, keep_masks: boo
         sl = st[order]  # (a copy)
         sl[:, 0] -= ox[k[order]]
         parts.append((sl, np.asarray(ids, np.int64)[k[order]]))
+    if config.mser_scale is not None:  # Config.mser_scale: MSER lines, in a level of the input's pixels
+        img = level_image(gray, config.mser_scale, cache)[0]
+        st = mser_lines(img, config.mser_scale)
+        levels.append(Level(1.0, 1.0, -1, None, config.connectivity))
+        levels_h.append(H)
+        scale_xy.append((1.0, 1.0))
+        parts.append((st, np.full(len(st), len(levels) - 1, np.int64)))
     stats_all = np.concatenate([p[0] for p in parts])
     lev = np.concatenate([p[1] for p in parts])
     heights = np.asarray(levels_h, np.int64)[lev]
@@ -329,6 +337,68 @@ def extract_candidates(gray: np.ndarray, config: Config, ops, *, keep_masks: boo
     else:
         features = ops.dwt_moments(gray, rects)
     return Candidates(boxes, features, lev, stats_all, tuple(levels))
+
+
+#: MSER parameters of :func:`mser_lines` (``cv2.MSER_create``): the stability step and the area range
+#: of a region (the smallest in pixels of the input, the largest a share of the level's image).
+MSER_DELTA = 5
+MSER_MIN_AREA = 20
+MSER_MAX_AREA = 0.1
+
+
+def mser_lines(img: np.ndarray, scale: float) -> np.ndarray:
+    """Text lines from MSER character candidates of ``img`` (the input at ``scale``), as ``x, y, w, h,
+    area`` rows (int32) in pixels of the input (``Config.mser_scale``).
+
+    The maximally stable extremal regions of ``img`` (``cv2.MSER_create``: both polarities of a grey
+    image, delta :data:`MSER_DELTA`, areas from :data:`MSER_MIN_AREA` input pixels to
+    :data:`MSER_MAX_AREA` of the image) whose boxes are character-shaped (at least 5 input pixels
+    tall, at most half the image, width 0.1 to 3 times the height), each box once, are grouped into
+    lines by :func:`textloc.boxes.group_lines` (vertical overlap >= half the smaller height, heights
+    within 1.5x, gap <= the taller height); a line of two or more regions is a row: the union of
+    their boxes mapped to the input, its area the count of their distinct pixels (at most its box's).
+    The region rules then apply to the rows as to components (:func:`region_rules`).  Measured in
+    docs/studies/candidate-misses.md and docs/studies/folds.md.
+
+    Examples
+    --------
+    >>> img = np.full((60, 120), 200, np.uint8)
+    >>> for x in (10, 30, 50, 70):
+    ...     img[20:40, x : x + 12] = 30  # four dark "characters" in a row
+    >>> mser_lines(img, 1.0)[:, :4].tolist()
+    [[10, 20, 72, 20]]
+    """
+    from .boxes import group_lines
+
+    h, w = img.shape
+    f = float(scale)
+    mser = cv2.MSER_create(MSER_DELTA, max(4, round(MSER_MIN_AREA * f * f)), max(5, int(MSER_MAX_AREA * h * w)))
+    regions, bb = mser.detectRegions(img)
+    if len(bb) < 2:
+        return np.zeros((0, 5), np.int32)
+    bb = np.asarray(bb, np.int64).reshape(-1, 4)
+    bw, bh = bb[:, 2], bb[:, 3]
+    ok = (bh >= 5 * f) & (2 * bh <= h) & (bw <= 3 * bh) & (10 * bw >= bh)
+    idx = np.flatnonzero(ok)
+    if len(idx) < 2:
+        return np.zeros((0, 5), np.int32)
+    _, first = np.unique(bb[idx], axis=0, return_index=True)
+    idx = idx[np.sort(first)]  # (each box once, in MSER's order)
+    xyxy = np.c_[bb[idx, :2], bb[idx, :2] + bb[idx, 2:]].astype(np.float64)
+    rows = []
+    for grp in group_lines(xyxy, gap=1.0, max_height_ratio=1.5):
+        if len(grp) < 2:
+            continue
+        x0, y0 = xyxy[grp, :2].min(axis=0)
+        x1, y1 = xyxy[grp, 2:].max(axis=0)
+        pts = np.concatenate([regions[i] for i in idx[grp].tolist()])
+        canvas = np.zeros((int(y1 - y0), int(x1 - x0)), np.uint8)
+        canvas[pts[:, 1] - int(y0), pts[:, 0] - int(x0)] = 1
+        n_px = int(np.count_nonzero(canvas))
+        X0, Y0 = math.floor(x0 / f), math.floor(y0 / f)
+        X1, Y1 = math.ceil(x1 / f), math.ceil(y1 / f)
+        rows.append((X0, Y0, X1 - X0, Y1 - Y0, min(round(n_px / (f * f)), (X1 - X0) * (Y1 - Y0))))
+    return np.array(rows, np.int32).reshape(-1, 5)
 
 
 def pixel_rects(boxes: np.ndarray, width: int, height: int) -> np.ndarray:

@@ -103,6 +103,15 @@ class Config:
         to the candidates: lines the main closing merged with their
         neighbours.  Default None: it raises candidate recall but the SVM
         keeps pieces and blobs alike.  See docs/studies/candidates.md.
+    mser_scale : float or None
+        A second candidate source: maximally stable extremal regions (MSER,
+        both polarities) of the input at this scale, grouped into text lines
+        by height and spacing (:func:`textloc.candidates.mser_lines`), added
+        to the morphological candidates before the region rules and the SVM.
+        They do not depend on the global threshold, so they separate lines
+        the closing merges with their neighbours or with clutter.  Default
+        None (off); see docs/studies/candidate-misses.md and
+        docs/studies/folds.md for what it recovers and costs.
     min_aspect : float
         Keep a region if W/H > ``min_aspect`` (eq. 8, default 1.5, the
         paper's); relaxing it loses.  See docs/studies/candidates.md.
@@ -224,6 +233,7 @@ class Config:
     scales: tuple = (1.0, 0.5, 0.25)
     pack_levels: bool = True
     split_close: "tuple | None" = None
+    mser_scale: "float | None" = None
     min_aspect: float = 1.5
     min_density: float = 0.1
     oriented_rules: bool = False
@@ -275,6 +285,8 @@ class Config:
         for name in ("first_close_size", "split_close"):
             if getattr(self, name) is not None:
                 _pair(getattr(self, name), name, none_ok=True)
+        if self.mser_scale is not None:
+            _number(self.mser_scale, "mser_scale", 0.0, 1.0, lo_open=True)
         if not isinstance(self.pack_levels, bool):
             raise ConfigError(f"pack_levels must be a bool, got {self.pack_levels!r}")
         _number(self.min_aspect, "min_aspect", 0.0)
