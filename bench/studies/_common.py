@@ -29,7 +29,8 @@ from textloc.evaluate import ImageDetections
 from textloc.features import FEATURE_VERSION, feature_names
 from textloc.presets import training_options
 
-__all__ = ["REPO", "DATA", "OUT", "CACHE", "MAX_SIDE", "SHIPPED_TRAINING", "Row", "load_grays", "load_data",
+__all__ = ["REPO", "DATA", "OUT", "CACHE", "MAX_SIDE", "SHIPPED_TRAINING", "LATER_FIELDS", "Row", "cache_dict",
+           "load_grays", "load_data",
            "training_items", "training_set", "synthetic_set", "train_options", "shipped_model", "validate", "emit"]
 
 #: How the shipped default's SVM is trained (``textloc train --preset default``): labels and samples per class.
@@ -41,14 +42,17 @@ MAX_SIDE = 640
 
 @dataclasses.dataclass
 class Row:
-    """One measured configuration: ``config``, the row it changes (``vs``) and how its SVM is trained
-    (``train``: overrides of :func:`train_options`)."""
+    """One measured configuration: ``config``, the row it changes (``vs``), how its SVM is trained
+    (``train``: overrides of :func:`train_options`) and the level its detections are scored at
+    (``level``: None, the regions as they are; ``"auto"``, each source at its ground truth's level,
+    MSRA-TD500 lines and AU-MSTR words, :func:`textloc.evaluate.evaluate`'s ``level``)."""
 
     name: str
     config: Config
     vs: str = ""
     train: dict = dataclasses.field(default_factory=dict)
     note: str = ""
+    level: "str | None" = None
 
 
 # -- data ------------------------------------------------------------------------------------------
@@ -91,10 +95,20 @@ def training_items(sets):
 
 # -- training --------------------------------------------------------------------------------------
 
+#: ``Config`` fields added after the caches existed: left out of the cache keys while off (None), so
+#: that a configuration that does not use them keeps its cached training sets and fold models.
+LATER_FIELDS = ("mser_scale",)
+
+
+def cache_dict(config) -> dict:
+    """``config.training_dict()`` without the :data:`LATER_FIELDS` that are None: the cache keys' part."""
+    return {k: v for k, v in config.training_dict().items() if not (k in LATER_FIELDS and v is None)}
+
+
 def _key(config, extra):
-    """Cache key of a training set: what training depends on (``Config.training_dict``), the feature
+    """Cache key of a training set: what training depends on (:func:`cache_dict`), the feature
     columns and ``extra``."""
-    blob = json.dumps([config.training_dict(), list(feature_names(config.features)), extra, FEATURE_VERSION],
+    blob = json.dumps([cache_dict(config), list(feature_names(config.features)), extra, FEATURE_VERSION],
                       sort_keys=True).encode()
     return hashlib.sha1(blob).hexdigest()[:16]
 

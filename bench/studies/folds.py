@@ -11,7 +11,8 @@ latin ``train``: fold k holds out the images whose sorted index % 5 == k in
 each (fold 0 is ``textloc.training.validation_split``), the SVM is trained
 exactly as in ``bench/studies/ablation.py`` on the other four folds and all ICDAR
 2013 born-digital images, and the held-out detections of the five folds are
-pooled and scored with :func:`textloc.evaluate.evaluate`.  The spread is
+pooled and scored with :func:`textloc.evaluate.evaluate` (the regions as they are, or, for the rows
+with ``level="auto"``, MSRA-TD500 at line level and AU-MSTR at word level).  The spread is
 the standard deviation of the five folds' own F.  MSRA-TD500 ``test`` is
 never read.  Rows that change only :data:`textloc.config.OUTPUT_FIELDS`
 reuse the fold models of the row they change.  Two training options exist
@@ -36,8 +37,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from bench.studies._common import (CACHE, DATA, OUT, Row, load_grays, synthetic_set, train_options, training_set,
-                                   validate)
+from bench.studies._common import (CACHE, DATA, OUT, Row, cache_dict, load_grays, synthetic_set, train_options,
+                                   training_set, validate)
 from textloc import Config, SVMModel, TextLocalizer, training
 from textloc._ops import get_ops
 from textloc.datasets import natural_key, read_dataset
@@ -130,6 +131,14 @@ def rows():
         out += [Row(f"{name}, 4000 samples per class (all text candidates), training seed {k}"
                       + (" = " + ("shipped default" if cfg is DS else "fast preset") if k == 0 else ""), cfg,
                       seeded(base, k), {**PL, "max_per_class": 4000, "seed": k}) for k in range(6)]
+    # 2026-12-15, issue 29: other candidate sources on the shipped default, scored at the level each
+    # source is annotated at (level="auto": MSRA-TD500 lines, AU-MSTR each line's words), as
+    # bench/studies/lines_words.py scores them; their base row is the shipped default scored so
+    SH = {"min_extent": training.MIN_EXTENT, "min_complete": 0.2, "max_per_class": 4000}
+    lw = "shipped default (lines and words), scored at the annotated levels"
+    out += [Row(lw, Config(), "", SH, level="auto")]
+    out += [Row(f"shipped default + MSER lines at scale {f:g}, annotated levels", r(Config(), mser_scale=f), lw, SH,
+                level="auto") for f in (1.0, 0.5, 0.25)]
     return out
 
 
@@ -170,7 +179,7 @@ _MODELS = {}
 def fold_models(row, items, fold, ops):
     """The row's five SVMs (fold k's trained without fold k), cached per training configuration."""
     t = train_options(row)
-    key = json.dumps([row.config.training_dict(), {k: list(v) if isinstance(v, tuple) else v for k, v in t.items()}],
+    key = json.dumps([cache_dict(row.config), {k: list(v) if isinstance(v, tuple) else v for k, v in t.items()}],
                      sort_keys=True)
     disk = [CACHE / f"fold_{hashlib.sha1(key.encode()).hexdigest()[:16]}_{k}.npz" for k in range(FOLDS)]
     if key not in _MODELS and all(p.exists() for p in disk):  # (trained by an earlier run: minutes saved)
@@ -211,10 +220,10 @@ def run_row(row, items, fold, source, ops):
             per[name][1].extend(d)
             ks += s
             kd += d
-        e = evaluate(ks, kd)
+        e = evaluate(ks, kd, level=row.level)
         fold_f.append((e.deteval.f, e.iou.f))
-    res = {name: evaluate(*v) for name, v in per.items()}
-    res["all"] = evaluate(per["msra"][0] + per["au"][0], per["msra"][1] + per["au"][1])
+    res = {name: evaluate(*v, level=row.level) for name, v in per.items()}
+    res["all"] = evaluate(per["msra"][0] + per["au"][0], per["msra"][1] + per["au"][1], level=row.level)
     ff = np.array(fold_f)
     return {
         "name": row.name, "vs": row.vs,
@@ -223,12 +232,13 @@ def run_row(row, items, fold, source, ops):
         "msra_deteval_f": res["msra"].deteval.f, "msra_iou_f": res["msra"].iou.f,
         "au_deteval_f": res["au"].deteval.f, "au_iou_f": res["au"].iou.f,
         "det_per_image": res["all"].n_det / res["all"].n_images, "ms_median": res["all"].ms_median,
+        "msra_nested": res["msra"].nesting_rate, "au_nested": res["au"].nesting_rate,
         "fold_f": fold_f, "seconds": time.monotonic() - t0,
     }
 
 
 HEADER = ("| change | vs | DetEval F (fold std) | IoU F (fold std) | folds up vs `vs` (DetEval, IoU) | MSRA DetEval F "
-          "| MSRA IoU F | AU DetEval F | AU IoU F | det/img | ms/img |")
+          "| MSRA IoU F | AU DetEval F | AU IoU F | det/img | ms/img | nested MSRA, AU |")
 
 
 def fmt(r, base=None):
@@ -239,7 +249,8 @@ def fmt(r, base=None):
         up = f"{int(np.sum(d[:, 0] > 0))}, {int(np.sum(d[:, 1] > 0))} of {len(d)}"
     return (f"| {r['name']} | {r['vs']} | {r['deteval_f']:.3f} ({r['deteval_f_std']:.3f}) | {r['iou_f']:.3f} "
             f"({r['iou_f_std']:.3f}) | {up} | {r['msra_deteval_f']:.3f} | {r['msra_iou_f']:.3f} | "
-            f"{r['au_deteval_f']:.3f} | {r['au_iou_f']:.3f} | {r['det_per_image']:.1f} | {r['ms_median']:.1f} |")
+            f"{r['au_deteval_f']:.3f} | {r['au_iou_f']:.3f} | {r['det_per_image']:.1f} | {r['ms_median']:.1f} | "
+            + (f"{100 * r['msra_nested']:.1f}%, {100 * r['au_nested']:.1f}% |" if "msra_nested" in r else "- |"))
 
 
 def main(argv=None) -> int:
