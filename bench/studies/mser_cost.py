@@ -10,7 +10,8 @@ run through ``TextLocalizer.detect`` (taichi, the shipped ``default`` SVM) for t
 and for ``mser_scale`` 1, 0.5 and 0.25: each call a different image, ``--passes`` passes per
 configuration, the configurations alternating pass by pass.  Beside ``detect()``'s median and p95
 over every call: the median time of :func:`textloc.candidates.mser_lines` alone on the same images
-(its ``cv2.MSER_create`` included) and the candidates per image.  On a shared machine the times
+and of its ``cv2.MSER_create(...).detectRegions`` call alone (the rest of
+``mser_lines`` is the grouping), and the candidates per image.  On a shared machine the times
 are an upper bound; the ratio to the default's in the same run is the number to read.
 """
 
@@ -20,12 +21,14 @@ import argparse
 import sys
 import time
 
+import cv2
 import numpy as np
 
 from bench.studies._common import OUT, emit, load_data
 from textloc import Config, TextLocalizer
 from textloc._ops import get_ops
-from textloc.candidates import extract_candidates, level_image, mser_lines
+from textloc.candidates import (MSER_DELTA, MSER_MAX_AREA, MSER_MIN_AREA, extract_candidates, level_image,
+                                mser_lines)
 from textloc.presets import load_preset_model
 
 CONFIGS = (("shipped default", Config()), ("+ MSER lines at scale 1", Config(mser_scale=1.0)),
@@ -56,20 +59,26 @@ def main(argv=None) -> int:
     ops = get_ops("taichi")
     lines = [f"`python -m bench.studies.mser_cost --passes {args.passes} --images {args.images}`: {len(grays)} "
              "MSRA-TD500 + AU-MSTR train images at 640, taichi, the shipped default SVM, stream protocol", "",
-             "| configuration | detect() ms median | p95 | x default | mser_lines ms median | candidates / image |",
-             "|---|---|---|---|---|---|"]
+             "| configuration | detect() ms median | p95 | x default | mser_lines ms median | of it cv2 MSER ms median "
+             "| candidates / image |", "|---|---|---|---|---|---|---|"]
     base = float(np.median(times[0]))
     for (name, config), ts in zip(CONFIGS, times):
         m = float(np.median(ts))
-        mt = ""
+        mt = " | "
         if config.mser_scale is not None:
-            per = []
+            per, cv = [], []
+            f = config.mser_scale
             for g in grays:
-                img = level_image(g, config.mser_scale, {1.0: (g, 1.0, 1.0)})[0]
+                img = level_image(g, f, {1.0: (g, 1.0, 1.0)})[0]
                 t0 = time.perf_counter()
-                mser_lines(img, config.mser_scale)
+                mser_lines(img, f)
                 per.append((time.perf_counter() - t0) * 1e3)
-            mt = f"{np.median(per):.1f}"
+                mser = cv2.MSER_create(MSER_DELTA, max(4, round(MSER_MIN_AREA * f * f)),
+                                       max(5, int(MSER_MAX_AREA * img.size)))
+                t0 = time.perf_counter()
+                mser.detectRegions(img)
+                cv.append((time.perf_counter() - t0) * 1e3)
+            mt = f"{np.median(per):.1f} | {np.median(cv):.1f}"
         n = np.mean([len(extract_candidates(g, config, ops, keep_masks=False)) for g in grays])
         lines.append(f"| {name} | {m:.2f} | {np.percentile(ts, 95):.2f} | {m / base:.2f} | {mt} | {n:.1f} |")
     emit(lines, args.out)
