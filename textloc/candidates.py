@@ -358,7 +358,7 @@ def mser_lines(img: np.ndarray, scale: float) -> np.ndarray:
     within 1.5x, gap <= the taller height); a line of two or more regions is a row: the union of
     their boxes mapped to the input, its area the count of their distinct pixels (at most its box's).
     The region rules then apply to the rows as to components (:func:`region_rules`).  Measured in
-    docs/studies/candidate-misses.md and docs/studies/folds.md.
+    docs/studies/candidate-misses.md (what it recovers) and docs/studies/mser-candidates.md.
 
     Examples
     --------

@@ -110,8 +110,11 @@ class Config:
         to the morphological candidates before the region rules and the SVM.
         They do not depend on the global threshold, so they separate lines
         the closing merges with their neighbours or with clutter.  Default
-        None (off); see docs/studies/candidate-misses.md and
-        docs/studies/folds.md for what it recovers and costs.
+        None (off): retrained for it, 0.5 gains +0.021 DetEval F and +0.026
+        IoU F (5-fold, pooled; up on each source), as 1.0 does, but MSER
+        alone takes 3.5-7.6 ms at 0.5 (14-19 ms at 1.0), beyond the time
+        budget; the shipped SVM is trained without it.  See
+        docs/studies/mser-candidates.md.
     min_aspect : float
         Keep a region if W/H > ``min_aspect`` (eq. 8, default 1.5, the
         paper's); relaxing it loses.  See docs/studies/candidates.md.
