@@ -103,6 +103,18 @@ class Config:
         to the candidates: lines the main closing merged with their
         neighbours.  Default None: it raises candidate recall but the SVM
         keeps pieces and blobs alike.  See docs/studies/candidates.md.
+    mser_scale : float or None
+        A second candidate source: maximally stable extremal regions (MSER,
+        both polarities) of the input at this scale, grouped into text lines
+        by height and spacing (:func:`textloc.candidates.mser_lines`), added
+        to the morphological candidates before the region rules and the SVM.
+        They do not depend on the global threshold, so they separate lines
+        the closing merges with their neighbours or with clutter.  Default
+        None (off): retrained for it, 0.5 gains +0.021 DetEval F and +0.026
+        IoU F (5-fold, pooled; up on each source), as 1.0 does, but MSER
+        alone takes 3.5-7.6 ms at 0.5 (14-19 ms at 1.0), beyond the time
+        budget; the shipped SVM is trained without it.  See
+        docs/studies/mser-candidates.md.
     min_aspect : float
         Keep a region if W/H > ``min_aspect`` (eq. 8, default 1.5, the
         paper's); relaxing it loses.  See docs/studies/candidates.md.
@@ -224,6 +236,7 @@ class Config:
     scales: tuple = (1.0, 0.5, 0.25)
     pack_levels: bool = True
     split_close: "tuple | None" = None
+    mser_scale: "float | None" = None
     min_aspect: float = 1.5
     min_density: float = 0.1
     oriented_rules: bool = False
@@ -275,6 +288,8 @@ class Config:
         for name in ("first_close_size", "split_close"):
             if getattr(self, name) is not None:
                 _pair(getattr(self, name), name, none_ok=True)
+        if self.mser_scale is not None:
+            _number(self.mser_scale, "mser_scale", 0.0, 1.0, lo_open=True)
         if not isinstance(self.pack_levels, bool):
             raise ConfigError(f"pack_levels must be a bool, got {self.pack_levels!r}")
         _number(self.min_aspect, "min_aspect", 0.0)
