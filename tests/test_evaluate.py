@@ -143,7 +143,8 @@ def test_nesting_mask_matches_a_loop(boxes):
         for j, (x2, y2, w2, h2) in enumerate(boxes):
             iw = max(0, min(x + w, x2 + w2) - max(x, x2))
             ih = max(0, min(y + h, y2 + h2) - max(y, y2))
-            hit |= j != i and w * h > 0 and w2 * h2 > w * h and iw * ih >= 0.8 * w * h
+            # (in integers: 0.8 * 30 is 24.000000000000004 in floats, and 24 of 30 is 80% inside)
+            hit |= j != i and w * h > 0 and w2 * h2 > w * h and 5 * iw * ih >= 4 * w * h
         want.append(hit)
     assert nesting_mask(np.array(boxes, float).reshape(-1, 4)).tolist() == want
 
