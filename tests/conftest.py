@@ -20,7 +20,7 @@ DATA = Path(os.environ.get("TEXTLOC_DATA", REPO.parent / "shared" / "data"))
 
 
 # doctests that compile a kernel variant no preset uses (seconds each): left out of the quick loop
-SLOW_DOCTESTS = {"tikernels._candidates.candidate_regions"}
+SLOW_DOCTESTS = {"tikernels._candidates.candidate_regions", "tikernels._candidates.candidate_map"}
 
 
 @pytest.hookimpl(tryfirst=True)  # (before -m deselects by mark)

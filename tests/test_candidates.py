@@ -169,6 +169,7 @@ def test_random_configurations(h, w, seed, smooth, mode, ss, se, cs, factor, lev
     check(img, **kw)
 
 
+@pytest.mark.slow
 def test_inputs_views_and_dtypes(rng):
     base = text_like((40, 150), rng)
     expected = ref.candidate_map(base[::2, ::3].copy())

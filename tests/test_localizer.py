@@ -17,8 +17,8 @@ REPO = Path(__file__).resolve().parents[1]
 BACKENDS = ["taichi", "reference"]
 
 
-@pytest.fixture(scope="module", params=BACKENDS)
-def loc(request):
+@pytest.fixture(scope="module", params=[pytest.param(b, marks=pytest.mark.slow) if b == "taichi" else b for b in BACKENDS])
+def loc(request):  # (on taichi: slow, it loads the default kernel set; the kernels have quick tests of their own)
     return TextLocalizer(backend=request.param)
 
 
