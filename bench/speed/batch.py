@@ -147,6 +147,19 @@ def _regions(out: Path) -> "dict":
     return recs
 
 
+def _same(a, b, rtol: float = 1e-9) -> bool:
+    """Whether two outputs of :func:`_regions` hold the same records: every key, string, integer and
+    box alike, floats (scores, probabilities) within ``rtol`` relative, as the backends agree (the
+    ``auto`` backend switches to the kernels at a different image in each process)."""
+    if isinstance(a, dict) and isinstance(b, dict):
+        return a.keys() == b.keys() and all(_same(a[k], b[k], rtol) for k in a)
+    if isinstance(a, list) and isinstance(b, list):
+        return len(a) == len(b) and all(_same(x, y, rtol) for x, y in zip(a, b))
+    if isinstance(a, float) and isinstance(b, float):
+        return a == b or (a != a and b != b) or abs(a - b) <= rtol * max(abs(a), abs(b))
+    return type(a) is type(b) and a == b
+
+
 def _score(out: Path, images: Path) -> "tuple[float, float]":
     from textloc.datasets import read_dataset
     from textloc.evaluate import evaluate, level_for, load_detections_jsonl
@@ -237,7 +250,7 @@ def main(argv=None) -> int:
             for name, _, _ in configs:
                 ips = [r["images_per_s"] for r in runs[name]]
                 st = [r["steady_images_per_s"] for r in runs[name] if r["steady_images_per_s"]]
-                same = _regions(outs[name]) == ref
+                same = _same(_regions(outs[name]), ref)
                 de, iou = _score(outs[name], args.images)
                 row = {"configuration": name, "wall_s": statistics.median(r["wall_s"] for r in runs[name]),
                        "images_per_s": statistics.median(ips), "min": min(ips), "max": max(ips),
@@ -300,7 +313,7 @@ def main(argv=None) -> int:
                   f"{'CPU ms/img':>10} {'same regions':>13} {'peak RSS MiB, growth 10%->95% (largest processes)'}")
             w1 = results["--workers 1"][0]["images_per_s"]
             for name, (res, out) in results.items():
-                same = _regions(out) == ref
+                same = _same(_regions(out), ref)
                 report["part2"].append(dict(res, configuration=name, same_regions_as_workers_1=same,
                                             ratio_to_workers_1=res["images_per_s"] / w1))
                 say(f"{name:<42} {res['wall_s']:7.2f} {res['images_per_s']:7.1f} "
@@ -311,11 +324,11 @@ def main(argv=None) -> int:
             lost = killed["wall_s"] + resumed["wall_s"] - w2["wall_s"]
             report["resume"] = {"killed_after_lines": killed["lines"], "killed_wall_s": killed["wall_s"],
                                 "resume_wall_s": resumed["wall_s"], "full_wall_s": w2["wall_s"], "lost_s": lost,
-                                "every_image_once": once, "same_regions": recs == ref}
+                                "every_image_once": once, "same_regions": _same(recs, ref)}
             say(f"\n--workers 2 killed (SIGKILL) at {killed['lines']} of {n} lines after {killed['wall_s']:.1f} s, "
                   f"--resume {resumed['wall_s']:.1f} s: {lost:.1f} s lost against one run ({w2['wall_s']:.1f} s); "
                   f"every image exactly once: {'yes' if once else 'NO'}; same regions: "
-                  f"{'yes' if recs == ref else 'NO'}")
+                  f"{'yes' if _same(recs, ref) else 'NO'}")
     say(f"# load at the end {os.getloadavg()}")
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text("\n".join(printed) + "\n")
