@@ -67,9 +67,8 @@ PRESET_HELP = ("configuration and model: 'default' (best measured), 'paper' (the
                "('default' without the stroke statistics: a little faster, a little less accurate)")
 
 
-#: Runs of at most this many images use the reference calls only with ``--backend auto``: loading
-#: Taichi's kernels takes ~3.4 s with a warm cache; over MSRA-TD500 photos the references alone won
-#: at 200 images (6.7-7.0 s against 9.1-9.5 s) and lost at 500 (16.7-20.3 s against 15.1-15.5 s).
+#: Runs of at most this many images use the reference calls only with ``--backend auto``: below it
+#: they finish before loading the kernels (~3.4 s) pays; chosen by docs/studies/batch.md (addendum).
 SMALL_RUN = 300
 
 BACKEND_HELP = ("auto (default, or $TEXTLOC_BACKEND): the OpenCV reference calls until Taichi's kernels have loaded in the background, "
