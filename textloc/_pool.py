@@ -20,7 +20,6 @@ import json
 import multiprocessing
 import multiprocessing.connection
 import os
-import pickle
 import signal
 import time
 
@@ -47,11 +46,10 @@ def _worker_main(conn, options: Options, threads: "int | None") -> None:
         proc = Processor(options).warmup()
     except BaseException as exc:  # noqa: BLE001 - handed to the parent, which raises it
         try:
-            pickle.dumps(exc)
-        except Exception:  # noqa: BLE001
-            exc = RuntimeError(f"{type(exc).__name__}: {exc}")
-        try:
-            conn.send(("failed", exc))
+            try:
+                conn.send(("failed", exc))
+            except Exception:  # noqa: BLE001 - it does not pickle (send pickles before writing): type and message
+                conn.send(("failed", RuntimeError(f"{type(exc).__name__}: {exc}")))
         finally:
             return
     try:
