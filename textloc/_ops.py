@@ -47,6 +47,7 @@ def get_ops(backend: str):
         # unpack only their crops
         regions = functools.partial(k.candidate_regions, packed=True)
     elif backend == "reference":
+        import pywt  # noqa: F401  (the reference DWT's import, ~18 ms: when the backend is made, not at its first call)
         from tikernels import reference as k
 
         regions = k.candidate_regions

@@ -165,8 +165,6 @@ class TextLocalizer:
         if backend == "auto":
             self._loader = loader_for(_kernel_key(config), functools.partial(_warm_kernels, config=config))
         self._fixed = get_ops("reference" if backend == "auto" else backend)
-        if backend != "taichi":  # the reference DWT imports PyWavelets (~18 ms): here, not in the first detect()
-            import pywt  # noqa: F401
 
     @property
     def _ops(self):
