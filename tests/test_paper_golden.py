@@ -1,6 +1,6 @@
 """The ``paper`` preset's output stays bit for bit what it was before other candidate sources existed.
 
-``tests/data/paper_golden.npz`` (made by ``tests/data/make_paper_golden.py`` at commit c83479e)
+``tests/data/paper_golden.npz`` (made by ``tests/data/make_paper_golden.py`` at commit 7ec3044)
 holds, per backend, the candidate boxes and features and the detected regions of the paper preset
 on synthetic scenes; each backend must reproduce its own: boxes, polygons and words exactly, the
 float features and scores to 1e-9 (relative): the data were made on one CPU, and on another

@@ -2,7 +2,7 @@
 
 Golden data for tests/test_paper_golden.py: the paper preset (``Config.paper()`` with its shipped
 SVM) must keep returning exactly these candidate boxes, features and regions whatever is added to
-the other presets.  Made at commit c83479e (before any candidate source beyond the paper's), with
+the other presets.  Made at commit 7ec3044 (before any candidate source beyond the paper's), with
 each backend (their features agree to ~1e-9 relative, not bit for bit, and the candidates of the
 Taichi labelling may come in another order): the test checks each backend against its own.
 
