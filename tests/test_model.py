@@ -143,6 +143,38 @@ def test_decision_function_input_shape():
     assert m.decision_function(np.zeros((0, d))).shape == (0,)
 
 
+def test_decision_runs_blas_on_one_thread_and_restores_it(monkeypatch):
+    # 40 rows: NumPy's OpenBLAS would use all its threads for both products (see textloc.model._decide)
+    threadpoolctl = pytest.importorskip("threadpoolctl")
+    import cv2
+    from concurrent.futures import ThreadPoolExecutor
+
+    import textloc.model as model_module
+
+    blas = threadpoolctl.ThreadpoolController().select(user_api="blas")
+    if not blas.lib_controllers:
+        pytest.skip("NumPy's BLAS is not one threadpoolctl knows")
+    before = [lib.num_threads for lib in blas.lib_controllers]
+    inside = []
+
+    def exp(src, dst):  # (called inside the limit, between the two BLAS products)
+        inside.append([lib.num_threads for lib in threadpoolctl.ThreadpoolController().select(
+            user_api="blas").lib_controllers])
+        return cv2.exp(src, dst)
+
+    m = load_default_model()
+    X = np.random.default_rng(0).normal(size=(40, m.n_features)) * 10
+    serial = m.decision_function(X)
+    monkeypatch.setattr(model_module, "cv2", type("cv2", (), {"exp": staticmethod(exp)}))
+    with ThreadPoolExecutor(8) as pool:
+        results = list(pool.map(lambda _: m.decision_function(X), range(64)))
+    assert inside and all(n == [1] * len(before) for n in inside)
+    assert [lib.num_threads for lib in threadpoolctl.ThreadpoolController().select(
+        user_api="blas").lib_controllers] == before
+    for r in results:
+        assert np.array_equal(r, serial)
+
+
 def test_feature_set_must_be_known_and_match_the_support_vectors(train_features):
     X, y = train_features
     clf = TextClassifier().fit(X, y)

@@ -21,10 +21,12 @@ right shapes), checks the format, feature version and SHA-256, and raises
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import math
 import os
+import threading
 from importlib import resources
 
 import zipfile
@@ -52,6 +54,28 @@ MAX_ABS_SV = 1e20
 MAX_ABS_DUAL = 1e6
 MAX_ABS_INTERCEPT = 1e9
 MIN_GAMMA, MAX_GAMMA = 1e-12, 1e6
+
+
+# NumPy's BLAS runs one thread in _decide.  OpenBLAS threads z @ sv.T once rows x d x n_sv passes
+# 2**19 and the final product once rows x n_sv passes 9216 (7 rows of the shipped model); its woken
+# threads then spin beside Taichi's on the same cores: detect() took 4.3 ms a 640-px image instead of
+# 3.3-3.5 (docs/studies/blas-threads.md).  One thread also makes the decision values independent of
+# the machine's core count.
+_BLAS = None  # threadpoolctl's BLAS libraries, found at the first decision (False: threadpoolctl missing)
+_BLAS_LOCK = threading.Lock()  # (limit and restore are process-wide: one decision at a time)
+
+
+@contextlib.contextmanager
+def _one_blas_thread():
+    global _BLAS
+    if _BLAS is None:
+        try:  # (threadpoolctl comes with scikit-learn)
+            from threadpoolctl import ThreadpoolController
+            _BLAS = ThreadpoolController().select(user_api="blas")
+        except ImportError:
+            _BLAS = False
+    with _BLAS_LOCK, (_BLAS.limit(limits=1) if _BLAS else contextlib.nullcontext()):
+        yield
 
 
 def logistic(z):
@@ -299,21 +323,17 @@ class SVMModel:
 
     def _decide(self, z) -> np.ndarray:
         """The decision values of standardised features ``z`` (n, d)."""
-        # z @ sv.T in blocks of 16 rows: from ~32 rows up OpenBLAS goes multi-threaded and, with
-        # the Taichi threads busy on 2 cores, took 13 ms for 60 x 21 x 967 where 16-row blocks
-        # (each below its threading threshold) take 0.2 ms.
-        zs = np.empty((z.shape[0], self._sv_t.shape[1]))
-        for i in range(0, z.shape[0], 16):
-            np.matmul(z[i : i + 16], self._sv_t, out=zs[i : i + 16])
-        # |sv|^2 - 2 z.sv + |z|^2, clipped at 0, times -gamma: in place (the same roundings)
-        sq = zs
-        sq *= -2.0
-        sq += self._sv_sq
-        sq += np.einsum("ij,ij->i", z, z)[:, None]
-        np.maximum(sq, 0.0, out=sq)
-        sq *= -self.gamma
-        # cv2.exp: within 1e-15 (relative) of np.exp and ~4x faster (vectorised for float64 on AVX2)
-        return cv2.exp(sq, sq) @ self.dual_coef + self.intercept
+        with _one_blas_thread():
+            zs = z @ self._sv_t
+            # |sv|^2 - 2 z.sv + |z|^2, clipped at 0, times -gamma: in place (the same roundings)
+            sq = zs
+            sq *= -2.0
+            sq += self._sv_sq
+            sq += np.einsum("ij,ij->i", z, z)[:, None]
+            np.maximum(sq, 0.0, out=sq)
+            sq *= -self.gamma
+            # cv2.exp: within 1e-15 (relative) of np.exp and ~4x faster (vectorised for float64 on AVX2)
+            return cv2.exp(sq, sq) @ self.dual_coef + self.intercept
 
     @property
     def calibrated(self) -> bool:

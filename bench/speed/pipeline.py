@@ -84,17 +84,20 @@ def main(argv=None) -> int:
     # stream: each call a new image; passes alternate the backends (ABBA...)
     stream = {"taichi": [], "reference": []}
     pass_medians = {"taichi": [], "reference": []}
+    cpu = {"taichi": 0.0, "reference": 0.0}  # process CPU seconds over the passes
     n_regions = []
     for p in range(args.passes):
         for name in (("taichi", "reference") if p % 2 == 0 else ("reference", "taichi")):
             loc = ours if name == "taichi" else ref
             times = []
+            c = time.process_time()
             for img in imgs:
                 t = time.perf_counter()
                 n = len(loc.detect(img))
                 times.append((time.perf_counter() - t) * 1e3)
                 if name == "taichi" and p == 0:
                     n_regions.append(n)
+            cpu[name] += time.process_time() - c
             stream[name] += times
             pass_medians[name].append(statistics.median(times))
     t_ours, t_ref = [], []  # repeat protocol: an image's median of --repeats calls in a row
@@ -127,6 +130,7 @@ def main(argv=None) -> int:
         "reference_ms": stats(sr),
         "ratio_median": statistics.median(st) / statistics.median(sr),
         "pass_medians_ms": pass_medians,
+        "cpu_ms_per_call": {k: v * 1e3 / max(1, len(stream[k])) for k, v in cpu.items()},
         # the repeat protocol
         "repeat": {"taichi_ms": stats(t_ours), "reference_ms": stats(t_ref),
                    "ratio_median": statistics.median(t_ours) / statistics.median(t_ref) if t_ours else None},
@@ -139,11 +143,11 @@ def main(argv=None) -> int:
     print(f"regions differing between backends: {mismatches} of {len(imgs)} images")
     print(f"stream protocol (each call a new image; {args.passes} passes per backend, alternating; "
           f"{len(st)} calls each):")
-    print(f"{'backend':<30} {'median ms':>10} {'p25':>8} {'p75':>8} {'p95':>8}  pass medians")
+    print(f"{'backend':<30} {'median ms':>10} {'p25':>8} {'p75':>8} {'p95':>8} {'cpu ms/call':>12}  pass medians")
     for name, key, t in (("taichi (textloc)", "taichi", st), ("reference (OpenCV+NumPy+pywt)", "reference", sr)):
         pm = pass_medians[key]
-        print(f"{name:<30} {statistics.median(t):10.3f} {q(t, 25):8.3f} {q(t, 75):8.3f} {q(t, 95):8.3f}  "
-              f"{min(pm):.3f}-{max(pm):.3f}")
+        print(f"{name:<30} {statistics.median(t):10.3f} {q(t, 25):8.3f} {q(t, 75):8.3f} {q(t, 95):8.3f} "
+              f"{res['cpu_ms_per_call'][key]:12.3f}  {min(pm):.3f}-{max(pm):.3f}")
     print(f"ratio taichi / reference (median): {res['ratio_median']:.3f}  "
           f"(speed-up {1 / res['ratio_median']:.2f}x); {res['regions_per_image']:.2f} regions per image")
     if t_ours:
