@@ -11,6 +11,7 @@ thresholds were chosen on the training data (docs/studies/lines-and-words.md).
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import cv2
 import numpy as np
@@ -190,19 +191,22 @@ def reading_order(boxes) -> np.ndarray:
     return np.asarray([i for g in groups for i in sorted(g, key=lambda i: (b[i, 0], b[i, 1]))], np.int64)
 
 
-def _frame(corners: np.ndarray):
+def _frame(corners):
     """Origin, along / across unit vectors and lengths of a rectangle read along its long side, left
-    to right (the along vector within 90 degrees of +x)."""
-    e1, e2 = corners[1] - corners[0], corners[3] - corners[0]
-    l1, l2 = float(np.hypot(*e1)), float(np.hypot(*e2))
-    along = e1 if l1 >= l2 else e2
+    to right (the along vector within 90 degrees of +x), as floats: ``(sx, sy), (ux, uy), (vx, vy),
+    length, thick``.  (Python floats: for 2-vectors ~5x faster than NumPy, the same roundings.)"""
+    (x0, y0), (x1, y1), (x2, y2), (x3, y3) = corners
+    e1x, e1y, e2x, e2y = x1 - x0, y1 - y0, x3 - x0, y3 - y0
+    l1, l2 = float(np.hypot(e1x, e1y)), float(np.hypot(e2x, e2y))  # (NumPy's hypot: math.hypot rounds otherwise)
+    ax, ay = (e1x, e1y) if l1 >= l2 else (e2x, e2y)
     length, thick = max(l1, l2), min(l1, l2)
-    if along[0] < 0 or (along[0] == 0 and along[1] > 0):
-        along = -along
-    u = along / length if length > 0 else np.array([1.0, 0.0])
-    v = np.array([-u[1], u[0]])
-    start = corners.mean(axis=0) - u * length / 2 - v * thick / 2
-    return start, u, v, length, thick
+    if ax < 0 or (ax == 0 and ay > 0):
+        ax, ay = -ax, -ay
+    ux, uy = (ax / length, ay / length) if length > 0 else (1.0, 0.0)
+    vx, vy = -uy, ux
+    cx, cy = (((x0 + x1) + x2) + x3) / 4, (((y0 + y1) + y2) + y3) / 4  # (as NumPy's mean of 4 rows)
+    return (cx - ux * length / 2 - vx * thick / 2, cy - uy * length / 2 - vy * thick / 2), (ux, uy), (vx, vy), \
+        length, thick
 
 
 def split_words(gray: np.ndarray, corners, *, gap: float = 2.0, min_gap: float = 0.1) -> "list[list]":
@@ -223,32 +227,40 @@ def split_words(gray: np.ndarray, corners, *, gap: float = 2.0, min_gap: float =
     [5, 50]
     """
     c = np.asarray(corners, np.float64).reshape(4, 2)
-    start, u, v, length, thick = _frame(c)
-    w, h = int(np.ceil(length)), int(np.ceil(thick))
+    (sx, sy), (ux, uy), (vx, vy), length, thick = _frame(c.tolist())
+    w, h = math.ceil(length), math.ceil(thick)
     if w < 2 or h < 1:
         return [c.tolist()]
-    A = np.array([u, v])
-    M = np.concatenate([A, (-A @ start + A @ np.array([0.5, 0.5]) - 0.5)[:, None]], axis=1)
+    A = np.array([[ux, uy], [vx, vy]])
+    M = np.concatenate([A, (-A @ np.array([sx, sy]) + A @ np.array([0.5, 0.5]) - 0.5)[:, None]], axis=1)
     crop = cv2.warpAffine(gray, M, (w, h), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
     _, high = cv2.threshold(crop, 0, 1, cv2.THRESH_BINARY + cv2.THRESH_OTSU)
-    n_high = int(high.sum())
-    ink = high if n_high < high.size - n_high else 1 - high
-    on = np.concatenate([[0], ink.any(axis=0).astype(np.int8), [0]])
-    edges = np.flatnonzero(np.diff(on))
-    runs = edges.reshape(-1, 2)  # [start, end) of each run of columns with ink
-    if len(runs) == 0:
+    n_high = cv2.countNonZero(high)
+    # columns with ink: the minority class; any 1 in a column of high (its max), or any 0 (its min)
+    if n_high < high.size - n_high:
+        on = cv2.reduce(high, 0, cv2.REDUCE_MAX)[0].astype(np.int8)
+    else:
+        on = 1 - cv2.reduce(high, 0, cv2.REDUCE_MIN)[0].astype(np.int8)
+    edges = np.flatnonzero(np.diff(on, prepend=0, append=0)).tolist()
+    if not edges:
         return [c.tolist()]
-    gaps = runs[1:, 0] - runs[:-1, 1]
-    cut = max(min_gap * thick, gap * float(np.median(gaps))) if len(gaps) else np.inf
-    words, s0 = [], runs[0, 0]
+    starts, ends = edges[0::2], edges[1::2]  # [start, end) of each run of columns with ink
+    gaps = [b - a for a, b in zip(ends, starts[1:])]
+    if gaps:
+        ordered = sorted(gaps)
+        m = len(ordered) // 2
+        median = ordered[m] if len(ordered) % 2 else (ordered[m - 1] + ordered[m]) / 2  # (as np.median)
+        cut = max(min_gap * thick, gap * float(median))
+    words, s0 = [], starts[0]
     for k, g in enumerate(gaps):
         if g > cut:
-            words.append((s0, runs[k, 1]))
-            s0 = runs[k + 1, 0]
-    words.append((s0, runs[-1, 1]))
+            words.append((s0, ends[k]))
+            s0 = starts[k + 1]
+    words.append((s0, ends[-1]))
     out = []
+    tx, ty = vx * thick, vy * thick
     for s, e in words:
-        a, b = start + u * s, start + u * e
-        quad = [tuple(a), tuple(b), tuple(b + v * thick), tuple(a + v * thick)]
+        ax, ay, bx, by = sx + ux * s, sy + uy * s, sx + ux * e, sy + uy * e
+        quad = [(ax, ay), (bx, by), (bx + tx, by + ty), (ax + tx, ay + ty)]
         out.append([list(p) for p in cyclic_clockwise(quad)])
     return out
