@@ -479,6 +479,53 @@ def test_auto_backend_switch_is_invisible():
     assert loader is not None and loader is TextLocalizer(preset="default", backend="auto")._loader
 
 
+def test_loader_steps_aside_for_calls_answered_while_it_loads(monkeypatch):
+    """A loader waits (at the next call or return of its Python) while a call is being served, and a
+    call that lasts does not keep it waiting: its pauses stay within PAUSE_CREDIT + PAUSE_SHARE of
+    its time (+ one MAX_PAUSE)."""
+    import threading
+    import time
+
+    from textloc import _ops
+
+    monkeypatch.setattr(_ops, "MAX_PAUSE", 0.05)
+    monkeypatch.setattr(_ops, "PAUSE_CREDIT", 0.05)
+    progress, stop = [], threading.Event()
+
+    def step():
+        progress.append(None)
+
+    def warm(ops):  # (a stand-in for the kernels' loading: Python calls)
+        while not stop.is_set():
+            step()
+
+    loader = _ops.KernelLoader(warm)
+    loader.go()
+    try:
+        while len(progress) < 1000:
+            time.sleep(0.01)
+        with _ops.serving():
+            a = len(progress)
+            time.sleep(0.03)  # (within MAX_PAUSE and the credit: the loader waits throughout)
+            b = len(progress)
+        time.sleep(0.05)
+        c = len(progress)
+        t = time.perf_counter()
+        with _ops.serving():  # a long call: the loader goes on once its share of pauses is spent
+            d = len(progress)
+            time.sleep(0.6)
+            e = len(progress)
+        elapsed = time.perf_counter() - loader._t0
+    finally:
+        stop.set()
+        loader.wait(5)
+    assert b - a <= 2, (a, b)
+    assert c - b > 100, (b, c)
+    assert e - d > 100, (d, e)
+    assert loader._paused <= _ops.PAUSE_CREDIT + _ops.PAUSE_SHARE * elapsed + _ops.MAX_PAUSE
+    assert loader.ready.is_set() and loader.error is None and time.perf_counter() - t < 5
+
+
 def test_backend_errors():
     with pytest.raises(ValueError, match=r"unsupported backend, got 'gpu' \(accepted: 'auto', 'taichi', 'reference'\)"):
         TextLocalizer(backend="gpu")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import functools
 import math
@@ -9,7 +10,7 @@ import math
 import numpy as np
 
 from ._image import fit_max_side, to_gray
-from ._ops import BACKENDS, default_backend, get_ops, loader_for
+from ._ops import BACKENDS, default_backend, get_ops, loader_for, serving
 from .boxes import enclosing_rect, group_lines, nesting_mask, nms, pad_corners, pad_quad
 from .candidates import extract_candidates, oriented_box, oriented_corners
 from .config import Config
@@ -200,9 +201,16 @@ class TextLocalizer:
     def detect(self, image) -> "list[TextRegion]":
         """Text lines of ``image`` (uint8 grey HxW, BGR HxWx3 or BGRA HxWx4) with their words, in
         reading order (:func:`textloc.layout.reading_order`: top to bottom, then left to right)."""
-        gray0 = to_gray(image)
-        H0, W0 = gray0.shape
-        return self._detect(fit_max_side(gray0, self.config.max_side), W0, H0)
+        with self._serving():
+            gray0 = to_gray(image)
+            H0, W0 = gray0.shape
+            return self._detect(fit_max_side(gray0, self.config.max_side), W0, H0)
+
+    def _serving(self):
+        """Around a call: while an ``"auto"`` loader loads, :func:`textloc._ops.serving` (it steps aside)."""
+        if self._loader is not None and not self._loader.ready.is_set():
+            return serving()
+        return contextlib.nullcontext()
 
     def detect_reduced(self, image, size) -> "list[TextRegion]":
         """:meth:`detect` of an image given as a smaller copy (``image``) of one of ``size = (width,
@@ -219,7 +227,8 @@ class TextLocalizer:
         W0, H0 = (int(v) for v in size)
         if W0 < gray.shape[1] or H0 < gray.shape[0]:
             raise ValueError(f"size must be at least the image's, got {size!r} for an image of shape {gray.shape}")
-        return self._detect(fit_max_side(gray, self.config.max_side), W0, H0)
+        with self._serving():
+            return self._detect(fit_max_side(gray, self.config.max_side), W0, H0)
 
     def _detect(self, gray, W0, H0) -> "list[TextRegion]":
         """:meth:`detect` of ``gray`` at its working size, for an input of ``W0 x H0`` pixels."""
@@ -346,8 +355,9 @@ class TextLocalizer:
         "inside" relation asks for a strictly larger box, so one is outermost).  No boxes, polygons,
         words, NMS or layout are computed.
         """
-        cands = extract_candidates(self._working_gray(image), self.config, self._ops)
-        found = len(cands) > 0 and bool((self.model.decision_function(cands.features) > self.config.score_threshold).any())
+        with self._serving():
+            cands = extract_candidates(self._working_gray(image), self.config, self._ops)
+            found = len(cands) > 0 and bool((self.model.decision_function(cands.features) > self.config.score_threshold).any())
         self._called()
         return found
 
