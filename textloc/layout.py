@@ -246,6 +246,7 @@ def split_words(gray: np.ndarray, corners, *, gap: float = 2.0, min_gap: float =
         return [c.tolist()]
     starts, ends = edges[0::2], edges[1::2]  # [start, end) of each run of columns with ink
     gaps = [b - a for a, b in zip(ends, starts[1:])]
+    cut = math.inf
     if gaps:
         ordered = sorted(gaps)
         m = len(ordered) // 2
