@@ -1,12 +1,12 @@
-"""tikernels.haar_dwt / dwt_moments against PyWavelets + NumPy (tikernels.reference).
+"""tikernels.haar_dwt / dwt_moments against PyWavelets, NumPy and an exact oracle.
 
-Two independent references: ``reference.haar_dwt`` / ``reference.dwt_moments``
-(``pywt.dwt2`` and NumPy two-pass moments, floating point) and an exact oracle
-built here from integer 2x2 block sums and :class:`fractions.Fraction`.  The
-kernel must agree with the exact oracle to a few ulp and with the float
-reference to 1e-9 relative (the float reference's own error is ~1e-13 per
-coefficient).  For the 3rd moment, which is often ~0 by symmetry, the
-tolerance is absolute: 1e-9 * m2**1.5.
+Independent references: ``pywt.dwt2`` (its sub-bands, and NumPy two-pass moments of them, floating
+point) and an exact oracle built here from integer 2x2 block sums and :class:`fractions.Fraction`.
+``tikernels.reference.haar_dwt`` / ``dwt_moments`` (NumPy block sums: what textloc's reference
+backend runs) are checked against both, then stand for them in the kernel's many cases.  The kernel
+must agree with the exact oracle to a few ulp and with the float reference to 1e-9 relative
+(PyWavelets' own error is ~1e-13 per coefficient).  For the 3rd moment, which is often ~0 by
+symmetry, the tolerance is absolute: 1e-9 * m2**1.5.
 """
 
 from __future__ import annotations
@@ -22,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import pywt
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -66,6 +67,28 @@ def text_rects(rng, shape, n):
     x = rng.integers(0, w_img - w + 1)
     y = rng.integers(0, h_img - h + 1)
     return np.stack([x, y, w, h], axis=1)
+
+
+def pywt_bands(img):
+    """LL, LH, HL, HH of ``pywt.dwt2(img, "haar", mode="symmetric")``."""
+    ll, (lh, hl, hh) = pywt.dwt2(np.asarray(img, np.float64), "haar", mode="symmetric")
+    return ll, lh, hl, hh
+
+
+def pywt_moments(img, rects):
+    """The 18 moments from PyWavelets' sub-bands, one band and rectangle at a time (NumPy two-pass)."""
+    _, lh, hl, hh = pywt_bands(img)
+    bands = [lh, hl, hh, np.abs(lh), np.abs(hl), np.abs(hh)]
+    out = []
+    for rect in np.asarray(rects).reshape(-1, 4):
+        r0, r1, c0, c1 = ref.band_rect(rect, lh.shape)
+        row = []
+        for band in bands:
+            v = band[r0:r1, c0:c1].ravel()
+            dv = v - v.mean()
+            row += [v.mean(), np.mean(dv * dv), np.mean(dv * dv * dv)]
+        out.append(row)
+    return np.array(out, np.float64).reshape(-1, 18)
 
 
 def doubled_details(img):
@@ -158,10 +181,38 @@ SHAPES = [(1, 1), (1, 9), (9, 1), (1, 2), (2, 1), (2, 2), (3, 5), (5, 3), (4, 6)
 def test_haar_dwt_matches_pywt(rng, shape):
     img = random_image(rng, shape)
     ours = tikernels.haar_dwt(img)
-    expected = ref.haar_dwt(img)
+    expected = pywt_bands(img)
     for name, o, e in zip(("LL", "LH", "HL", "HH"), ours, expected):
         assert o.dtype == np.float64 and o.shape == e.shape and o.flags.c_contiguous, name
         np.testing.assert_allclose(o, e, rtol=0, atol=1e-12, err_msg=name)
+
+
+@pytest.mark.parametrize("shape", SHAPES, ids=lambda s: f"{s[0]}x{s[1]}")
+def test_reference_haar_dwt_is_pywt_and_exact(rng, shape):
+    """The NumPy reference: PyWavelets' sub-bands to 1e-12, and the exact half-integers bit for bit."""
+    img = random_image(rng, shape)
+    got = ref.haar_dwt(img)
+    x = np.pad(img.astype(np.int64), ((0, shape[0] % 2), (0, shape[1] % 2)), mode="edge")
+    exact = [(x[0::2, 0::2] + x[0::2, 1::2] + x[1::2, 0::2] + x[1::2, 1::2]) / 2] + [d / 2 for d in doubled_details(img)]
+    for name, g, p, e in zip(("LL", "LH", "HL", "HH"), got, pywt_bands(img), exact):
+        assert g.dtype == np.float64 and g.shape == p.shape, name
+        np.testing.assert_allclose(g, p, rtol=0, atol=1e-12, err_msg=name)
+        np.testing.assert_array_equal(g, e, err_msg=name)
+    frac = img / 3.0  # (a float image: float64 sums instead of int16 ones)
+    for name, g, p in zip(("LL", "LH", "HL", "HH"), ref.haar_dwt(frac), pywt_bands(frac)):
+        np.testing.assert_allclose(g, p, rtol=0, atol=1e-12, err_msg=name)
+
+
+@pytest.mark.parametrize("shape", [(480, 640), (61, 83), (7, 5), (1, 1), (300, 1)], ids=lambda s: f"{s[0]}x{s[1]}")
+def test_reference_moments_are_pywt_moments(rng, shape):
+    """The NumPy reference's moments (all bands of a rectangle at once) against PyWavelets' sub-bands
+    one band at a time (1e-9, as the kernel) and the exact oracle (a few ulp)."""
+    img = random_image(rng, shape)
+    rects = np.concatenate([random_rects(rng, shape, 30), [(0, 0, shape[1], shape[0])]])
+    got = ref.dwt_moments(img, rects, magnitudes=True)
+    assert_moments_close(got, pywt_moments(img, rects))
+    assert_matches_exact(got, exact_moments(img, rects), rtol=1e-12)
+    np.testing.assert_array_equal(ref.dwt_moments(img, rects), got[:, :9])
 
 
 @pytest.mark.parametrize("shape", [(1, 1), (3, 5), (8, 8), (17, 30), (31, 33)])

@@ -1,7 +1,7 @@
 """The kernel calls the localizer makes, from Taichi or from the references, and the switch between them.
 
-``"taichi"`` runs :mod:`tikernels`; ``"reference"`` runs the same steps as OpenCV / NumPy /
-PyWavelets calls (:mod:`tikernels.reference`), bit for bit the same results
+``"taichi"`` runs :mod:`tikernels`; ``"reference"`` runs the same steps as OpenCV / NumPy
+calls (:mod:`tikernels.reference`), bit for bit the same results
 (``bench/speed/pipeline.py`` times the two on the same images and the tests compare them).
 ``"auto"`` (the default) answers at once with the references while the Taichi kernels a
 configuration needs are compiled, or loaded from the offline cache, on a thread of their own
@@ -49,7 +49,6 @@ def get_ops(backend: str):
         # unpack only their crops
         regions = functools.partial(k.candidate_regions, packed=True)
     elif backend == "reference":
-        import pywt  # noqa: F401  (the reference DWT's import, ~18 ms: when the backend is made, not at its first call)
         from tikernels import reference as k
 
         regions = k.candidate_regions

@@ -5,7 +5,7 @@ candidate's box, the mean (eq. 10), the 2nd central moment (eq. 11) and the
 3rd central moment (eq. 12) of the signed coefficients of each detail
 sub-band LH, HL and HH.  Computed by ``tikernels.dwt_moments`` (one launch
 for all boxes of an image); the definition is
-``tikernels.reference.dwt_moments`` (PyWavelets + NumPy).
+``tikernels.reference.dwt_moments`` (NumPy).
 
 ``"extended"`` (21, the ``fast`` preset): the 9, then per detail band the
 mean, standard deviation and cube root of the 3rd central moment of the

@@ -101,7 +101,7 @@ class TextLocalizer:
         (:mod:`textloc.presets`; default ``"default"``).
     backend : {"auto", "taichi", "reference"}
         ``"taichi"`` runs the tikernels kernels; ``"reference"`` the same
-        pipeline as OpenCV / NumPy / PyWavelets calls, with the same results;
+        pipeline as OpenCV / NumPy calls, with the same results;
         ``"auto"`` answers with the reference calls while the kernels this
         configuration needs load on a thread of their own (started here,
         once per process and kernel set), then with the kernels

@@ -1,10 +1,11 @@
-"""Plain references for every tikernels kernel: OpenCV, NumPy and PyWavelets.
+"""Plain references for every tikernels kernel: OpenCV and NumPy.
 
 Each function here defines, by a short chain of library calls, exactly what
 the Taichi kernel of the same name must return; tests compare the two
 bit-exactly (integer results, labelling) or to 1e-9 relative (DWT moments),
-and ``bench/kernels.py`` times the two side by side.  Nothing here is on the
-hot path of ``textloc``.
+and ``bench/speed/kernels.py`` times the two side by side.  textloc's
+reference backend runs them (``backend="reference"``, and ``"auto"`` until the
+kernels have loaded); the tests check the Haar DWT against PyWavelets.
 
 Conventions (shared with the kernels)
 -------------------------------------
@@ -15,7 +16,7 @@ Conventions (shared with the kernels)
   and ``closing`` is ``erode(dilate(x))`` with the same anchor, as in
   ``cv2.morphologyEx``.
 * Binary outputs are 0 / ``maxval`` (255 by default), as ``cv2.threshold``.
-* Haar sub-bands follow ``pywt.dwt2(x, "haar", mode="symmetric")``:
+* Haar sub-bands follow PyWavelets' ``pywt.dwt2(x, "haar", mode="symmetric")``:
   ``LH = cH`` (horizontal detail), ``HL = cV`` (vertical detail),
   ``HH = cD`` (diagonal detail).  An odd side is extended by repeating its
   last sample.
@@ -165,11 +166,25 @@ def label(mask, *, connectivity=8, return_labels=False):
 
 
 def haar_dwt(image):
-    """One-level Haar DWT, ``pywt.dwt2``; returns float64 ``(LL, LH, HL, HH)``."""
-    import pywt
+    """One-level Haar DWT as ``pywt.dwt2(x, "haar", mode="symmetric")``, by 2x2 block sums and
+    differences; returns float64 ``(LL, LH, HL, HH)``.  Exact for integer images (``integer *
+    0.5``), where PyWavelets rounds to ~1e-13: the tests compare the two."""
+    return _haar(image, ll=True)
 
-    ll, (lh, hl, hh) = pywt.dwt2(np.asarray(image, np.float64), "haar", mode="symmetric")
-    return ll, lh, hl, hh
+
+def _haar(image, *, ll):
+    x = np.asarray(image)
+    # uint8: the block sums in int16 (|sum| <= 1020), 3-5x faster than in float64 and as exact
+    x = x.astype(np.int16) if x.dtype == np.uint8 else x.astype(np.float64)
+    if x.ndim != 2:
+        raise ValueError(f"image must be 2-D, got shape {x.shape}")
+    h, w = x.shape
+    if h % 2 or w % 2:  # (an odd side repeats its last sample: "symmetric" for one sample)
+        x = np.pad(x, ((0, h % 2), (0, w % 2)), mode="edge")
+    a, b, c, d = x[0::2, 0::2], x[0::2, 1::2], x[1::2, 0::2], x[1::2, 1::2]
+    s, t, u, v = a + b, c + d, a - b, c - d
+    details = [(s - t) * 0.5, (u + v) * 0.5, (u - v) * 0.5]
+    return tuple([(s + t) * 0.5] + details) if ll else tuple(details)
 
 
 def band_rect(rect, band_shape):
@@ -191,17 +206,19 @@ def dwt_moments(image, rects, *, magnitudes=False):
     ``[LH mean, LH m2, LH m3, HL mean, HL m2, HL m3, HH mean, HH m2, HH m3]``;
     with ``magnitudes`` ``(N, 18)``: then the same of ``|LH|, |HL|, |HH|``.
     """
-    _, lh, hl, hh = haar_dwt(image)
+    lh, hl, hh = _haar(image, ll=False)
     rects = np.asarray(rects).reshape(-1, 4)
-    bands = [lh, hl, hh] + ([np.abs(lh), np.abs(hl), np.abs(hh)] if magnitudes else [])
-    out = np.empty((len(rects), 3 * len(bands)), np.float64)
+    nb = 6 if magnitudes else 3
+    out = np.empty((len(rects), 3 * nb), np.float64)
     for i, rect in enumerate(rects):
         r0, r1, c0, c1 = band_rect(rect, lh.shape)
-        for b, band in enumerate(bands):
-            v = band[r0:r1, c0:c1].ravel()
-            mu = v.mean()
-            dv = v - mu
-            out[i, 3 * b : 3 * b + 3] = mu, np.mean(dv * dv), np.mean(dv * dv * dv)
+        v = np.stack([lh[r0:r1, c0:c1], hl[r0:r1, c0:c1], hh[r0:r1, c0:c1]]).reshape(3, -1)
+        if magnitudes:
+            v = np.concatenate([v, np.abs(v)])
+        mu = v.mean(axis=1)  # (each row reduced as a 1-D array is: the same pairwise sums)
+        dv = v - mu[:, None]
+        d2 = dv * dv
+        out[i, 0::3], out[i, 1::3], out[i, 2::3] = mu, d2.mean(axis=1), (d2 * dv).mean(axis=1)
     return out
 
 

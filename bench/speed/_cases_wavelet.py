@@ -2,8 +2,9 @@
 
 * ``haar_dwt``: ``tikernels.haar_dwt`` vs ``pywt.dwt2(x, "haar", mode="symmetric")``.
 * ``dwt_moments 50 rects``: 50 candidate boxes of text-line shape (w 20..300,
-  h 8..60, seeded RNG, fixed per size) vs ``reference.dwt_moments`` (pywt.dwt2
-  + NumPy two-pass moments).
+  h 8..60, seeded RNG, fixed per size) vs :func:`pywt_moments` (pywt.dwt2 + NumPy
+  two-pass moments, a band at a time: the kernel targets' baseline; textloc's
+  reference backend runs the faster ``reference.dwt_moments``, NumPy block sums).
 * ``dwt_moments whole``: one rectangle covering the image.
 
 Checks: sub-bands to 1e-12 absolute; moments to 1e-9 relative for mean and m2
@@ -16,6 +17,7 @@ from __future__ import annotations
 import sys
 
 import numpy as np
+import pywt
 
 import tikernels
 from tikernels import reference
@@ -31,6 +33,25 @@ def text_rects(shape, n, seed=20240611):
     w = np.minimum(rng.integers(20, 301, n), w_img)
     h = np.minimum(rng.integers(8, 61, n), h_img)
     return np.stack([rng.integers(0, w_img - w + 1), rng.integers(0, h_img - h + 1), w, h], axis=1)
+
+
+def pywt_haar(gray):
+    ll, (lh, hl, hh) = pywt.dwt2(np.asarray(gray, np.float64), "haar", mode="symmetric")
+    return ll, lh, hl, hh
+
+
+def pywt_moments(gray, rects):
+    """The 9 moments from ``pywt.dwt2``'s sub-bands, one NumPy mean at a time."""
+    _, lh, hl, hh = pywt_haar(gray)
+    out = np.empty((len(rects), 9), np.float64)
+    for i, rect in enumerate(np.asarray(rects).reshape(-1, 4)):
+        r0, r1, c0, c1 = reference.band_rect(rect, lh.shape)
+        for b, band in enumerate((lh, hl, hh)):
+            v = band[r0:r1, c0:c1].ravel()
+            mu = v.mean()
+            dv = v - mu
+            out[i, 3 * b : 3 * b + 3] = mu, np.mean(dv * dv), np.mean(dv * dv * dv)
+    return out
 
 
 def _check_bands(label):
@@ -70,11 +91,11 @@ def cases(gray: np.ndarray, size_name: str) -> list[Case]:
     whole = np.array([[0, 0, gray.shape[1], gray.shape[0]]])
     return [
         Case("dwt", f"haar_dwt {size_name}", lambda: tikernels.haar_dwt(gray),
-             lambda: reference.haar_dwt(gray), "pywt.dwt2 haar", _check_bands(f"haar_dwt {size_name}")),
+             lambda: pywt_haar(gray), "pywt.dwt2 haar", _check_bands(f"haar_dwt {size_name}")),
         Case("dwt", f"dwt_moments 50 {size_name}", lambda: tikernels.dwt_moments(gray, rects50),
-             lambda: reference.dwt_moments(gray, rects50), "pywt.dwt2 + numpy moments",
+             lambda: pywt_moments(gray, rects50), "pywt.dwt2 + numpy moments",
              _check_moments(f"dwt_moments 50 rects {size_name}")),
         Case("dwt", f"dwt_moments whole {size_name}", lambda: tikernels.dwt_moments(gray, whole),
-             lambda: reference.dwt_moments(gray, whole), "pywt.dwt2 + numpy moments",
+             lambda: pywt_moments(gray, whole), "pywt.dwt2 + numpy moments",
              _check_moments(f"dwt_moments whole {size_name}")),
     ]

@@ -144,7 +144,7 @@ def main(argv=None) -> int:
     print(f"stream protocol (each call a new image; {args.passes} passes per backend, alternating; "
           f"{len(st)} calls each):")
     print(f"{'backend':<30} {'median ms':>10} {'p25':>8} {'p75':>8} {'p95':>8} {'cpu ms/call':>12}  pass medians")
-    for name, key, t in (("taichi (textloc)", "taichi", st), ("reference (OpenCV+NumPy+pywt)", "reference", sr)):
+    for name, key, t in (("taichi (textloc)", "taichi", st), ("reference (OpenCV+NumPy)", "reference", sr)):
         pm = pass_medians[key]
         print(f"{name:<30} {statistics.median(t):10.3f} {q(t, 25):8.3f} {q(t, 75):8.3f} {q(t, 95):8.3f} "
               f"{res['cpu_ms_per_call'][key]:12.3f}  {min(pm):.3f}-{max(pm):.3f}")
