@@ -116,6 +116,35 @@ def test_workers_give_the_serial_results_in_input_order(tmp_path):
             assert (tmp_path / f"{kind}1" / name).read_bytes() == (tmp_path / f"{kind}2" / name).read_bytes()
 
 
+def test_reference_calls_detect_two_images_at_a_time_in_input_order(tmp_path, monkeypatch):
+    import threading
+
+    from textloc import cli
+    from textloc.batch import Processor
+
+    d = _folder(tmp_path, 9)
+    ref = _reference(_listing(d), TextLocalizer(backend="reference"))
+    seen = []
+    real = Processor.process
+
+    def spy(self, *args, **kwargs):
+        seen.append(threading.current_thread().name)
+        return real(self, *args, **kwargs)
+
+    monkeypatch.setattr(Processor, "process", spy)
+    out = tmp_path / "out.jsonl"
+    assert cli.main(["detect", str(d), "--backend", "reference", "--json", str(out)]) == 1  # (the broken file)
+    assert [r["image"] for r in _records(out)] == list(ref)  # each once, in input order
+    assert [_without_ms(r) for r in _records(out)] == list(ref.values())
+    assert len(seen) == len(ref) and len(set(seen)) == cli.REFERENCE_THREADS == 2
+    assert all(name.startswith("textloc-detect") for name in seen)
+    # drawings asked for (named in input order as they are made): one image at a time, in this thread
+    seen.clear()
+    assert cli.main(["detect", str(d), "--backend", "reference", "--json", str(out), "--draw", str(tmp_path / "dr")]) == 1
+    assert seen == [threading.current_thread().name] * len(ref)
+    assert [_without_ms(r) for r in _records(out)] == list(ref.values())
+
+
 @pytest.mark.slow
 def test_workers_option_is_checked():
     p = run("detect", "x.png", "--workers", "0")

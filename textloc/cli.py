@@ -82,6 +82,10 @@ BACKEND_HELP = ("auto (default, or $TEXTLOC_BACKEND): the OpenCV reference calls
 AUTO_WORKERS_FROM = 2000
 #: Images decoded ahead, on threads, while the current one is detected (one process).
 DECODE_AHEAD = 3
+#: Images detected at once, on threads, when the reference calls answer alone: a call spends ~1.5
+#: cores, much of it in OpenCV, which releases the GIL, so two calls fill two cores (the kernels use
+#: every core in each launch and launch one at a time: one).  Chosen by docs/studies/batch.md (addendum 5).
+REFERENCE_THREADS = 2
 
 
 class UsageError(TextlocError, ValueError):
@@ -279,9 +283,11 @@ def _units(proc, items, bag_readers, done):
 
 
 def _serial_outcomes(proc, items, names, *, bag_readers=None, done=None):
-    """The outcomes of ``items`` in this process, the next :data:`DECODE_AHEAD` images decoded on two
-    threads while the current one is detected (OpenCV's decoders release the GIL); a bag's frames
-    are read in this thread and decoded on those."""
+    """The outcomes of ``items`` in this process, in input order, the next :data:`DECODE_AHEAD` images
+    decoded on two threads while the current one is detected (OpenCV's decoders release the GIL); a
+    bag's frames are read in this thread and decoded on those.  With the reference calls alone and
+    nothing but the regions asked for (no drawings, crops, reading or bags), the images are detected
+    :data:`REFERENCE_THREADS` at a time."""
     if len(items) < 2 and not bag_readers:
         for shown, path in items:
             yield proc.process(shown, path, names=names)
@@ -291,19 +297,28 @@ def _serial_outcomes(proc, items, names, *, bag_readers=None, done=None):
     ahead = collections.deque()
     todo = _units(proc, items, bag_readers, done)
     pool = ThreadPoolExecutor(max_workers=2, thread_name_prefix="textloc-decode")
+    o = proc.options
+    only_regions = proc.reader is None and not (o.draw or o.crops or bag_readers)
+    n = REFERENCE_THREADS if only_regions and proc.localizer.backend == "reference" else 1
+    detecting = ThreadPoolExecutor(max_workers=n, thread_name_prefix="textloc-detect") if n > 1 else None
     try:
         def more():
             for shown, path, load in todo:
-                ahead.append((shown, path, pool.submit(load)))
+                loaded = pool.submit(load)
+                if detecting is not None:
+                    loaded = detecting.submit(proc.process, shown, path, loaded=loaded)
+                ahead.append((shown, path, loaded))
                 return
 
-        for _ in range(DECODE_AHEAD):
+        for _ in range(DECODE_AHEAD + n - 1):
             more()
         while ahead:
             shown, path, loaded = ahead.popleft()
             more()
-            yield proc.process(shown, path, loaded=loaded, names=names)
+            yield loaded.result() if detecting is not None else proc.process(shown, path, loaded=loaded, names=names)
     finally:
+        if detecting is not None:
+            detecting.shutdown(wait=True, cancel_futures=True)
         pool.shutdown(wait=True, cancel_futures=True)
         todo.close()
         for reader, _, _ in bag_readers or ():  # (not reached: a run that stopped early)
