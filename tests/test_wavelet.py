@@ -198,9 +198,30 @@ def test_reference_haar_dwt_is_pywt_and_exact(rng, shape):
         assert g.dtype == np.float64 and g.shape == p.shape, name
         np.testing.assert_allclose(g, p, rtol=0, atol=1e-12, err_msg=name)
         np.testing.assert_array_equal(g, e, err_msg=name)
-    frac = img / 3.0  # (a float image: float64 sums instead of int16 ones)
-    for name, g, p in zip(("LL", "LH", "HL", "HH"), ref.haar_dwt(frac), pywt_bands(frac)):
-        np.testing.assert_allclose(g, p, rtol=0, atol=1e-12, err_msg=name)
+    # other inputs take float64 sums instead of int16 ones: fractions, signed and wide integers, views
+    for other in (img / 3.0, img.astype(np.int32) - 300, img.astype(np.int64) * 1000, img.T, img[:, ::-1],
+                  img > 127):
+        for name, g, p in zip(("LL", "LH", "HL", "HH"), ref.haar_dwt(other), pywt_bands(other)):
+            np.testing.assert_allclose(g, p, rtol=1e-15, atol=1e-12 * max(1, np.abs(p).max()), err_msg=name)
+
+
+def test_reference_moments_equal_the_band_at_a_time_loop(rng):
+    """All bands of a rectangle in one stacked array: bit for bit the 1-D means of each band's values."""
+    img = random_image(rng, (121, 203))
+    rects = np.concatenate([random_rects(rng, img.shape, 40), [(0, 0, 203, 121)]])
+    _, lh, hl, hh = ref.haar_dwt(img)
+    bands = [lh, hl, hh, np.abs(lh), np.abs(hl), np.abs(hh)]
+    want = []
+    for rect in rects:
+        r0, r1, c0, c1 = ref.band_rect(rect, lh.shape)
+        row = []
+        for band in bands:
+            v = band[r0:r1, c0:c1].ravel()
+            mu = v.mean()
+            dv = v - mu
+            row += [mu, np.mean(dv * dv), np.mean(dv * dv * dv)]
+        want.append(row)
+    np.testing.assert_array_equal(ref.dwt_moments(img, rects, magnitudes=True), np.array(want))
 
 
 @pytest.mark.parametrize("shape", [(480, 640), (61, 83), (7, 5), (1, 1), (300, 1)], ids=lambda s: f"{s[0]}x{s[1]}")

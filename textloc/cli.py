@@ -82,9 +82,10 @@ BACKEND_HELP = ("auto (default, or $TEXTLOC_BACKEND): the OpenCV reference calls
 AUTO_WORKERS_FROM = 2000
 #: Images decoded ahead, on threads, while the current one is detected (one process).
 DECODE_AHEAD = 3
-#: Images detected at once, on threads, when the reference calls answer alone: a call spends ~1.5
-#: cores, much of it in OpenCV, which releases the GIL, so two calls fill two cores (the kernels use
-#: every core in each launch and launch one at a time: one).  Chosen by docs/studies/batch.md (addendum 5).
+#: Images detected at once, on threads, when the reference calls answer alone (at most one per CPU):
+#: a call spends ~1.5 cores, much of it in OpenCV, which releases the GIL, so two calls fill two cores
+#: (the kernels use every core in each launch and launch one at a time: one).  Chosen by
+#: docs/studies/reference-backend.md.
 REFERENCE_THREADS = 2
 
 
@@ -109,12 +110,15 @@ def workers_arg(text):
     return v
 
 
+def _cpus() -> int:
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+
+
 def _workers_for(asked, n_items: int) -> int:
     """The worker processes for ``n_items`` images: ``asked``, or with ``auto`` (None) one per CPU from
     :data:`AUTO_WORKERS_FROM` images on, else 1; never more than there are images."""
     if asked is None:
-        cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
-        asked = cpus if n_items >= AUTO_WORKERS_FROM else 1
+        asked = _cpus() if n_items >= AUTO_WORKERS_FROM else 1
     return max(1, min(asked, n_items))
 
 
@@ -285,9 +289,9 @@ def _units(proc, items, bag_readers, done):
 def _serial_outcomes(proc, items, names, *, bag_readers=None, done=None):
     """The outcomes of ``items`` in this process, in input order, the next :data:`DECODE_AHEAD` images
     decoded on two threads while the current one is detected (OpenCV's decoders release the GIL); a
-    bag's frames are read in this thread and decoded on those.  With the reference calls alone and
-    nothing but the regions asked for (no drawings, crops, reading or bags), the images are detected
-    :data:`REFERENCE_THREADS` at a time."""
+    bag's frames are read in this thread and decoded on those.  With the reference calls alone and no
+    drawings, crops, reading or bags, the images are detected :data:`REFERENCE_THREADS` at a time
+    (each one's ``ms`` then includes the time the other call shares the cores)."""
     if len(items) < 2 and not bag_readers:
         for shown, path in items:
             yield proc.process(shown, path, names=names)
@@ -299,7 +303,7 @@ def _serial_outcomes(proc, items, names, *, bag_readers=None, done=None):
     pool = ThreadPoolExecutor(max_workers=2, thread_name_prefix="textloc-decode")
     o = proc.options
     only_regions = proc.reader is None and not (o.draw or o.crops or bag_readers)
-    n = REFERENCE_THREADS if only_regions and proc.localizer.backend == "reference" else 1
+    n = min(REFERENCE_THREADS, _cpus()) if only_regions and proc.localizer.backend == "reference" else 1
     detecting = ThreadPoolExecutor(max_workers=n, thread_name_prefix="textloc-detect") if n > 1 else None
     try:
         def more():

@@ -3,7 +3,8 @@
 Each function here defines, by a short chain of library calls, exactly what
 the Taichi kernel of the same name must return; tests compare the two
 bit-exactly (integer results, labelling) or to 1e-9 relative (DWT moments),
-and ``bench/speed/kernels.py`` times the two side by side.  textloc's
+and ``bench/speed/kernels.py`` times the two side by side (the DWT kernels
+against PyWavelets, their targets' baseline).  textloc's
 reference backend runs them (``backend="reference"``, and ``"auto"`` until the
 kernels have loaded); the tests check the Haar DWT against PyWavelets.
 
@@ -174,10 +175,10 @@ def haar_dwt(image):
 
 def _haar(image, *, ll):
     x = np.asarray(image)
-    # uint8: the block sums in int16 (|sum| <= 1020), 3-5x faster than in float64 and as exact
-    x = x.astype(np.int16) if x.dtype == np.uint8 else x.astype(np.float64)
     if x.ndim != 2:
         raise ValueError(f"image must be 2-D, got shape {x.shape}")
+    # uint8: the block sums in int16 (|sum| <= 1020), 3-5x faster than in float64 and as exact
+    x = x.astype(np.int16) if x.dtype == np.uint8 else x.astype(np.float64, copy=False)
     h, w = x.shape
     if h % 2 or w % 2:  # (an odd side repeats its last sample: "symmetric" for one sample)
         x = np.pad(x, ((0, h % 2), (0, w % 2)), mode="edge")

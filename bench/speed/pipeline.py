@@ -6,7 +6,7 @@ Usage::
 
 The reference is the identical driver (same region rules, NMS and SVM) with
 the three kernel calls done by ``tikernels.reference`` (OpenCV morphology and
-connected components, PyWavelets + NumPy moments): ``backend="reference"``.
+connected components, NumPy Haar sub-bands and moments): ``backend="reference"``.
 Images (default: the 200 MSRA-TD500 test images) are decoded and resized to
 the longest side first (excluded from the timing), and both backends must
 return the same regions on every image.  Then two protocols:
