@@ -4,9 +4,9 @@ Each function here defines, by a short chain of library calls, exactly what
 the Taichi kernel of the same name must return; tests compare the two
 bit-exactly (integer results, labelling) or to 1e-9 relative (DWT moments),
 and ``bench/speed/kernels.py`` times the two side by side (the DWT kernels
-against PyWavelets, their targets' baseline).  textloc's
-reference backend runs them (``backend="reference"``, and ``"auto"`` until the
-kernels have loaded); the tests check the Haar DWT against PyWavelets.
+against PyWavelets, their targets' baseline).  textloc's reference backend
+runs them (``backend="reference"``, and ``"auto"`` until the kernels have
+loaded); the tests check the Haar DWT against PyWavelets.
 
 Conventions (shared with the kernels)
 -------------------------------------
