@@ -136,8 +136,9 @@ def test_reference_calls_detect_two_images_at_a_time_in_input_order(tmp_path, mo
     assert cli.main(["detect", str(d), "--backend", "reference", "--json", str(out)]) == 1  # (the broken file)
     assert [r["image"] for r in _records(out)] == list(ref)  # each once, in input order
     assert [_without_ms(r) for r in _records(out)] == list(ref.values())
-    assert len(seen) == len(ref) and len(set(seen)) == min(cli.REFERENCE_THREADS, len(os.sched_getaffinity(0))) == 2
-    assert all(name.startswith("textloc-detect") for name in seen)
+    threads = min(cli.REFERENCE_THREADS, len(os.sched_getaffinity(0)))  # (2 on a machine of 2 CPUs or more)
+    assert len(seen) == len(ref) and len(set(seen)) == threads
+    assert threads == 1 or all(name.startswith("textloc-detect") for name in seen)
     # drawings asked for (named in input order as they are made): one image at a time, in this thread
     seen.clear()
     assert cli.main(["detect", str(d), "--backend", "reference", "--json", str(out), "--draw", str(tmp_path / "dr")]) == 1
