@@ -253,7 +253,7 @@ def stroke_stats(image, rects):
         t, bw = cv2.threshold(image[y : y + h, x : x + w], 0, 1, cv2.THRESH_BINARY | cv2.THRESH_OTSU)
         if 2 * int(bw.sum()) > w * h:
             bw = 1 - bw
-        pad = np.pad(bw, 1)
+        pad = cv2.copyMakeBorder(bw, 1, 1, 1, 1, cv2.BORDER_CONSTANT, value=0)  # (as np.pad(bw, 1), ~40 us less)
         edges = np.diff(pad[1:-1].astype(np.int8), axis=1)
         runs = (np.flatnonzero(edges == -1) - np.flatnonzero(edges == 1)).astype(np.float64)
         dt = _distance_3x3(pad)
