@@ -5,7 +5,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from textloc import TextLocalizer
@@ -52,6 +52,7 @@ def test_resolve_lines_by_hand():
 @settings(max_examples=150, deadline=None)
 @given(st.lists(st.tuples(st.integers(0, 60), st.integers(0, 60), st.integers(1, 50), st.integers(1, 30)),
                 min_size=1, max_size=10))
+@example([(0, 0, 1, 1), (0, 0, 5, 2), (1, 0, 4, 3)])  # (inside one inside a root, not inside the root: found in CI)
 def test_lines_never_nest_and_use_each_region_once(raw):
     b = np.array([(x, y, x + w, y + h) for x, y, w, h in raw], float)
     lines = resolve_lines(b, bands=False)
@@ -157,6 +158,7 @@ def test_detect_contract_on_real_photos(data_dir):
 @settings(max_examples=150, deadline=None)
 @given(st.lists(st.tuples(st.integers(0, 60), st.integers(0, 60), st.integers(1, 50), st.integers(1, 30)),
                 min_size=1, max_size=10))
+@example([(0, 0, 1, 1), (0, 0, 3, 5), (0, 1, 1, 5)])  # (a row's region reaching below its block: found in CI)
 def test_bands_never_nest_and_lie_in_their_block(raw):
     b = np.array([(x, y, x + w, y + h) for x, y, w, h in raw], float)
     lines = _resolve(b)
@@ -167,4 +169,4 @@ def test_bands_never_nest_and_lie_in_their_block(raw):
             x0, y0, x1, y1 = line.box
             block, row = b[line.members[0]], b[list(line.members[1:])]
             assert (x0, x1) == (block[0], block[2]) and block[1] <= y0 < y1 <= block[3]
-            assert (y0, y1) == (row[:, 1].min(), row[:, 3].max())
+            assert (y0, y1) == (max(row[:, 1].min(), block[1]), min(row[:, 3].max(), block[3]))

@@ -147,8 +147,9 @@ def resolve_lines(boxes, *, inside: float = 0.8, blob_ratio: float = 1.5, cover:
             elif bands:
                 for g in groups:
                     row = sorted(kids[k] for k in g)
-                    u = _union(b[row])
-                    lines.append(Line((node, *row), (float(b[node, 0]), float(u[1]), float(b[node, 2]), float(u[3])),
+                    u = _union(b[row])  # (its regions lie >= `inside` in the block: the band is cut to it)
+                    y0, y1 = max(u[1], b[node, 1]), min(u[3], b[node, 3])
+                    lines.append(Line((node, *row), (float(b[node, 0]), float(y0), float(b[node, 2]), float(y1)),
                                       band=True))
             else:
                 lines.append(Line((node,), box(b[node])))
@@ -163,7 +164,12 @@ def resolve_lines(boxes, *, inside: float = 0.8, blob_ratio: float = 1.5, cover:
         lines.append(Line((node,), box(b[node])))
 
     every = list(range(len(b)))
-    for root in maximal(every):
+    roots = maximal(every)
+    # (inside is not transitive at 80%: a region inside one that lies inside a root may itself lie
+    # outside that root; such a region is resolved as a root too, so that nothing is lost)
+    reached = ins[:, roots].any(axis=1)
+    roots += maximal([i for i in every if not reached[i] and i not in roots])
+    for root in roots:
         resolve(root, within(root, every))
     # a region inside two overlapping outer ones is resolved twice: keep each line once, and no
     # line inside another
