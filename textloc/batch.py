@@ -132,8 +132,9 @@ class Processor:
             from .reader import TextReader
 
             self.reader = TextReader(self.localizer, recognizer=o.recognizer)  # (missing: RecognizerUnavailable)
-        full_needed = self.reader is not None or o.draw or o.crops  # (they draw on / cut from the full image)
-        self._reduce_to = self.localizer.config.max_side if o.decode == "reduced" and not full_needed else None
+        #: a recognizer, drawings or crops: they read from / draw on the full image
+        self.full_needed = bool(self.reader is not None or o.draw or o.crops)
+        self._reduce_to = self.localizer.config.max_side if o.decode == "reduced" and not self.full_needed else None
 
     def warmup(self, *, kernels: bool = True) -> "Processor":
         """Load the recognizer's model and, with ``kernels``, the localizer's kernels (waiting for them);

@@ -301,8 +301,7 @@ def _serial_outcomes(proc, items, names, *, bag_readers=None, done=None):
     ahead = collections.deque()
     todo = _units(proc, items, bag_readers, done)
     pool = ThreadPoolExecutor(max_workers=2, thread_name_prefix="textloc-decode")
-    o = proc.options
-    only_regions = proc.reader is None and not (o.draw or o.crops or bag_readers)
+    only_regions = not (proc.full_needed or bag_readers)
     n = min(REFERENCE_THREADS, _cpus()) if only_regions and proc.localizer.backend == "reference" else 1
     detecting = ThreadPoolExecutor(max_workers=n, thread_name_prefix="textloc-detect") if n > 1 else None
     try:

@@ -170,10 +170,6 @@ def haar_dwt(image):
     """One-level Haar DWT as ``pywt.dwt2(x, "haar", mode="symmetric")``, by 2x2 block sums and
     differences; returns float64 ``(LL, LH, HL, HH)``.  Exact for integer images (``integer *
     0.5``), where PyWavelets rounds to ~1e-13: the tests compare the two."""
-    return _haar(image, ll=True)
-
-
-def _haar(image, *, ll):
     x = np.asarray(image)
     if x.ndim != 2:
         raise ValueError(f"image must be 2-D, got shape {x.shape}")
@@ -184,8 +180,7 @@ def _haar(image, *, ll):
         x = np.pad(x, ((0, h % 2), (0, w % 2)), mode="edge")
     a, b, c, d = x[0::2, 0::2], x[0::2, 1::2], x[1::2, 0::2], x[1::2, 1::2]
     s, t, u, v = a + b, c + d, a - b, c - d
-    details = [(s - t) * 0.5, (u + v) * 0.5, (u - v) * 0.5]
-    return tuple([(s + t) * 0.5] + details) if ll else tuple(details)
+    return (s + t) * 0.5, (s - t) * 0.5, (u + v) * 0.5, (u - v) * 0.5
 
 
 def band_rect(rect, band_shape):
@@ -207,7 +202,7 @@ def dwt_moments(image, rects, *, magnitudes=False):
     ``[LH mean, LH m2, LH m3, HL mean, HL m2, HL m3, HH mean, HH m2, HH m3]``;
     with ``magnitudes`` ``(N, 18)``: then the same of ``|LH|, |HL|, |HH|``.
     """
-    lh, hl, hh = _haar(image, ll=False)
+    _, lh, hl, hh = haar_dwt(image)
     rects = np.asarray(rects).reshape(-1, 4)
     nb = 6 if magnitudes else 3
     out = np.empty((len(rects), 3 * nb), np.float64)
