@@ -114,6 +114,39 @@ def rings(n, step=2):
 
 
 # --------------------------------------------------------------------------- reference equality
+def _default_algorithm(mask, connectivity):
+    import cv2
+
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=connectivity, ltype=cv2.CV_32S)
+    return stats[1:, :5], labels
+
+
+@pytest.mark.parametrize("threads", [1, 2])
+@pytest.mark.parametrize("connectivity", [8, 4])
+def test_reference_label_is_the_default_algorithm(rng, connectivity, threads):
+    # ref.label runs CCL_GRANA for speed: the same numbering and stats as OpenCV's default algorithm
+    import cv2
+
+    img = (rng.random((270, 480)) * 60).astype(np.uint8)
+    for _ in range(40):
+        y, x = rng.integers(0, 250), rng.integers(0, 440)
+        img[y : y + 12, x : x + 30 : 3] = 220
+    masks = [ref.candidate_map(img)[0] != 0, checkerboard(31, 45) != 0, spiral(63) != 0, rings(40) != 0]
+    masks += [rng.random(shape) < d for shape in ((1, 1), (7, 300), (480, 640), (533, 800))
+              for d in (0.02, 0.13, 0.5, 0.9)]
+    before = cv2.getNumThreads()
+    cv2.setNumThreads(threads)
+    try:
+        for m in masks:
+            m = m.astype(np.uint8)
+            stats, labels = ref.label(m, connectivity=connectivity, return_labels=True)
+            want_stats, want_labels = _default_algorithm(m, connectivity)
+            np.testing.assert_array_equal(stats, want_stats)
+            np.testing.assert_array_equal(labels, want_labels)
+    finally:
+        cv2.setNumThreads(before)
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("connectivity", [8, 4])
 @pytest.mark.parametrize("density", [0.02, 0.2, 0.45, 0.5, 0.6, 0.8, 0.97])

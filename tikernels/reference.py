@@ -157,10 +157,13 @@ def label(mask, *, connectivity=8, return_labels=False):
 
     Returns ``(stats, labels)``: ``stats`` is an ``(n, 5)`` int32 array of
     ``x, y, w, h, area`` per component (background excluded); ``labels`` is
-    the int32 label image (0 = background) or ``None``.
+    the int32 label image (0 = background) or ``None``.  Computed with
+    ``cv2.CCL_GRANA``: the default algorithm's labels and stats (tested), ~2.3x
+    faster on candidate masks, whose statistics pass the default spends most of
+    its time on (docs/studies/reference-backend.md).
     """
-    n, labels, stats, _ = cv2.connectedComponentsWithStats(
-        (mask != 0).astype(np.uint8), connectivity=connectivity, ltype=cv2.CV_32S
+    n, labels, stats, _ = cv2.connectedComponentsWithStatsWithAlgorithm(
+        (mask != 0).astype(np.uint8), connectivity, cv2.CV_32S, cv2.CCL_GRANA
     )
     stats = np.ascontiguousarray(stats[1:, :5], dtype=np.int32)
     return stats, (labels if return_labels else None)
