@@ -127,13 +127,19 @@ def test_reference_calls_detect_two_images_at_a_time_in_input_order(tmp_path, mo
     seen = []
     real = Processor.process
 
+    cv_threads = []
+
     def spy(self, *args, **kwargs):
         seen.append(threading.current_thread().name)
+        cv_threads.append(cv2.getNumThreads())
         return real(self, *args, **kwargs)
 
     monkeypatch.setattr(Processor, "process", spy)
     out = tmp_path / "out.jsonl"
+    before = cv2.getNumThreads()
     assert cli.main(["detect", str(d), "--backend", "reference", "--json", str(out)]) == 1  # (the broken file)
+    # OpenCV on one thread while the calls run side by side, and as it was afterwards
+    assert cv2.getNumThreads() == before and set(cv_threads) == {1 if len(set(seen)) > 1 else before}
     assert [r["image"] for r in _records(out)] == list(ref)  # each once, in input order
     assert [_without_ms(r) for r in _records(out)] == list(ref.values())
     threads = min(cli.REFERENCE_THREADS, len(os.sched_getaffinity(0)))  # (2 on a machine of 2 CPUs or more)

@@ -291,3 +291,32 @@ def test_read_without_the_recognizer_exits_2_naming_the_install(tmp_path):
         assert p.returncode == 2, (rec, p.stderr)
         (msg,) = p.stderr.strip().splitlines()[-1:]
         assert msg.startswith("textloc: error: ") and "pip install '.[ocr]'" in msg, msg
+
+
+_MALLINFO = r"""
+import ctypes, os, sys
+import numpy as np
+from textloc._cmdline import keep_freed_memory
+
+class Info(ctypes.Structure):  # glibc's struct mallinfo2: ten size_t counters, hblks the 4th
+    _fields_ = [(n, ctypes.c_size_t) for n in
+                "arena ordblks smblks hblks hblkhd usmblks fsmblks uordblks fordblks keepcost".split()]
+
+libc = ctypes.CDLL(None)
+libc.mallinfo2.restype = Info
+applied = keep_freed_memory()
+before = libc.mallinfo2().hblks
+a = np.ones(8 << 20, np.uint8)  # 8 MiB: glibc maps it on its own unless told otherwise
+print(applied, libc.mallinfo2().hblks - before)
+"""
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux") or not os.confstr("CS_GNU_LIBC_VERSION").startswith("glibc"),
+                    reason="glibc's allocator only")
+@pytest.mark.parametrize("env, want", [({}, "True 0"), ({"MALLOC_ARENA_MAX": "2"}, "False 1"),
+                                       ({"GLIBC_TUNABLES": "glibc.malloc.check=0"}, "False 1")])
+def test_commands_keep_large_blocks_on_the_heap_unless_the_user_says_otherwise(env, want):
+    # glibc's own counter of mmapped blocks: the 8 MiB array comes from the heap after keep_freed_memory()
+    out = subprocess.run([sys.executable, "-c", _MALLINFO], capture_output=True, text=True, cwd=REPO,
+                         env={**os.environ, **env, "PYTHONPATH": str(REPO)}, check=True).stdout
+    assert out.split() == want.split()

@@ -13,11 +13,38 @@ import os
 import sys
 
 __all__ = ["fraction", "int_at_least", "max_side_arg", "printable", "stdout_reserved", "stdout_closed",
-           "keep_fd1_taken", "silence_stdout", "EXIT_BROKEN_PIPE"]
+           "keep_fd1_taken", "silence_stdout", "keep_freed_memory", "EXIT_BROKEN_PIPE"]
 
 #: Exit status when stdout is a pipe whose reader went away (128 + SIGPIPE, as a shell reports a process
 #: killed by SIGPIPE); the run stops quietly.
 EXIT_BROKEN_PIPE = 141
+
+
+#: glibc's allocator settings for the commands' processes (``mallopt``): blocks of up to 32 MiB come from
+#: the heap instead of their own ``mmap``, and up to 64 MiB of freed heap is kept: a photo's buffers
+#: are otherwise mapped, faulted in page by page and unmapped for every image.  Chosen by
+#: docs/studies/batch.md (addendum 6).
+MALLOC_SETTINGS = {-3: 32 << 20, -1: 64 << 20}  # M_MMAP_THRESHOLD, M_TRIM_THRESHOLD
+
+
+def keep_freed_memory() -> bool:
+    """Apply :data:`MALLOC_SETTINGS` to this process (glibc only, and not when a ``MALLOC_*`` variable
+    or ``GLIBC_TUNABLES`` already says what the user wants); returns whether they were applied.  For the commands only: the
+    library leaves the allocator of the user's process alone."""
+    try:
+        if not os.confstr("CS_GNU_LIBC_VERSION").startswith("glibc"):
+            return False
+    except (AttributeError, ValueError, OSError):  # (not a glibc system)
+        return False
+    if "GLIBC_TUNABLES" in os.environ or any(k.startswith("MALLOC_") for k in os.environ):
+        return False
+    import ctypes
+
+    try:
+        libc = ctypes.CDLL(None)
+        return all(libc.mallopt(k, v) == 1 for k, v in MALLOC_SETTINGS.items())
+    except (OSError, AttributeError):
+        return False
 
 
 def fraction(text):

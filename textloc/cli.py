@@ -32,8 +32,8 @@ import sys
 import time
 
 from ._files import expand_paths, one_line, say
-from ._cmdline import (EXIT_BROKEN_PIPE, fraction, int_at_least, keep_fd1_taken, max_side_arg, printable,
-                       silence_stdout, stdout_closed, stdout_reserved)
+from ._cmdline import (EXIT_BROKEN_PIPE, fraction, int_at_least, keep_fd1_taken, keep_freed_memory, max_side_arg,
+                       printable, silence_stdout, stdout_closed, stdout_reserved)
 from .errors import TextlocError
 from .presets import PRESET_NAMES
 
@@ -298,12 +298,17 @@ def _serial_outcomes(proc, items, names, *, bag_readers=None, done=None):
         return
     from concurrent.futures import ThreadPoolExecutor
 
+    import cv2
+
     ahead = collections.deque()
     todo = _units(proc, items, bag_readers, done)
     pool = ThreadPoolExecutor(max_workers=2, thread_name_prefix="textloc-decode")
     only_regions = not (proc.full_needed or bag_readers)
     n = min(REFERENCE_THREADS, _cpus()) if only_regions and proc.localizer.backend == "reference" else 1
     detecting = ThreadPoolExecutor(max_workers=n, thread_name_prefix="textloc-detect") if n > 1 else None
+    cv_threads = cv2.getNumThreads()
+    if detecting is not None:  # one core a call: OpenCV's own pool would only wake threads beside the calls'
+        cv2.setNumThreads(1)
     try:
         def more():
             for shown, path, load in todo:
@@ -322,6 +327,7 @@ def _serial_outcomes(proc, items, names, *, bag_readers=None, done=None):
     finally:
         if detecting is not None:
             detecting.shutdown(wait=True, cancel_futures=True)
+            cv2.setNumThreads(cv_threads)
         pool.shutdown(wait=True, cancel_futures=True)
         todo.close()
         for reader, _, _ in bag_readers or ():  # (not reached: a run that stopped early)
@@ -525,6 +531,7 @@ def _add_debug_to_commands(ap) -> None:
 def main(argv=None) -> int:
     """Run the ``textloc`` command; returns the exit status (see the module docstring)."""
     keep_fd1_taken()
+    keep_freed_memory()
     try:
         return _main(argv)
     except BrokenPipeError:  # `textloc detect ... | head`: the reader went away; nothing more to say
