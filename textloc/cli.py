@@ -83,9 +83,9 @@ AUTO_WORKERS_FROM = 2000
 #: Images decoded ahead, on threads, while the current one is detected (one process).
 DECODE_AHEAD = 3
 #: Images detected at once, on threads, when the reference calls answer alone (at most one per CPU):
-#: a call spends ~1.5 cores, much of it in OpenCV, which releases the GIL, so two calls fill two cores
-#: (the kernels use every core in each launch and launch one at a time: one).  Chosen by
-#: docs/studies/reference-backend.md.
+#: most of a call is in OpenCV, which releases the GIL, so two calls, with OpenCV on one thread
+#: each, fill two cores (the kernels use every core in each launch and launch one at a time: one).
+#: Chosen by docs/studies/reference-backend.md and batch.md (addendum 6).
 REFERENCE_THREADS = 2
 
 
