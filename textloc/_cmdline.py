@@ -29,8 +29,8 @@ MALLOC_SETTINGS = {-3: 32 << 20, -1: 64 << 20}  # M_MMAP_THRESHOLD, M_TRIM_THRES
 
 def keep_freed_memory() -> bool:
     """Apply :data:`MALLOC_SETTINGS` to this process (glibc only, and not when a ``MALLOC_*`` variable
-    or ``GLIBC_TUNABLES`` already says what the user wants); returns whether they were applied.  For the commands only: the
-    library leaves the allocator of the user's process alone."""
+    or ``GLIBC_TUNABLES`` already says what the user wants); returns whether they were applied.  For
+    the commands only: the library leaves the allocator of the user's process alone."""
     try:
         if not os.confstr("CS_GNU_LIBC_VERSION").startswith("glibc"):
             return False

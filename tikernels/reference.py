@@ -158,9 +158,9 @@ def label(mask, *, connectivity=8, return_labels=False):
     Returns ``(stats, labels)``: ``stats`` is an ``(n, 5)`` int32 array of
     ``x, y, w, h, area`` per component (background excluded); ``labels`` is
     the int32 label image (0 = background) or ``None``.  Computed with
-    ``cv2.CCL_GRANA``: the default algorithm's labels and stats (tested), ~2.3x
-    faster on candidate masks, whose statistics pass the default spends most of
-    its time on (docs/studies/reference-backend.md).
+    ``cv2.CCL_GRANA``: the default algorithm's labels and stats (tested); on one
+    OpenCV thread ~2.2x faster on candidate masks, where the default spends most
+    of its time in its statistics pass (docs/studies/reference-backend.md).
     """
     n, labels, stats, _ = cv2.connectedComponentsWithStatsWithAlgorithm(
         (mask != 0).astype(np.uint8), connectivity, cv2.CV_32S, cv2.CCL_GRANA
