@@ -317,6 +317,8 @@ print(applied, libc.mallinfo2().hblks - before)
                                        ({"GLIBC_TUNABLES": "glibc.malloc.check=0"}, "False 1")])
 def test_commands_keep_large_blocks_on_the_heap_unless_the_user_says_otherwise(env, want):
     # glibc's own counter of mmapped blocks: the 8 MiB array comes from the heap after keep_freed_memory()
+    # (the allocator's variables of this process left out: Dask's nannies set MALLOC_TRIM_THRESHOLD_ here)
+    base = {k: v for k, v in os.environ.items() if not k.startswith("MALLOC_") and k != "GLIBC_TUNABLES"}
     out = subprocess.run([sys.executable, "-c", _MALLINFO], capture_output=True, text=True, cwd=REPO,
-                         env={**os.environ, **env, "PYTHONPATH": str(REPO)}, check=True).stdout
+                         env={**base, **env, "PYTHONPATH": str(REPO)}, check=True).stdout
     assert out.split() == want.split()
