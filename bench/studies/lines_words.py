@@ -53,6 +53,8 @@ def rows():
             for a, c in ((0.2, 0.05), (0.3, 0.05), (0.25, 0.0), (0.25, 0.1))]
     out += [(f"lines, NMS IoU {v:g}", r(D, nms_iou=v), "auto") for v in (0.4, 0.6)]
     out += [(f"lines, score > {v:g}", r(D, score_threshold=v), "auto") for v in (-0.15, 0.15)]
+    out += [(f"lines, aligned regions grouped first (group_lines, gap {g:g} x height)",
+             r(D, group_lines=True, group_gap=g), "auto") for g in (0.5, 1.0, 2.0)]
     return out
 
 
