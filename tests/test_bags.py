@@ -432,6 +432,56 @@ def test_a_sqlite_bag_written_by_textloc_has_64k_pages_and_reads_back_when_cut(r
     assert 1 <= len(read) < len(frames) and all(np.array_equal(a, b) for a, b in zip(read, frames))
 
 
+def test_an_mcap_written_by_textloc_reads_back_with_the_format_s_own_reader(rb, tmp_path, frames):
+    """--bag-out's MCAP storage writes each raw frame straight to the file as a chunk of its own: the
+    ``mcap`` package (the format's reference implementation) reads every message once, in order, byte
+    for byte, through the summary's chunk indexes and in one pass over the records, with valid CRCs;
+    so do rosbags' reader and textloc's."""
+    from mcap.reader import SeekingReader
+    from mcap.records import Chunk, Message, MessageIndex
+    from mcap.stream_reader import StreamReader
+
+    from textloc.bags import BagSource, BagWriter
+    from textloc.bags._writer import DIRECT_BYTES
+
+    path = camera_bag(tmp_path, "mcap", frames, "bgr8")
+    src = BagSource(path)
+    out = tmp_path / "out"
+    w = BagWriter(out, src)
+    while True:
+        ok, _img, msg = src.read_stamped()
+        if not ok:
+            break
+        w.write(msg, [])
+    w.close()
+    src.release()
+    want, _ = read_all(path)
+    want = [("/camera/image_raw", t, raw) for t, raw, _ in want["/camera/image_raw"]]
+    assert len(want[0][2]) >= DIRECT_BYTES  # (the frames take the direct path)
+    got_ros, _ = read_all(out)
+    assert [("/camera/image_raw", t, raw) for t, raw, _ in got_ros["/camera/image_raw"]] == want
+    f = storage_file(out, "mcap")
+    with open(f, "rb") as fh:
+        reader = SeekingReader(fh, validate_crcs=True)
+        indexed = [(c.topic, m.log_time, m.data) for _, c, m in reader.iter_messages()]
+        summary = reader.get_summary()
+    with open(f, "rb") as fh:
+        records = list(StreamReader(fh, emit_chunks=True, validate_crcs=True).records)
+    with open(f, "rb") as fh:
+        channels = {c.id: c.topic for c in summary.channels.values()}
+        scanned = [(channels[r.channel_id], r.log_time, r.data)
+                   for r in StreamReader(fh, validate_crcs=True).records if isinstance(r, Message)]
+    for seen in (indexed, scanned):
+        assert [m for m in seen if m[0] == "/camera/image_raw"] == want
+        assert [m[1] for m in seen if m[0] == "/textloc/detections"] == [t for _, t, _ in want]
+    assert summary.statistics.message_count == 2 * len(frames)
+    assert summary.statistics.chunk_count == len(summary.chunk_indexes) == sum(isinstance(r, Chunk) for r in records)
+    assert summary.statistics.chunk_count >= len(frames)  # a chunk per frame at least
+    assert sum(isinstance(r, MessageIndex) for r in records) >= len(frames)
+    with BagSource(f) as back:  # textloc's reader: the frames as decoded from the input
+        assert all(np.array_equal(back.read()[1], fr) for fr in frames)
+
+
 @pytest.mark.slow
 def test_truncated_bag_in_the_demo_and_detect(rb, tmp_path, frames):
     path = camera_bag(tmp_path, "ros1", frames, "mono8")

@@ -106,9 +106,8 @@ class BagWriter:
 
             plugin = StoragePlugin.MCAP if self.source.format == "mcap" else StoragePlugin.SQLITE3
             self._w = Writer(self._tmp, version=9, storage_plugin=plugin)
-            big = _big_page_sqlite_writer()
-            if big is not None:
-                self._w.STORAGE_PLUGINS = {**Writer.STORAGE_PLUGINS, StoragePlugin.SQLITE3: big}
+            plugins = {StoragePlugin.SQLITE3: _big_page_sqlite_writer(), StoragePlugin.MCAP: _direct_mcap_writer()}
+            self._w.STORAGE_PLUGINS = {**Writer.STORAGE_PLUGINS, **{k: v for k, v in plugins.items() if v is not None}}
             self._w.open()
             c = self.source.reader.connection(self.source.topic)
             kw = dict(msgdef=c.msgdef, rihs01=c.digest) if c.msgdef and c.digest.startswith("RIHS01_") else dict(typestore=ts)
@@ -260,6 +259,58 @@ def _big_page_sqlite_writer():
         SQLITE_SCHEMA = "PRAGMA page_size = 65536;\n" + schema
 
     return BigPageSqlite3Writer
+
+
+#: Messages of at least this many bytes (a raw camera frame) go straight to the file in a chunk of their own.
+DIRECT_BYTES = 1 << 16
+
+
+def _direct_mcap_writer():
+    """rosbags' MCAP storage writer, a message of :data:`DIRECT_BYTES` or more written straight to the
+    file as a chunk of its own (the pending chunk first): one copy of its bytes instead of four (the
+    message record, the chunk buffer, its ``getvalue()``, the chunk record), each with the GIL held.
+    The chunk, its message index and its chunk index entry are those the writer's own ``close_chunk``
+    makes for a chunk holding that message alone (``tests/test_bags.py`` reads them back with the
+    ``mcap`` package). Every message goes the writer's own way when it is compressed or when the
+    writer lacks the state this was written against; None without rosbags' MCAP writer."""
+    try:
+        from rosbags.rosbag2.storage_mcap import McapWriter
+    except ImportError:
+        return None
+    import io
+    import struct
+
+    state = ("bio", "chunk", "chunks", "compression", "channel_stats", "message_start_time", "message_end_time")
+
+    class DirectMcapWriter(McapWriter):
+        def __init__(self, *args, **kwargs):
+            super().__init__(*args, **kwargs)
+            self._direct = all(hasattr(self, a) for a in state) and isinstance(self.chunks, list)
+
+        def write(self, connection, timestamp, data):
+            if len(data) < DIRECT_BYTES or self.compression or not self._direct:
+                return super().write(connection, timestamp, data)
+            if self.chunk.bio.tell():  # schemas, channels and earlier messages keep their order
+                self.close_chunk()
+            self.message_start_time = min(timestamp, self.message_start_time)
+            self.message_end_time = max(timestamp, self.message_end_time)
+            self.channel_stats[connection.id] += 1
+            cid = connection.id
+            message = struct.pack("<BQHIQQ", 0x05, 22 + len(data), cid, 0, timestamp, timestamp)
+            size = len(message) + len(data)  # the chunk's records, uncompressed (compression "")
+            fields = struct.pack("<QQQIIQ", timestamp, timestamp, size, 0, 0, size)  # crc 0: none computed
+            chunk_start = self.bio.tell()
+            self.bio.write(struct.pack("<BQ", 0x06, len(fields) + size) + fields + message)
+            self.bio.write(data)
+            chunk_end = self.bio.tell()
+            self.bio.write(struct.pack("<BQHIQQ", 0x07, 2 + 4 + 16, cid, 16, timestamp, 0))  # message index
+            entry = io.BytesIO()
+            entry.write(struct.pack("<QQQQIHQQ", timestamp, timestamp, chunk_start, chunk_end - chunk_start, 10,
+                                    cid, chunk_end, self.bio.tell() - chunk_end))
+            entry.write(struct.pack("<IQQ", 0, size, size))  # compression "", compressed and uncompressed size
+            self.chunks.append(entry)
+
+    return DirectMcapWriter
 
 
 def _yield_to_detection():
