@@ -482,6 +482,45 @@ def test_an_mcap_written_by_textloc_reads_back_with_the_format_s_own_reader(rb, 
         assert all(np.array_equal(back.read()[1], fr) for fr in frames)
 
 
+def test_a_ros1_bag_written_by_textloc_reads_back_by_index_and_record_by_record(rb, tmp_path, frames):
+    """--bag-out's ROS 1 writer closes a chunk with each raw frame, written straight from its bytes:
+    rosbags' reader (through the chunk infos and index data) and textloc's reader of cut bags (record
+    by record, no index) read every message once, in order, byte for byte."""
+    from rosbags.rosbag1 import Reader
+
+    from textloc.bags import BagSource, BagWriter
+    from textloc.bags._storage import _ros1_scan
+    from textloc.bags._writer import DIRECT_BYTES
+
+    path = camera_bag(tmp_path, "ros1", frames, "bgr8")
+    src = BagSource(path)
+    out = tmp_path / "out.bag"
+    w = BagWriter(out, src)
+    while True:
+        ok, _img, msg = src.read_stamped()
+        if not ok:
+            break
+        w.write(msg, [])
+    w.close()
+    src.release()
+    want, _ = read_all(path)
+    want = [(t, raw) for t, raw, _ in want["/camera/image_raw"]]
+    assert len(want[0][1]) >= DIRECT_BYTES  # (the frames take the direct path)
+    got, _ = read_all(out)
+    assert [(t, raw) for t, raw, _ in got["/camera/image_raw"]] == want
+    assert [t for t, _, _ in got["/textloc/detections"]] == [t for t, _ in want]
+    with Reader(out) as r:
+        assert len(r.chunk_infos) >= len(frames)  # a chunk per frame at least
+    conns, scanned = {}, []
+    for ev in _ros1_scan(out):
+        if ev[0] == "conn":
+            conns[ev[1]] = ev[2].topic
+        else:
+            scanned.append((conns[ev[1]], ev[2], ev[3]))
+    assert [(t, raw) for topic, t, raw in scanned if topic == "/camera/image_raw"] == want
+    assert [t for topic, t, _ in scanned if topic == "/textloc/detections"] == [t for t, _ in want]
+
+
 @pytest.mark.slow
 def test_truncated_bag_in_the_demo_and_detect(rb, tmp_path, frames):
     path = camera_bag(tmp_path, "ros1", frames, "mono8")

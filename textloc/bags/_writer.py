@@ -91,7 +91,7 @@ class BagWriter:
         if self.ros1:
             from rosbags.rosbag1 import Writer
 
-            self._w = Writer(self._tmp)
+            self._w = (_direct_ros1_writer() or Writer)(self._tmp)
             self._w.open()
             c = self.source.reader.connection(self.source.topic)
             if c.msgdef and c.digest:
@@ -311,6 +311,66 @@ def _direct_mcap_writer():
             self.chunks.append(entry)
 
     return DirectMcapWriter
+
+
+def _direct_ros1_writer():
+    """rosbags' ROS 1 writer, a message of :data:`DIRECT_BYTES` or more closing the pending chunk with
+    it: the chunk's records so far (connections, small messages), then the message straight from its
+    bytes, one copy instead of three (the chunk buffer, its ``getvalue()``, the file), with the same
+    chunk, index data and chunk info records as ``write_chunk`` writes. Every message goes the writer's
+    own way when the bag is compressed or the writer lacks the state this was written against; None
+    without rosbags' ROS 1 writer."""
+    try:
+        from rosbags.rosbag1 import writer as w1
+    except ImportError:
+        return None
+    import collections
+    import io
+
+    needed = ("Header", "WriteChunk", "RecordType", "MAXSIZE", "serialize_uint32", "serialize_time")
+    if not all(hasattr(w1, a) for a in needed):
+        return None
+    R = w1.RecordType
+
+    class DirectRos1Writer(w1.Writer):
+        def write(self, connection, timestamp, data):
+            chunks = getattr(self, "chunks", None)
+            if (len(data) < DIRECT_BYTES or getattr(self, "compression_format", None) != "none" or not self.bio
+                    or not chunks or connection not in self.connections):
+                return super().write(connection, timestamp, data)
+            chunk = chunks[-1]
+            head = io.BytesIO()
+            header = w1.Header()
+            header.set_uint32("conn", connection.id)
+            header.set_time("time", timestamp)
+            header.write(head, R.MSGDATA)
+            head.write(w1.serialize_uint32(len(data)))
+            pending = chunk.data.getvalue()
+            chunk.connections[connection.id].append((timestamp, len(pending)))
+            chunk.start, chunk.end = min(timestamp, chunk.start), max(timestamp, chunk.end)
+            size = len(pending) + head.tell() + len(data)
+            chunk.pos = self.bio.tell()
+            header = w1.Header()
+            header.set_string("compression", "none")
+            header.set_uint32("size", size)
+            header.write(self.bio, R.CHUNK)
+            self.bio.write(w1.serialize_uint32(size))
+            self.bio.write(pending)
+            self.bio.write(head.getbuffer())
+            self.bio.write(data)
+            for cid, items in chunk.connections.items():  # (as write_chunk)
+                header = w1.Header()
+                header.set_uint32("ver", 1)
+                header.set_uint32("conn", cid)
+                header.set_uint32("count", len(items))
+                header.write(self.bio, R.IDXDATA)
+                self.bio.write(w1.serialize_uint32(len(items) * 12))
+                for t, offset in items:
+                    self.bio.write(w1.serialize_time(t) + w1.serialize_uint32(offset))
+            chunk.data.close()
+            chunks.append(w1.WriteChunk(io.BytesIO(), -1, w1.MAXSIZE, 0, collections.defaultdict(list)))
+
+    return DirectRos1Writer
 
 
 def _yield_to_detection():
