@@ -111,6 +111,22 @@ def storage_file(path, fmt):
     return path if fmt == "ros1" else path / f"{path.name}.{'db3' if fmt == 'sqlite3' else 'mcap'}"
 
 
+def copy_through_writer(path, out):
+    """``out``: the bag ``path`` read by ``BagSource`` and written by ``BagWriter``, no regions per frame."""
+    from textloc.bags import BagSource, BagWriter
+
+    src = BagSource(path)
+    w = BagWriter(out, src)
+    while True:
+        ok, _img, msg = src.read_stamped()
+        if not ok:
+            break
+        w.write(msg, [])
+    w.close()
+    src.release()
+    return out
+
+
 def camera_bag(tmp_path, fmt, frames, encoding="bgr8", topic="/camera/image_raw", name="in", **kw):
     ros1 = fmt == "ros1"
     ts = _ts(ros1)
@@ -399,18 +415,9 @@ def test_a_sqlite_bag_written_by_textloc_has_64k_pages_and_reads_back_when_cut(r
     header's page size 1 means 65536)."""
     import sqlite3
 
-    from textloc.bags import BagDamaged, BagSource, BagWriter
+    from textloc.bags import BagDamaged, BagSource
 
-    src = BagSource(camera_bag(tmp_path, "sqlite3", frames, "bgr8"))
-    out = tmp_path / "out"
-    w = BagWriter(out, src)
-    while True:
-        ok, _img, msg = src.read_stamped()
-        if not ok:
-            break
-        w.write(msg, [])
-    w.close()
-    src.release()
+    out = copy_through_writer(camera_bag(tmp_path, "sqlite3", frames, "bgr8"), tmp_path / "out")
     f = storage_file(out, "sqlite3")
     con = sqlite3.connect(f"file:{f}?mode=ro", uri=True)
     try:
@@ -441,20 +448,11 @@ def test_an_mcap_written_by_textloc_reads_back_with_the_format_s_own_reader(rb, 
     from mcap.records import Chunk, Message, MessageIndex
     from mcap.stream_reader import StreamReader
 
-    from textloc.bags import BagSource, BagWriter
+    from textloc.bags import BagSource
     from textloc.bags._writer import DIRECT_BYTES
 
     path = camera_bag(tmp_path, "mcap", frames, "bgr8")
-    src = BagSource(path)
-    out = tmp_path / "out"
-    w = BagWriter(out, src)
-    while True:
-        ok, _img, msg = src.read_stamped()
-        if not ok:
-            break
-        w.write(msg, [])
-    w.close()
-    src.release()
+    out = copy_through_writer(path, tmp_path / "out")
     want, _ = read_all(path)
     want = [("/camera/image_raw", t, raw) for t, raw, _ in want["/camera/image_raw"]]
     assert len(want[0][2]) >= DIRECT_BYTES  # (the frames take the direct path)
@@ -488,21 +486,11 @@ def test_a_ros1_bag_written_by_textloc_reads_back_by_index_and_record_by_record(
     by record, no index) read every message once, in order, byte for byte."""
     from rosbags.rosbag1 import Reader
 
-    from textloc.bags import BagSource, BagWriter
     from textloc.bags._storage import _ros1_scan
     from textloc.bags._writer import DIRECT_BYTES
 
     path = camera_bag(tmp_path, "ros1", frames, "bgr8")
-    src = BagSource(path)
-    out = tmp_path / "out.bag"
-    w = BagWriter(out, src)
-    while True:
-        ok, _img, msg = src.read_stamped()
-        if not ok:
-            break
-        w.write(msg, [])
-    w.close()
-    src.release()
+    out = copy_through_writer(path, tmp_path / "out.bag")
     want, _ = read_all(path)
     want = [(t, raw) for t, raw, _ in want["/camera/image_raw"]]
     assert len(want[0][1]) >= DIRECT_BYTES  # (the frames take the direct path)
