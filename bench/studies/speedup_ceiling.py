@@ -19,6 +19,7 @@ from __future__ import annotations
 import argparse
 import statistics
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -54,20 +55,14 @@ def main(argv=None) -> int:
     ap.add_argument("--passes", type=int, default=6)
     ap.add_argument("--target", type=float, default=4.0, help="speed-up whose kernel budget to print")
     args = ap.parse_args(argv)
-    from pathlib import Path
-
     imgs, where = load_images(Path(args.data), args.max_side)
     locs, spent, calls = {}, {}, {}
     for b in ("taichi", "reference"):
-        locs[b] = textloc.TextLocalizer(backend=b)
-        locs[b].warmup()
-        spent[b] = dict.fromkeys(OPS, 0.0)
-        timed_ops(locs[b], spent[b])
-        calls[b] = []
+        locs[b] = textloc.TextLocalizer(backend=b).warmup()
         for im in imgs[:20]:
             locs[b].detect(im)
-        spent[b] = dict.fromkeys(OPS, 0.0)
-        timed_ops(locs[b], spent[b])  # (counting from zero, after the warm-up)
+        spent[b], calls[b] = dict.fromkeys(OPS, 0.0), []
+        timed_ops(locs[b], spent[b])
     order = [("taichi", "reference")[(p + p // 2) % 2] for p in range(args.passes * 2)]  # t r r t t r ...
     for b in order:
         for im in imgs:
@@ -94,9 +89,11 @@ def main(argv=None) -> int:
     print(f"ceiling with kernels that take no time: reference / shared = {ref_mean:.3f} / {shared:.3f} = "
           f"{ref_mean / shared:.2f}x")
     budget = ref_mean / args.target - shared
-    print(f"kernel time a {args.target:g}x speed-up leaves: {ref_mean:.3f} / {args.target:g} - {shared:.3f} = {budget:.3f} ms "
-          f"(today {rows['taichi'][2]:.3f} ms: {rows['taichi'][2] / budget:.1f}x too long)" if budget > 0 else
-          f"a {args.target:g}x speed-up is out of reach even with kernels that take no time")
+    if budget > 0:
+        print(f"kernel time a {args.target:g}x speed-up leaves: {ref_mean:.3f} / {args.target:g} - {shared:.3f} = "
+              f"{budget:.3f} ms (today {rows['taichi'][2]:.3f} ms: {rows['taichi'][2] / budget:.1f}x too long)")
+    else:
+        print(f"a {args.target:g}x speed-up is out of reach even with kernels that take no time")
     return 0
 
 
