@@ -112,6 +112,26 @@ def test_order_and_thread_count_do_not_matter(rng):
             np.testing.assert_array_equal(got, serial)
 
 
+def test_deal_gives_each_rectangle_to_the_least_loaded_thread():
+    from tikernels._stroke import _deal
+
+    # worked by hand: 10 -> thread 0; 6, 5 -> thread 1 (6 < 10, then 11 > 10); 4 -> thread 0 (10 < 11)
+    item, rows = _deal(np.array([10, 6, 5, 4]), 2)
+    assert item.tolist() == [0, 2, 3, 1] and rows == 4
+    # one large rectangle alone on its thread, the small ones on the other: 3 items a thread
+    item, rows = _deal(np.array([1, 100, 1, 1]), 2)
+    assert item.tolist() == [3, 0, 4, 5] and rows == 6
+    assert _deal(np.array([7]), 1)[0].tolist() == [0]
+
+
+def test_uneven_threads_match_one_rectangle_at_a_time(rng):
+    img = text_like(rng, (200, 300))
+    rects = np.concatenate([[(0, 0, 300, 200)], random_rects(rng, img.shape, 9, max_w=12, max_h=8)])
+    serial = np.concatenate([tikernels.stroke_stats(img, rects[i : i + 1]) for i in range(len(rects))])
+    np.testing.assert_array_equal(tikernels.stroke_stats(img, rects), serial)
+    np.testing.assert_array_equal(tikernels.stroke_stats(img, rects), ref.stroke_stats(img, rects))
+
+
 def test_empty_rects():
     assert tikernels.stroke_stats(np.zeros((4, 4), np.uint8), np.empty((0, 4))).shape == (0, len(STROKE_STATS))
 
