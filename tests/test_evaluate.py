@@ -133,6 +133,19 @@ def test_nesting_rate_by_hand():
     assert res.to_dict()["nesting_rate"] == 0.2 and res.images[0].to_dict()["nested"] == 1
 
 
+@pytest.mark.parametrize("inside", [0.8, 0.5, 1.0, 0.0, -0.1])
+def test_nesting_mask_of_a_few_boxes_equals_the_array_path(monkeypatch, inside):
+    import textloc.boxes as boxes_mod
+
+    rng = np.random.default_rng(7)
+    sets = [rng.integers(0, 30, (n, 4)).astype(float) for n in range(8) for _ in range(300)]
+    sets += [np.round(rng.random((n, 4)) * 40, 1) for n in range(1, 8) for _ in range(300)]
+    few = [nesting_mask(b, inside=inside).tolist() for b in sets]
+    monkeypatch.setattr(boxes_mod, "SMALL", -1)  # every set through the arrays
+    assert few == [nesting_mask(b, inside=inside).tolist() for b in sets]
+    assert sum(map(any, few)) > 100  # (nested boxes do occur)
+
+
 @settings(max_examples=60, deadline=None)
 @given(st.lists(st.tuples(st.integers(0, 40), st.integers(0, 40), st.integers(0, 30), st.integers(0, 30)),
                 max_size=8))

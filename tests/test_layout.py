@@ -68,6 +68,31 @@ def test_lines_never_nest_and_use_each_region_once(raw):
         assert max(cover) > 0
 
 
+@pytest.mark.parametrize("kind", ["int", "float"])
+def test_layout_of_a_few_boxes_equals_the_array_path(monkeypatch, kind):
+    import textloc.boxes as boxes_mod
+    import textloc.layout as layout
+
+    rng = np.random.default_rng(13)
+    sets = []
+    for n in range(1, 9):
+        for _ in range(150):
+            if kind == "int":
+                xy, wh = rng.integers(0, 40, (n, 2)), rng.integers(1, 30, (n, 2))
+            else:
+                xy, wh = np.round(rng.random((n, 2)) * 50, 1), np.round(rng.random((n, 2)) * 30, 1) + 0.1
+            sets.append(np.concatenate([xy, xy + wh], axis=1).astype(np.float64))
+
+    def everything():
+        return [(layout._inside_matrix(b, 0.8).tolist(), rows(b), reading_order(b).tolist(),
+                 [(line.members, line.box, line.band) for line in _resolve(b)]) for b in sets]
+
+    few = everything()
+    monkeypatch.setattr(boxes_mod, "SMALL", -1)
+    assert few == everything()
+    assert sum(len(r) > 1 for _, r, _, _ in few) > 100 and sum(any(map(any, m)) for m, _, _, _ in few) > 100
+
+
 def test_rows_and_reading_order():
     # two rows; the second row's boxes given right to left; a box half in row 1 joins it
     b = np.array([[60, 0, 100, 10], [0, 1, 50, 11], [70, 30, 90, 40], [0, 31, 40, 41], [105, 5, 130, 14]], float)

@@ -354,6 +354,29 @@ def test_nms_containment_modes():
     assert nms(b, np.array([0.9, 0.5, 0.4]), 0.5, contain="score").tolist() == [0]
 
 
+def _random_x0y0x1y1(rng, n, kind):
+    if kind == "int":
+        xy, wh = rng.integers(0, 40, (n, 2)), rng.integers(0, 30, (n, 2))
+    else:
+        xy, wh = np.round(rng.random((n, 2)) * 50, 1), np.round(rng.random((n, 2)) * 30, 1)
+    return np.concatenate([xy, xy + wh], axis=1).astype(np.float64)
+
+
+@pytest.mark.parametrize("kind", ["int", "float"])
+@pytest.mark.parametrize("contain", ["larger", "score", "off"])
+def test_nms_of_a_few_boxes_equals_the_array_path(monkeypatch, kind, contain):
+    import textloc.boxes as boxes_mod
+    from textloc.localizer import nms
+
+    rng = np.random.default_rng(11)
+    cases = [(_random_x0y0x1y1(rng, n, kind), rng.integers(0, 3, n).astype(float), iou)
+             for n in range(2, 9) for iou in (0.5, 0.3, 0.0) for _ in range(60)]
+    few = [nms(b, s, iou, contain=contain).tolist() for b, s, iou in cases]
+    monkeypatch.setattr(boxes_mod, "SMALL", -1)
+    assert few == [nms(b, s, iou, contain=contain).tolist() for b, s, iou in cases]
+    assert sum(len(k) < len(b) for k, (b, _, _) in zip(few, cases)) > 100  # (boxes are dropped)
+
+
 @pytest.mark.parametrize("pad", [(0.25, 0.05), (0.5, 0.3), (2.0, 2.0)])
 def test_box_padding_grows_each_region_as_documented(pad):
     """Config.box_pad: each box grows by pad[0] * h left and right and pad[1] * h above and below

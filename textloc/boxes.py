@@ -75,9 +75,27 @@ def nesting_mask(boxes, *, inside: float = 0.8) -> np.ndarray:
     [False, True, False, False]
     """
     b = as_xywh(boxes, "boxes")
+    if len(b) <= SMALL:
+        ext = [(x, y, x + w, y + h, w * h) for x, y, w, h in b.tolist()]
+        return np.array([any(row) for row in _inside_pairs(ext, inside)], bool)
     inter, area, _ = overlaps(b, b)
     nested = (inter >= inside * area[:, None]) & (area[None, :] > area[:, None]) & (area[:, None] > 0)
     return nested.any(axis=1)
+
+
+#: Up to this many boxes, :func:`nesting_mask`, :func:`nms` and :mod:`textloc.layout` compare them
+#: pair by pair in Python floats: the same operations on the same doubles as their arrays, so the same
+#: results, and for the 2-6 boxes of most photos a few microseconds instead of NumPy's 30-45 per call
+#: (8 boxes: the same; docs/studies/python-overhead.md).
+SMALL = 6
+
+
+def _inside_pairs(ext, inside):
+    """``m[i][j]``: box ``i`` lies for >= ``inside`` of its area inside the larger box ``j``, for a few
+    boxes given as ``(x0, y0, x1, y1, area)`` tuples (lists of bools)."""
+    return [[max(min(x1, u1) - max(x0, u0), 0.0) * max(min(y1, v1) - max(y0, v0), 0.0) >= inside * a
+             and a2 > a and a > 0 for u0, v0, u1, v1, a2 in ext]
+            for x0, y0, x1, y1, a in ext]
 
 
 # --------------------------------------------------------------------------- (x0, y0, x1, y1) boxes
@@ -102,11 +120,20 @@ def nms(boxes: np.ndarray, scores: np.ndarray, iou: float, *, inside: float = 0.
     if len(boxes) < 2:
         return np.arange(len(boxes), dtype=np.int64)
     order = np.argsort(-scores, kind="stable")
-    area = (boxes[:, 2] - boxes[:, 0]) * (boxes[:, 3] - boxes[:, 1])
-    iw = np.clip(np.minimum(boxes[:, None, 2], boxes[None, :, 2]) - np.maximum(boxes[:, None, 0], boxes[None, :, 0]), 0, None)
-    ih = np.clip(np.minimum(boxes[:, None, 3], boxes[None, :, 3]) - np.maximum(boxes[:, None, 1], boxes[None, :, 1]), 0, None)
-    inter = iw * ih
-    overlap = (inter >= iou * (area[:, None] + area[None, :] - inter)).tolist()
+    if len(boxes) <= SMALL:  # (the same operations on Python floats)
+        b = boxes.tolist()
+        area = [(x1 - x0) * (y1 - y0) for x0, y0, x1, y1 in b]
+        inter = [[max(min(x1, u1) - max(x0, u0), 0.0) * max(min(y1, v1) - max(y0, v0), 0.0) for u0, v0, u1, v1 in b]
+                 for x0, y0, x1, y1 in b]
+        overlap = [[t >= iou * (a + a2 - t) for t, a2 in zip(row, area)] for row, a in zip(inter, area)]
+    else:
+        area = (boxes[:, 2] - boxes[:, 0]) * (boxes[:, 3] - boxes[:, 1])
+        iw = np.clip(np.minimum(boxes[:, None, 2], boxes[None, :, 2]) - np.maximum(boxes[:, None, 0], boxes[None, :, 0]),
+                     0, None)
+        ih = np.clip(np.minimum(boxes[:, None, 3], boxes[None, :, 3]) - np.maximum(boxes[:, None, 1], boxes[None, :, 1]),
+                     0, None)
+        inter = iw * ih
+        overlap = (inter >= iou * (area[:, None] + area[None, :] - inter)).tolist()
     keep = []
     for i in order.tolist():
         if not any(overlap[i][k] for k in keep):
@@ -114,7 +141,10 @@ def nms(boxes: np.ndarray, scores: np.ndarray, iou: float, *, inside: float = 0.
     if contain == "off":
         return np.asarray(keep, np.int64).reshape(-1)
     # contained[i][k]: box i lies for >= `inside` of its area in the larger box k
-    contained = ((inter >= inside * area[:, None]) & (area[None, :] > area[:, None])).tolist()
+    if isinstance(area, list):
+        contained = [[t >= inside * a and a2 > a for t, a2 in zip(row, area)] for row, a in zip(inter, area)]
+    else:
+        contained = ((inter >= inside * area[:, None]) & (area[None, :] > area[:, None])).tolist()
     if contain == "score":
         final = [i for i in keep if not any(contained[i][k] for k in keep if scores[k] > scores[i])]
     else:

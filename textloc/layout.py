@@ -16,6 +16,7 @@ import math
 import cv2
 import numpy as np
 
+from . import boxes as _boxes
 from .boxes import cyclic_clockwise
 
 __all__ = ["Line", "resolve_lines", "reading_order", "split_words", "rows"]
@@ -23,6 +24,9 @@ __all__ = ["Line", "resolve_lines", "reading_order", "split_words", "rows"]
 
 def _inside_matrix(boxes: np.ndarray, inside: float) -> np.ndarray:
     """``m[i, j]``: box ``i`` lies for >= ``inside`` of its area inside the larger box ``j``."""
+    if len(boxes) <= _boxes.SMALL:
+        ext = [(x0, y0, x1, y1, (x1 - x0) * (y1 - y0)) for x0, y0, x1, y1 in boxes.tolist()]
+        return np.array(_boxes._inside_pairs(ext, inside), bool).reshape(len(boxes), len(boxes))
     area = (boxes[:, 2] - boxes[:, 0]) * (boxes[:, 3] - boxes[:, 1])
     iw = np.clip(np.minimum(boxes[:, None, 2], boxes[None, :, 2]) - np.maximum(boxes[:, None, 0], boxes[None, :, 0]), 0, None)
     ih = np.clip(np.minimum(boxes[:, None, 3], boxes[None, :, 3]) - np.maximum(boxes[:, None, 1], boxes[None, :, 1]), 0, None)
@@ -41,9 +45,15 @@ def rows(boxes, *, overlap: float = 0.5) -> "list[list[int]]":
     """
     b = np.asarray(boxes, np.float64).reshape(-1, 4)
     n = len(b)
-    h = b[:, 3] - b[:, 1]
-    ov = np.minimum(b[:, None, 3], b[None, :, 3]) - np.maximum(b[:, None, 1], b[None, :, 1])
-    link = ov >= overlap * np.minimum(h[:, None], h[None, :])
+    if n <= _boxes.SMALL:  # (pair by pair in Python floats: the same results)
+        ys = [(y0, y1, y1 - y0) for _, y0, _, y1 in b.tolist()]
+        pairs = [(i, j) for i in range(n) for j in range(i + 1, n)
+                 if min(ys[i][1], ys[j][1]) - max(ys[i][0], ys[j][0]) >= overlap * min(ys[i][2], ys[j][2])]
+    else:
+        h = b[:, 3] - b[:, 1]
+        ov = np.minimum(b[:, None, 3], b[None, :, 3]) - np.maximum(b[:, None, 1], b[None, :, 1])
+        link = ov >= overlap * np.minimum(h[:, None], h[None, :])
+        pairs = zip(*np.nonzero(np.triu(link, 1)))
     parent = list(range(n))
 
     def find(i):
@@ -52,7 +62,7 @@ def rows(boxes, *, overlap: float = 0.5) -> "list[list[int]]":
             i = parent[i]
         return i
 
-    for i, j in zip(*np.nonzero(np.triu(link, 1))):
+    for i, j in pairs:
         ri, rj = find(int(i)), find(int(j))
         if ri != rj:
             parent[max(ri, rj)] = min(ri, rj)
@@ -120,17 +130,17 @@ def resolve_lines(boxes, *, inside: float = 0.8, blob_ratio: float = 1.5, cover:
     [(0.0, 0.0, 100.0, 20.0), (0.0, 28.0, 100.0, 48.0)]
     """
     b = np.asarray(boxes, np.float64).reshape(-1, 4)
-    ins = _inside_matrix(b, inside)
+    ins = _inside_matrix(b, inside).tolist()
     lines = []
 
     def box(v):
         return tuple(float(x) for x in v)
 
     def maximal(pool):
-        return [i for i in pool if not ins[i, pool].any()]
+        return [i for i in pool if not any(ins[i][j] for j in pool)]
 
     def within(node, pool):
-        return [i for i in pool if ins[i, node]]
+        return [i for i in pool if ins[i][node]]
 
     def resolve(node, pool):
         kids = maximal(pool)
@@ -167,8 +177,7 @@ def resolve_lines(boxes, *, inside: float = 0.8, blob_ratio: float = 1.5, cover:
     roots = maximal(every)
     # (inside is not transitive at 80%: a region inside one that lies inside a root may itself lie
     # outside that root; such a region is resolved as a root too, so that nothing is lost)
-    reached = ins[:, roots].any(axis=1)
-    roots += maximal([i for i in every if not reached[i] and i not in roots])
+    roots += maximal([i for i in every if not any(ins[i][r] for r in roots) and i not in roots])
     for root in roots:
         resolve(root, within(root, every))
     # a region inside two overlapping outer ones is resolved twice: keep each line once, and no
@@ -193,8 +202,9 @@ def reading_order(boxes) -> np.ndarray:
     if len(b) == 0:
         return np.zeros(0, np.int64)
     groups = rows(b)
-    groups.sort(key=lambda g: (b[g, 1].min(), b[g, 0].min()))
-    return np.asarray([i for g in groups for i in sorted(g, key=lambda i: (b[i, 0], b[i, 1]))], np.int64)
+    xy = b[:, :2].tolist()
+    groups.sort(key=lambda g: (min(xy[i][1] for i in g), min(xy[i][0] for i in g)))
+    return np.asarray([i for g in groups for i in sorted(g, key=lambda i: xy[i])], np.int64)
 
 
 def _frame(corners):
