@@ -296,9 +296,10 @@ class TextLocalizer:
         Hw, Ww = gray.shape
         out = []
         for q in quads:
-            q = np.asarray(pad_corners(q, a, c, Ww, Hw) if a or c else q, np.float64) * (fx, fy)
-            x, y = max(lx, math.floor(q[:, 0].min() + 1e-9)), max(ly, math.floor(q[:, 1].min() + 1e-9))
-            x1, y1 = min(lx + lw, math.ceil(q[:, 0].max() - 1e-9)), min(ly + lh, math.ceil(q[:, 1].max() - 1e-9))
+            q = pad_corners(q, a, c, Ww, Hw) if a or c else q
+            xs, ys = [float(px) * fx for px, _ in q], [float(py) * fy for _, py in q]  # (Python floats: as the arrays)
+            x, y = max(lx, math.floor(min(xs) + 1e-9)), max(ly, math.floor(min(ys) + 1e-9))
+            x1, y1 = min(lx + lw, math.ceil(max(xs) - 1e-9)), min(ly + lh, math.ceil(max(ys) - 1e-9))
             out.append((x, y, max(0, x1 - x), max(0, y1 - y)))
         return tuple(out)
 
