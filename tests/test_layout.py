@@ -118,6 +118,16 @@ def _rendered(words=("ROOM", "214", "EAST"), scale=1.0, gap_px=14):
     return img, spans, (0, 10, img.shape[1], 20 + h)
 
 
+def test_split_words_with_ink_at_both_ends_of_the_line():
+    # words of 3 and 2 letters (5 columns each, 2 apart) touching the line's first and last columns
+    g = np.full((20, 100), 220, np.uint8)
+    for x0 in (0, 7, 14, 88, 95):
+        g[5:15, x0 : x0 + 5] = 20
+    words = split_words(g, [(0, 0), (100, 0), (100, 20), (0, 20)])
+    assert [[round(v, 6) for p in q for v in p] for q in words] == [[0, 0, 19, 0, 19, 20, 0, 20],
+                                                                     [88, 0, 100, 0, 100, 20, 88, 20]]
+
+
 @pytest.mark.parametrize("scale", [0.6, 1.0, 1.8])
 def test_split_words_finds_the_rendered_words(scale):
     """The words' ink columns, from rendering each word alone (the reference), within 2 px."""
