@@ -84,7 +84,7 @@ def test_layout_of_a_few_boxes_equals_the_array_path(monkeypatch, kind):
             sets.append(np.concatenate([xy, xy + wh], axis=1).astype(np.float64))
 
     def everything():
-        return [(layout._inside_matrix(b, 0.8).tolist(), rows(b), reading_order(b).tolist(),
+        return [(layout._inside_lists(b, 0.8), rows(b), reading_order(b).tolist(),
                  [(line.members, line.box, line.band) for line in _resolve(b)]) for b in sets]
 
     few = everything()

@@ -354,6 +354,18 @@ def test_nms_containment_modes():
     assert nms(b, np.array([0.9, 0.5, 0.4]), 0.5, contain="score").tolist() == [0]
 
 
+def test_not_nested_flags_equal_nesting_mask():
+    from textloc.boxes import nesting_mask
+    from textloc.localizer import _nested
+
+    rng = np.random.default_rng(17)
+    sets = [[tuple(int(v) for v in r) for r in np.c_[rng.integers(0, 40, (n, 2)), rng.integers(0, 30, (n, 2))]]
+            for n in range(0, 12) for _ in range(200)]
+    got = [_nested(b) for b in sets]
+    assert got == [nesting_mask(np.array(b, np.float64).reshape(-1, 4)).tolist() for b in sets]
+    assert sum(map(any, got)) > 500
+
+
 def _random_x0y0x1y1(rng, n, kind):
     if kind == "int":
         xy, wh = rng.integers(0, 40, (n, 2)), rng.integers(0, 30, (n, 2))

@@ -76,8 +76,7 @@ def nesting_mask(boxes, *, inside: float = 0.8) -> np.ndarray:
     """
     b = as_xywh(boxes, "boxes")
     if len(b) <= SMALL:
-        ext = [(x, y, x + w, y + h, w * h) for x, y, w, h in b.tolist()]
-        return np.array([any(row) for row in _inside_pairs(ext, inside)], bool)
+        return np.array(_nested_rows(b.tolist(), inside), bool)
     inter, area, _ = overlaps(b, b)
     nested = (inter >= inside * area[:, None]) & (area[None, :] > area[:, None]) & (area[:, None] > 0)
     return nested.any(axis=1)
@@ -88,6 +87,12 @@ def nesting_mask(boxes, *, inside: float = 0.8) -> np.ndarray:
 #: results, and for the 2-6 boxes of most photos a few microseconds instead of NumPy's 30-45 per call
 #: (8 boxes: the same; docs/studies/python-overhead.md).
 SMALL = 6
+
+
+def _nested_rows(rows, inside: float = 0.8) -> list:
+    """:func:`nesting_mask` of a few valid ``x, y, w, h`` rows (Python numbers), as a list."""
+    ext = [(x, y, x + w, y + h, w * h) for x, y, w, h in rows]
+    return [any(row) for row in _inside_pairs(ext, inside)]
 
 
 def _inside_pairs(ext, inside):

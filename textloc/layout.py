@@ -22,11 +22,16 @@ from .boxes import cyclic_clockwise
 __all__ = ["Line", "resolve_lines", "reading_order", "split_words", "rows"]
 
 
-def _inside_matrix(boxes: np.ndarray, inside: float) -> np.ndarray:
-    """``m[i, j]``: box ``i`` lies for >= ``inside`` of its area inside the larger box ``j``."""
+def _inside_lists(boxes: np.ndarray, inside: float) -> list:
+    """:func:`_inside_matrix` as nested lists (a few boxes: compared in Python floats, the same results)."""
     if len(boxes) <= _boxes.SMALL:
         ext = [(x0, y0, x1, y1, (x1 - x0) * (y1 - y0)) for x0, y0, x1, y1 in boxes.tolist()]
-        return np.array(_boxes._inside_pairs(ext, inside), bool).reshape(len(boxes), len(boxes))
+        return _boxes._inside_pairs(ext, inside)
+    return _inside_matrix(boxes, inside).tolist()
+
+
+def _inside_matrix(boxes: np.ndarray, inside: float) -> np.ndarray:
+    """``m[i, j]``: box ``i`` lies for >= ``inside`` of its area inside the larger box ``j``."""
     area = (boxes[:, 2] - boxes[:, 0]) * (boxes[:, 3] - boxes[:, 1])
     iw = np.clip(np.minimum(boxes[:, None, 2], boxes[None, :, 2]) - np.maximum(boxes[:, None, 0], boxes[None, :, 0]), 0, None)
     ih = np.clip(np.minimum(boxes[:, None, 3], boxes[None, :, 3]) - np.maximum(boxes[:, None, 1], boxes[None, :, 1]), 0, None)
@@ -130,7 +135,7 @@ def resolve_lines(boxes, *, inside: float = 0.8, blob_ratio: float = 1.5, cover:
     [(0.0, 0.0, 100.0, 20.0), (0.0, 28.0, 100.0, 48.0)]
     """
     b = np.asarray(boxes, np.float64).reshape(-1, 4)
-    ins = _inside_matrix(b, inside).tolist()
+    ins = _inside_lists(b, inside)
     lines = []
 
     def box(v):
@@ -184,7 +189,7 @@ def resolve_lines(boxes, *, inside: float = 0.8, blob_ratio: float = 1.5, cover:
     # line inside another
     lines = list(dict.fromkeys(lines))
     if len(lines) > 1:
-        nested = _inside_matrix(np.array([line.box for line in lines]), inside).any(axis=1)
+        nested = [any(row) for row in _inside_lists(np.array([line.box for line in lines]), inside)]
         lines = [line for line, n in zip(lines, nested) if not n]
     return lines
 

@@ -11,6 +11,7 @@ import numpy as np
 
 from ._image import fit_max_side, to_gray
 from ._ops import BACKENDS, default_backend, get_ops, loader_for, serving
+from . import boxes as _boxes
 from .boxes import enclosing_rect, group_lines, nesting_mask, nms, pad_corners, pad_quad
 from .candidates import extract_candidates, oriented_box, oriented_corners
 from .config import Config
@@ -423,14 +424,22 @@ def _not_nested(boxes: list, words: list):
     The lines of :func:`textloc.layout.resolve_lines` do not nest, but their padded boxes may: a
     short line beside a taller one falls inside the other's margin.  Such a line is dropped (its
     text lies in the other), and so is a word lying inside a larger word of another line."""
-    keep = np.flatnonzero(~nesting_mask(np.asarray(boxes, np.float64).reshape(-1, 4))).tolist()
+    keep = [k for k, n in enumerate(_nested(boxes)) if not n]
     flat = [(k, w) for k in keep for w in words[k]]
     if len(flat) > 1:
-        nested = nesting_mask(np.array([w for _, w in flat], np.float64))
+        nested = _nested([w for _, w in flat])
         words = list(words)
         for k in keep:
-            words[k] = tuple(w for (j, w), n in zip(flat, nested.tolist()) if j == k and not n)
+            words[k] = tuple(w for (j, w), n in zip(flat, nested) if j == k and not n)
     return keep, words
+
+
+def _nested(xywh: list) -> list:
+    """:func:`~textloc.boxes.nesting_mask` of the integer ``x, y, w, h`` boxes of one detection, as a
+    list (a few boxes: compared in Python without the array checks, the same results)."""
+    if len(xywh) <= _boxes.SMALL:
+        return _boxes._nested_rows(xywh)
+    return nesting_mask(np.asarray(xywh, np.float64).reshape(-1, 4)).tolist()
 
 
 _DEFAULT_LOCALIZER = None
