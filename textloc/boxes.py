@@ -95,12 +95,18 @@ def _nested_rows(rows, inside: float = 0.8) -> list:
     return [any(row) for row in _inside_pairs(ext, inside)]
 
 
+def _intersections(rows) -> list:
+    """Intersection areas ``m[i][j]`` of a few ``x0, y0, x1, y1, ...`` rows (Python numbers), computed as
+    the arrays compute them (``clip(min(x1) - max(x0), 0) * clip(min(y1) - max(y0), 0)``)."""
+    return [[max(min(r[2], q[2]) - max(r[0], q[0]), 0.0) * max(min(r[3], q[3]) - max(r[1], q[1]), 0.0) for q in rows]
+            for r in rows]
+
+
 def _inside_pairs(ext, inside):
     """``m[i][j]``: box ``i`` lies for >= ``inside`` of its area inside the larger box ``j``, for a few
     boxes given as ``(x0, y0, x1, y1, area)`` tuples (lists of bools)."""
-    return [[max(min(x1, u1) - max(x0, u0), 0.0) * max(min(y1, v1) - max(y0, v0), 0.0) >= inside * a
-             and a2 > a and a > 0 for u0, v0, u1, v1, a2 in ext]
-            for x0, y0, x1, y1, a in ext]
+    return [[t >= inside * r[4] and q[4] > r[4] and r[4] > 0 for t, q in zip(row, ext)]
+            for row, r in zip(_intersections(ext), ext)]
 
 
 # --------------------------------------------------------------------------- (x0, y0, x1, y1) boxes
@@ -125,11 +131,11 @@ def nms(boxes: np.ndarray, scores: np.ndarray, iou: float, *, inside: float = 0.
     if len(boxes) < 2:
         return np.arange(len(boxes), dtype=np.int64)
     order = np.argsort(-scores, kind="stable")
-    if len(boxes) <= SMALL:  # (the same operations on Python floats)
+    small = len(boxes) <= SMALL  # (the same operations on Python floats)
+    if small:
         b = boxes.tolist()
         area = [(x1 - x0) * (y1 - y0) for x0, y0, x1, y1 in b]
-        inter = [[max(min(x1, u1) - max(x0, u0), 0.0) * max(min(y1, v1) - max(y0, v0), 0.0) for u0, v0, u1, v1 in b]
-                 for x0, y0, x1, y1 in b]
+        inter = _intersections(b)
         overlap = [[t >= iou * (a + a2 - t) for t, a2 in zip(row, area)] for row, a in zip(inter, area)]
     else:
         area = (boxes[:, 2] - boxes[:, 0]) * (boxes[:, 3] - boxes[:, 1])
@@ -146,7 +152,7 @@ def nms(boxes: np.ndarray, scores: np.ndarray, iou: float, *, inside: float = 0.
     if contain == "off":
         return np.asarray(keep, np.int64).reshape(-1)
     # contained[i][k]: box i lies for >= `inside` of its area in the larger box k
-    if isinstance(area, list):
+    if small:
         contained = [[t >= inside * a and a2 > a for t, a2 in zip(row, area)] for row, a in zip(inter, area)]
     else:
         contained = ((inter >= inside * area[:, None]) & (area[None, :] > area[:, None])).tolist()
