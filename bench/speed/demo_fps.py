@@ -240,6 +240,11 @@ def main(argv=None) -> int:
                     help="only the CPU time per frame of reading / writing each bag (no detection), --runs times")
     ap.add_argument("--json", type=Path)
     args = ap.parse_args(argv)
+    from textloc._cmdline import keep_freed_memory
+
+    # the allocator as `textloc demo` has it (cli.main): freed frames stay in the heap (batch.md);
+    # a MALLOC_* variable or GLIBC_TUNABLES in the environment keeps glibc's defaults, as for the command
+    allocator = "textloc's (cli.main)" if keep_freed_memory() else "glibc's defaults"
     have_browser = not args.no_browser and shutil.which("chromium") and shutil.which("chromedriver")
     modes = ["detect+track"]
     if not args.bags_only:
@@ -278,7 +283,7 @@ def main(argv=None) -> int:
             lines = [f"CPU ms per frame (all threads, `time.process_time`) of the bag path alone, no detection: "
                      f"{args.frames + 1} frames 640x480, median of {args.runs} runs "
                      f"(`bench/speed/demo_fps.py --bag-cpu`). Load average {os.getloadavg()[0]:.2f} on "
-                     f"{os.cpu_count()} cores.", "",
+                     f"{os.cpu_count()} cores. Allocator: {allocator}.", "",
                      "| bag | read + decode | read + decode + write (image copy + Detection2DArray) |",
                      "|---|---:|---:|"]
             for m, v in cpu.items():
@@ -319,7 +324,7 @@ def main(argv=None) -> int:
     load1 = os.getloadavg()
     lines = [f"Live demo loop, `synth:` 640x480, preset {args.preset!r}, tracking on; {args.runs} runs x {args.frames} frames "
              f"per mode, modes alternating (`bench/speed/demo_fps.py`). Load average before/after: "
-             f"{load0[0]:.2f} / {load1[0]:.2f} on {os.cpu_count()} cores (shared machine).",
+             f"{load0[0]:.2f} / {load1[0]:.2f} on {os.cpu_count()} cores (shared machine). Allocator: {allocator}.",
              "",
              "| mode | frames/s median | min - max | detect ms (median) | latency ms (median) | MJPEG frames/s | target | met |",
              "|---|---:|---:|---:|---:|---:|---:|---|"]
