@@ -22,7 +22,7 @@ from typing import Any, Callable
 
 from bench._repo import OUT
 
-__all__ = ["Case", "Timing", "run_case", "machine_info", "print_table", "write_json"]
+__all__ = ["Case", "Timing", "run_case", "machine_info", "print_table", "write_json", "time_calls"]
 
 
 @dataclasses.dataclass
@@ -173,3 +173,20 @@ def write_markdown(name: str, text: str) -> Path:
     OUT.mkdir(parents=True, exist_ok=True)
     (OUT / name).write_text(text + "\n")
     return OUT / name
+
+
+def time_calls(owner, names, spent) -> None:
+    """Replace each function ``owner.<name>`` (a module, a namespace) by one that adds the wall time
+    of every call to ``spent[name]`` (a dict or Counter of seconds): the time of a part inside a
+    larger call, as ``bench/studies/driver_parts.py`` and ``speedup_ceiling.py`` measure it."""
+    for name in names:
+        fn = getattr(owner, name)
+
+        def timed(*a, _fn=fn, _name=name, **kw):
+            t = time.perf_counter()
+            try:
+                return _fn(*a, **kw)
+            finally:
+                spent[_name] += time.perf_counter() - t
+
+        setattr(owner, name, timed)

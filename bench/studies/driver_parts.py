@@ -18,6 +18,7 @@ import collections
 import time
 from pathlib import Path
 
+from bench.speed._harness import time_calls
 from bench.speed.pipeline import DEFAULT_DATA, load_images
 
 PARTS = ("nms", "resolve_lines", "reading_order", "_not_nested")
@@ -35,17 +36,7 @@ def main(argv=None) -> int:
     imgs, where = load_images(Path(args.data), args.max_side)
     loc = textloc.TextLocalizer(backend="taichi").warmup()
     spent = collections.Counter()
-    for name in PARTS:
-        fn = getattr(L, name)
-
-        def timed(*a, _fn=fn, _name=name, **kw):
-            t = time.perf_counter()
-            try:
-                return _fn(*a, **kw)
-            finally:
-                spent[_name] += time.perf_counter() - t
-
-        setattr(L, name, timed)
+    time_calls(L, PARTS, spent)
     for im in imgs[:20]:
         loc.detect(im)
     spent.clear()

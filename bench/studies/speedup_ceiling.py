@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from bench.speed._harness import machine_info
+from bench.speed._harness import machine_info, time_calls
 from bench.speed.pipeline import DEFAULT_DATA, load_images
 
 OPS = ("candidate_regions", "dwt_moments", "stroke_stats")
@@ -32,17 +32,7 @@ OPS = ("candidate_regions", "dwt_moments", "stroke_stats")
 def timed_ops(loc, spent):
     """Wrap ``loc``'s kernel calls so that each adds its wall time to ``spent[name]``."""
     ns = type(loc._fixed)(**vars(loc._fixed))
-    for name in OPS:
-        fn = getattr(ns, name)
-
-        def wrapper(*a, _fn=fn, _name=name, **kw):
-            t = time.perf_counter()
-            try:
-                return _fn(*a, **kw)
-            finally:
-                spent[_name] += time.perf_counter() - t
-
-        setattr(ns, name, wrapper)
+    time_calls(ns, OPS, spent)
     loc._fixed = ns  # (the calls of a localizer of a fixed backend)
 
 
