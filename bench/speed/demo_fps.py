@@ -58,6 +58,7 @@ from pathlib import Path
 
 import cv2
 
+from bench._repo import import_from_tests
 from bench.speed._harness import machine_info, write_markdown
 from textloc.live import LiveServer, SynthSource, VideoOutput, make_localizer, run
 from textloc.tracking import Tracker
@@ -119,21 +120,14 @@ def check_bag_out(out, frames):
 def bag_cpu(path, fmt, tmp):
     """CPU ms per frame (all threads: time.process_time) of the bag path alone, no detection:
     (read + decode, read + decode + write an empty Detection2DArray and copy the image)."""
-    from textloc.bags import BagSource, BagWriter
+    from textloc.bags import BagSource
 
+    copy_through_writer = import_from_tests("test_bags").copy_through_writer  # (the tests' copy loop)
     t0 = time.process_time()
     with BagSource(path) as src:
         n = sum(1 for _ in iter(src.read, (False, None)))
     t1 = time.process_time()
-    out = Path(tmp) / ("cpu.bag" if fmt == "ros1" else "cpu")
-    with BagSource(path) as src:
-        w = BagWriter(out, src)
-        while True:
-            ok, _img, msg = src.read_stamped()
-            if not ok:
-                break
-            w.write(msg, [])
-        w.close()
+    out = copy_through_writer(path, Path(tmp) / ("cpu.bag" if fmt == "ros1" else "cpu"))
     t2 = time.process_time()
     shutil.rmtree(out) if out.is_dir() else out.unlink()
     return 1e3 * (t1 - t0) / n, 1e3 * (t2 - t1) / n
